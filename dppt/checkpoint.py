@@ -1,0 +1,75 @@
+"""Checkpoints that carry their config and are validated on load (SPEC §10).
+
+A checkpoint is a pair of files: ``<stem>.pt`` (the ``state_dict``) and ``<stem>.json`` (metadata:
+kind, config, data hash, package version, parameter shapes). ``load_checkpoint`` refuses a file
+whose kind, config or shapes differ from what the caller expects, with an error naming the field.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from dppt import __version__
+from dppt.io import _jsonable, atomic_write, write_json
+
+
+class CheckpointError(ValueError):
+    """A checkpoint does not match what the caller expects."""
+
+
+def save_checkpoint(stem: str | Path, module: torch.nn.Module, *, kind: str,
+                    config: Any, data_hash: str = "", extra: dict | None = None) -> Path:
+    """Write ``module``'s weights and metadata atomically; returns the ``.pt`` path."""
+    stem = Path(stem)
+    state = {k: v.detach().cpu().clone() for k, v in module.state_dict().items()}
+    meta = {"kind": kind, "config": _jsonable(config), "data_hash": data_hash,
+            "version": __version__, "shapes": {k: list(v.shape) for k, v in state.items()},
+            "extra": _jsonable(extra or {})}
+    pt = atomic_write(stem.with_suffix(".pt"), lambda p: torch.save(state, p))
+    write_json(stem.with_suffix(".json"), meta)
+    return pt
+
+
+def read_metadata(stem: str | Path) -> dict:
+    """The JSON metadata of a checkpoint."""
+    path = Path(stem).with_suffix(".json")
+    if not path.exists():
+        raise CheckpointError(f"checkpoint metadata {path} does not exist")
+    return json.loads(path.read_text())
+
+
+def load_checkpoint(stem: str | Path, module: torch.nn.Module, *, kind: str,
+                    config: Any = None, data_hash: str | None = None) -> dict:
+    """Load weights into ``module`` after validating kind, config, data hash and shapes.
+
+    Returns the metadata. Raises :class:`CheckpointError` naming the first mismatch.
+    """
+    stem = Path(stem)
+    meta = read_metadata(stem)
+    if meta.get("kind") != kind:
+        raise CheckpointError(f"checkpoint {stem} has kind={meta.get('kind')!r}, expected {kind!r}")
+    if config is not None:
+        want, got = _jsonable(config), meta.get("config")
+        if want != got:
+            diff = sorted(k for k in set(want) | set(got or {}) if (got or {}).get(k) != want.get(k))
+            raise CheckpointError(f"checkpoint {stem} config differs in {diff}: "
+                                  f"saved {[(got or {}).get(k) for k in diff]}, "
+                                  f"expected {[want.get(k) for k in diff]}")
+    if data_hash is not None and meta.get("data_hash") != data_hash:
+        raise CheckpointError(f"checkpoint {stem} was trained on data {meta.get('data_hash')!r}, "
+                              f"expected {data_hash!r}")
+    state = torch.load(stem.with_suffix(".pt"), map_location="cpu", weights_only=True)
+    expected = {k: list(v.shape) for k, v in module.state_dict().items()}
+    got_shapes = {k: list(v.shape) for k, v in state.items()}
+    if expected != got_shapes:
+        bad = sorted(k for k in set(expected) | set(got_shapes)
+                     if expected.get(k) != got_shapes.get(k))
+        raise CheckpointError(f"checkpoint {stem} parameter shapes differ for {bad}: saved "
+                              f"{[got_shapes.get(k) for k in bad]}, model "
+                              f"{[expected.get(k) for k in bad]}")
+    module.load_state_dict(state)
+    return meta
