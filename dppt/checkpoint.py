@@ -53,11 +53,11 @@ def load_checkpoint(stem: str | Path, module: torch.nn.Module, *, kind: str,
     if meta.get("kind") != kind:
         raise CheckpointError(f"checkpoint {stem} has kind={meta.get('kind')!r}, expected {kind!r}")
     if config is not None:
-        want, got = _jsonable(config), meta.get("config")
+        want, got = _jsonable(config), meta.get("config") or {}
         if want != got:
-            diff = sorted(k for k in set(want) | set(got or {}) if (got or {}).get(k) != want.get(k))
+            diff = sorted(k for k in set(want) | set(got) if got.get(k) != want.get(k))
             raise CheckpointError(f"checkpoint {stem} config differs in {diff}: "
-                                  f"saved {[(got or {}).get(k) for k in diff]}, "
+                                  f"saved {[got.get(k) for k in diff]}, "
                                   f"expected {[want.get(k) for k in diff]}")
     if data_hash is not None and meta.get("data_hash") != data_hash:
         raise CheckpointError(f"checkpoint {stem} was trained on data {meta.get('data_hash')!r}, "

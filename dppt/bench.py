@@ -1,0 +1,126 @@
+"""``dppt bench``: speed and fidelity figures, each a ratio against a bare baseline measured in
+the same run (SPEC §10), never a timed unit test.
+
+- ``rollout_ratio``: episodes/s of a task's batched ``execute`` (safety layer, control schedule,
+  initial states, scoring) over episodes/s of one bare ``mujoco.rollout`` call on the same model,
+  controls and threads.
+- ``render_ratio`` / ``render_ms``: observations/s of the task camera pipeline (render, crop,
+  resize, centre, noise) over bare ``mujoco.Renderer`` 640x480 frames/s of the same scene.
+- ``sim_gap_cm``: mean end-effector distance between ``sim`` and ``robot`` after the same
+  blind-ish trajectories; ``clipped_fraction`` and ``joint_limit_violations`` over them.
+- ``trpo_update_ms``: one TRPO update on a 25-episode batch, 16-D state, 5-D action.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from dppt.io import git_commit, machine
+from dppt.sim import arm
+from dppt.sim.execution import CONTROL_SPEC, Executor
+from dppt.sim.kinematics import Kinematics
+from dppt.sim.scripted import blindish_reaches
+from dppt.sim.tasks import make_task
+
+
+def _best(fn, repeats: int) -> float:
+    """Fastest of ``repeats`` runs of ``fn`` (seconds): robust to a busy machine."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def bench_rollout(n: int, repeats: int = 3, seed: int = 0) -> dict[str, float]:
+    task = make_task("grasp", "sim")
+    rng = np.random.default_rng(seed)
+    u = arm.random_trajectories(n, rng)
+    scenes = task.make_scenes(range(n))
+    task.execute(u[:4], scenes[:4])  # warm-up (thread pool)
+    t_task = _best(lambda: task.execute(u, scenes), repeats)
+    # bare: the same model, controls and threads, one rollout call
+    safe, _ = arm.safety_layer(u, task.home)
+    bare = Executor(task.model, task.world)
+    ctrl = bare.controls(safe, task.schedule())
+    init = task.initial_states(scenes)
+
+    def run_bare() -> None:
+        bare._pool.rollout(bare.model, bare.datas, init, ctrl, control_spec=CONTROL_SPEC)
+
+    t_bare = _best(run_bare, repeats)
+    bare.close()
+    task.close()
+    return {"rollout_ratio": t_bare / t_task, "rollout_episodes_per_s": n / t_task,
+            "bare_rollout_episodes_per_s": n / t_bare}
+
+
+def bench_render(n: int, seed: int = 0) -> dict[str, float]:
+    task = make_task("grasp", "robot")
+    scene = task.make_scene(seed, "known")
+    task.observe(scene)
+    t_obs = _best(lambda: [task.observe(scene) for _ in range(n)], 3) / n
+    data = mujoco.MjData(task.model)
+    task.place(data, scene)
+    renderer = mujoco.Renderer(task.model, 480, 640)
+
+    def bare() -> None:
+        for _ in range(n):
+            renderer.update_scene(data, camera="overhead")
+            renderer.render()
+
+    bare()
+    t_bare = _best(bare, 3) / n
+    renderer.close()
+    task.close()
+    return {"render_ratio": t_bare / t_obs, "render_ms": 1000 * t_obs,
+            "bare_render_ms": 1000 * t_bare}
+
+
+def bench_gap(n: int, seed: int = 0) -> dict[str, float]:
+    kin = Kinematics()
+    sim, robot = make_task("reach", "sim"), make_task("reach", "robot")
+    u = blindish_reaches(kin, sim.home, n, np.random.default_rng(seed), sim.region)
+    scenes = sim.make_scenes(range(n))
+    a, b = sim.execute(u, scenes), robot.execute(u, scenes)
+    gap = np.linalg.norm(a.tool_final - b.tool_final, axis=1)
+    clipped = (b.velocity_clipped + b.position_clipped) / u.size
+    sim.close()
+    robot.close()
+    return {"sim_gap_cm": 100 * float(gap.mean()), "sim_gap_cm_p90": 100 * float(
+        np.percentile(gap, 90)), "clipped_fraction": float(clipped),
+        "joint_limit_violations": int(a.joint_limit_violations + b.joint_limit_violations)}
+
+
+def bench_limits(n: int, seed: int = 0) -> dict[str, int]:
+    """Joint-limit violations of random trajectories, a fifth of them saturated, in ``robot``."""
+    task = make_task("grasp", "robot")
+    u = arm.random_trajectories(n, np.random.default_rng(seed + 1), saturate=0.2)
+    out = task.execute(u, task.make_scenes(range(n)))
+    task.close()
+    return {"random_joint_limit_violations": out.joint_limit_violations}
+
+
+def run_bench(quick: bool = False) -> dict[str, Any]:
+    """All benchmark figures (``quick``: smaller batches, same measurements)."""
+    n_roll, n_render, n_gap = (300, 30, 100) if quick else (1000, 100, 200)
+    results: dict[str, Any] = {"quick": quick}
+    results.update(bench_rollout(n_roll))
+    results.update(bench_render(n_render))
+    results.update(bench_gap(n_gap))
+    limits = bench_limits(n_roll)
+    results["joint_limit_violations"] += limits["random_joint_limit_violations"]
+    try:
+        from dppt.policy.benchmarks import trpo_update_ms
+    except ImportError:  # the policy layer is optional for the simulator benchmarks
+        pass
+    else:
+        results["trpo_update_ms"] = trpo_update_ms()
+    results["git_commit"] = git_commit()
+    results["machine"] = machine()
+    return results
