@@ -29,6 +29,14 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _render_scenes(args: argparse.Namespace) -> int:
+    from dppt.sim.gallery import render_scenes
+
+    for path in render_scenes(args.out):
+        print(f"wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dppt", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -36,6 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--quick", action="store_true", help="smaller batches")
     bench.add_argument("--out", help="write the figures to this JSON file")
     bench.set_defaults(func=_bench)
+    gal = sub.add_parser("render-scenes", help="PNG pictures of the three task scenes")
+    gal.add_argument("--out", default="docs/img")
+    gal.set_defaults(func=_render_scenes)
     rep = sub.add_parser("reproduce", help="regenerate every result and report")
     rep.add_argument("--profile", choices=("quick", "paper"), default="paper")
     rep.set_defaults(func=_reproduce)

@@ -51,6 +51,8 @@
     <!-- The overhead camera above the robot's head, looking down at the table (pose set by
          dppt/sim/camera.py through a look-at; the robot world perturbs it). -->
     <camera name="overhead" pos="-0.05 0.15 1.75" xyaxes="0 -1 0 0.8269 0 0.5623" fovy="50"/>
+    <!-- A side view for figures and the README only (never an observation). -->
+    <camera name="side" pos="1.5 -1.0 1.35" xyaxes="0.8321 0.5547 0 -0.2937 0.4405 0.8484" fovy="50"/>
 
     <!-- PR2 base and torso (static, visual only). -->
     <geom name="base" type="box" pos="-0.1 0 0.15" size="0.32 0.32 0.15" rgba="0.3 0.3 0.32 1"
@@ -133,6 +135,11 @@
       <freejoint name="ball_free"/>
       <geom name="ball" type="sphere" size="0.025" mass="0.05" rgba="0.9 0.1 0.1 1" contype="4"
             conaffinity="1" friction="0.8 0.005 0.0001"/>
+    </body>
+
+    <!-- The reach target marker (visual only; parked when unused). -->
+    <body name="target" mocap="true" pos="0 0 -1">
+      <geom type="cylinder" size="0.02 0.001" rgba="1 0.1 0.1 1" contype="0" conaffinity="0"/>
     </body>
 
     <!-- Distractor pool, visual only, placed by mocap (parked below the floor when unused).

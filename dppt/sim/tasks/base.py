@@ -129,11 +129,11 @@ class Task:
         data.qpos[self.arm_qpos] = self.home
         data.qpos[self.obj_qpos:self.obj_qpos + 3] = self.object_start(scene)
         data.qpos[self.ball_qpos:self.ball_qpos + 3] = PARK + np.array([0.0, 0.3, -0.035])
-        self.place_extra(data, scene)
-        for name in (f"{f}_{i}" for f in ("known", "unknown") for i in range(4)):
+        for name in (*(f"{f}_{i}" for f in ("known", "unknown") for i in range(4)), "target"):
             data.mocap_pos[self.model.body(name).mocapid[0]] = [0.0, 0.0, -1.0]
         for name, (x, y) in scene.distractors:
             data.mocap_pos[self.model.body(name).mocapid[0]] = [x, y, TABLE_Z]
+        self.place_extra(data, scene)
         mujoco.mj_forward(self.model, data)
 
     def object_start(self, scene: Scene) -> np.ndarray:

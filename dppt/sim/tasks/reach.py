@@ -8,6 +8,7 @@ its discretisation to {+1, +0.5, -0.5, -1}. The paper gives only the four levels
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 
 from dppt.sim.tasks.base import PARK, Outcome, Scene, Task, check_choice
@@ -32,6 +33,10 @@ class Reach(Task):
 
     def object_start(self, scene: Scene) -> np.ndarray:
         return PARK  # no object: the target is a point
+
+    def place_extra(self, data: mujoco.MjData, scene: Scene) -> None:
+        marker = self.model.body("target").mocapid[0]
+        data.mocap_pos[marker] = scene.object_pos + [0.0, 0.0, 0.001]
 
     def reward(self, tool_xy: np.ndarray, target_xy: np.ndarray,
                reward_type: str | None = None) -> np.ndarray:
