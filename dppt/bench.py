@@ -27,14 +27,21 @@ from dppt.sim.scripted import blindish_reaches
 from dppt.sim.tasks import make_task
 
 
-def _best(fn, repeats: int) -> float:
-    """Fastest of ``repeats`` runs of ``fn`` (seconds): robust to a busy machine."""
-    times = []
+def _best_pair(fn_a, fn_b, repeats: int) -> tuple[float, float]:
+    """Fastest of ``repeats`` interleaved runs of two callables (seconds each).
+
+    Interleaving and taking the minimum keeps a ratio honest on a busy machine: both sides see
+    the same load.
+    """
+    best_a = best_b = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+        fn_a()
+        t1 = time.perf_counter()
+        fn_b()
+        t2 = time.perf_counter()
+        best_a, best_b = min(best_a, t1 - t0), min(best_b, t2 - t1)
+    return best_a, best_b
 
 
 def bench_rollout(n: int, repeats: int = 3, seed: int = 0) -> dict[str, float]:
@@ -43,7 +50,6 @@ def bench_rollout(n: int, repeats: int = 3, seed: int = 0) -> dict[str, float]:
     u = arm.random_trajectories(n, rng)
     scenes = task.make_scenes(range(n))
     task.execute(u[:4], scenes[:4])  # warm-up (thread pool)
-    t_task = _best(lambda: task.execute(u, scenes), repeats)
     # bare: the same model, controls and threads, one rollout call
     safe, _ = arm.safety_layer(u, task.home)
     bare = Executor(task.model, task.world)
@@ -53,7 +59,7 @@ def bench_rollout(n: int, repeats: int = 3, seed: int = 0) -> dict[str, float]:
     def run_bare() -> None:
         bare._pool.rollout(bare.model, bare.datas, init, ctrl, control_spec=CONTROL_SPEC)
 
-    t_bare = _best(run_bare, repeats)
+    t_task, t_bare = _best_pair(lambda: task.execute(u, scenes), run_bare, repeats)
     bare.close()
     task.close()
     return {"rollout_ratio": t_bare / t_task, "rollout_episodes_per_s": n / t_task,
@@ -64,7 +70,6 @@ def bench_render(n: int, seed: int = 0) -> dict[str, float]:
     task = make_task("grasp", "robot")
     scene = task.make_scene(seed, "known")
     task.observe(scene)
-    t_obs = _best(lambda: [task.observe(scene) for _ in range(n)], 3) / n
     data = mujoco.MjData(task.model)
     task.place(data, scene)
     renderer = mujoco.Renderer(task.model, 480, 640)
@@ -75,7 +80,8 @@ def bench_render(n: int, seed: int = 0) -> dict[str, float]:
             renderer.render()
 
     bare()
-    t_bare = _best(bare, 3) / n
+    t_obs, t_bare = _best_pair(lambda: [task.observe(scene) for _ in range(n)], bare, 5)
+    t_obs, t_bare = t_obs / n, t_bare / n
     renderer.close()
     task.close()
     return {"render_ratio": t_bare / t_obs, "render_ms": 1000 * t_obs,
