@@ -43,8 +43,8 @@ GRIPPER_MAX_OPENING = 0.09  #: m, both fingers together
 #: also keeps soft limits about 0.1-0.15 rad inside its hard limits)
 SOFT_LIMIT_MARGIN = 0.1
 
-#: Home posture: tool above the table centre, gripper pointing down (found by IK, see kinematics).
-HOME_QPOS = np.array([1.37, -0.4, 1.63, -1.67, 1.07, -1.47, -0.78])
+#: Home posture: the arm tucked beside the body, out of the camera's view of the table.
+HOME_QPOS = np.array([1.1, -0.35, 3.0, -2.1, 0.0, -1.3, -0.6])
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,10 @@ from dppt.sim import arm
 from dppt.sim.worlds import arm_ids, load_model
 
 
+#: IK seed for top-down hand postures over the table (elbow up, hand down)
+DOWN_SEED = np.array([0.5, -0.25, 2.0, -1.6, 1.2, -1.1, -1.1])
+
+
 class Kinematics:
     """Tool-frame forward kinematics and damped-least-squares IK for the left arm."""
 
@@ -47,7 +51,7 @@ class Kinematics:
 
         Damped least squares, joint limits enforced with a margin. Returns (q, position error m).
         """
-        q = np.array(arm.HOME_QPOS if q_init is None else q_init, dtype=np.float64)
+        q = np.array(DOWN_SEED if q_init is None else q_init, dtype=np.float64)
         margin = arm.SOFT_LIMIT_MARGIN + 0.02  # solutions the safety layer will not clip
         lo = np.where(np.isfinite(arm.LOWER), arm.LOWER + margin, -np.pi)
         hi = np.where(np.isfinite(arm.UPPER), arm.UPPER - margin, np.pi)

@@ -12,10 +12,6 @@ import numpy as np
 from dppt.sim.kinematics import Kinematics, waypoints_to_velocities
 from dppt.sim.tasks.grasp import CLOSE_STEP, GRASP_HEIGHT
 
-#: an IK seed posture for top-down grasps over the table (elbow up, hand down)
-GRASP_SEED = np.array([0.5, -0.25, 2.0, -1.6, 1.2, -1.1, -1.1])
-
-
 def scripted_grasp(kin: Kinematics, home: np.ndarray, object_pos: np.ndarray,
                    offset: np.ndarray | None = None) -> np.ndarray:
     """Approach above the object, descend, hold while the gripper closes, lift. ``[20, 7]``.
@@ -24,7 +20,7 @@ def scripted_grasp(kin: Kinematics, home: np.ndarray, object_pos: np.ndarray,
     """
     p = np.asarray(object_pos, dtype=np.float64) + (0 if offset is None else offset)
     grasp = p + [0.0, 0.0, GRASP_HEIGHT]
-    q_grasp, _ = kin.inverse(grasp, q_init=GRASP_SEED, iters=400)
+    q_grasp, _ = kin.inverse(grasp, iters=400)
     q_above, _ = kin.inverse(grasp + [0.0, 0.0, 0.10], q_init=q_grasp, iters=400)
     q_lift, _ = kin.inverse(grasp + [0.0, 0.0, 0.15], q_init=q_grasp, iters=400)
     return waypoints_to_velocities(home, [(CLOSE_STEP - 4, q_above), (CLOSE_STEP - 1, q_grasp),
