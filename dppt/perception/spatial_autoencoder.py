@@ -1,0 +1,211 @@
+"""The perception super-layer: a deep spatial autoencoder (paper Sec. II-A and III-A, SPEC §6).
+
+After Finn et al. (2016): convolutional layers whose last response maps are turned into
+probability maps by a spatial softmax with a learned temperature ``alpha``; the expected image
+position of each map is one feature point. With 8 filters in the last layer that gives the 16
+numbers ``f_p(o_t)`` that are the state of the policy. A fully connected decoder (500 → 2000 →
+3600) reconstructs the 60×60 grayscale *clean* image from the points alone, so the points must
+say where the task object is.
+
+Architecture choice (SPEC §6 leaves the first three layers to us, for CPU speed). Finn's
+7×7/2×64 → 5×5×32 → 5×5×16 (+ a 5×5×8 fourth layer) on a 200×200 input is ~0.65 GMAC per image
+and takes ~930 ms per forward + backward + Adam step of a batch of 32 on this 2-core Xeon: about
+2 h for 40 epochs of the 5400 paper images, against the issue's 20-minute budget. We use (valid
+padding; batch norm + ReLU after each of the first three layers; the fourth is linear into the
+spatial softmax)::
+
+    conv 8×8 stride 4, 16 filters  → 49×49   (the first layer of Mnih et al. 2013's DQN)
+    conv 3×3, 32 filters           → 47×47
+    conv 3×3, 16 filters           → 45×45
+    conv 3×3,  8 filters           → 43×43   → spatial soft-argmax → 16 numbers
+
+~29 MMAC per image in the convolutions (+ 8.2 M in the decoder). The final 43×43 maps keep a
+4-pixel grid over the image (the soft-argmax interpolates within it); the stride-4 first layer
+removes most of the cost. Measured (torch 2.13 CPU, 2 threads, fused Adam): ~58 ms per
+forward + backward + step of a batch of 32 (stride-2 first layers with 16-32 filters: 100-170
+ms), so an epoch over the 5400 paper images is ~10 s and 40 epochs ~7 min.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+
+def spatial_soft_argmax(features: Tensor, temperature: Tensor | float) -> Tensor:
+    """Expected image position of each response map under a spatial softmax (paper Sec. II-A).
+
+    ``s_ij^c = exp(sigma_ij^c / alpha) / sum exp(sigma^c / alpha)`` and the point is
+    ``(sum s^c x, sum s^c y)``, with x the column and y the row of the map, both spanning
+    [-1, 1] from the first to the last cell centre.
+
+    Args:
+        features: response maps ``[B, C, H, W]``.
+        temperature: ``alpha``, a positive scalar or one value per channel ``[C]``.
+
+    Returns:
+        ``[B, 2C]`` ordered ``(x0, y0, x1, y1, ...)``.
+    """
+    if features.dim() != 4:
+        raise ValueError(f"features must be [B, C, H, W], got shape {tuple(features.shape)}")
+    b, c, h, w = features.shape
+    alpha = torch.as_tensor(temperature, dtype=features.dtype, device=features.device)
+    if alpha.dim() == 1:
+        alpha = alpha.view(1, c, 1)
+    probs = torch.softmax(features.reshape(b, c, h * w) / alpha, dim=-1).view(b, c, h, w)
+    xs = torch.linspace(-1.0, 1.0, w, dtype=features.dtype, device=features.device)
+    ys = torch.linspace(-1.0, 1.0, h, dtype=features.dtype, device=features.device)
+    x = (probs.sum(dim=2) * xs).sum(dim=-1)  # marginal over rows, then E[column]
+    y = (probs.sum(dim=3) * ys).sum(dim=-1)  # marginal over columns, then E[row]
+    return torch.stack((x, y), dim=-1).reshape(b, 2 * c)
+
+
+@dataclass(frozen=True)
+class SpatialAutoencoderConfig:
+    """Shape of the spatial autoencoder; defaults are the paper's values (Sec. III-A).
+
+    Paper-given: 200×200 RGB input, four conv layers with 8 filters last (16 features), a
+    learned softmax temperature, decoder FC 500 → 2000 → 60·60 grayscale. Ours (SPEC §6): the
+    first three layers' filters, kernels and strides, chosen for CPU speed (module docstring).
+    The smoothness penalty is a training-loss term and lives in
+    :class:`dppt.perception.train.PerceptionTrainConfig`.
+
+    ``initial_temperature`` (alpha at the start; learned afterwards) is 0.1, not 1: freshly
+    initialised last-layer responses vary by ~2 across a 43×43 map, so with alpha = 1 the
+    softmax is nearly uniform, every point sits at the image centre, gradients to the encoder are
+    tiny and training stalls at the mean image (the synthetic moving-disc test: 12-15 cm read-out
+    error after 10 epochs with alpha = 1 or 0.3, 0.3 cm with 0.1).
+    """
+
+    image_size: int = 200
+    in_channels: int = 3
+    conv_channels: tuple[int, ...] = (16, 32, 16, 8)
+    conv_kernels: tuple[int, ...] = (8, 3, 3, 3)
+    conv_strides: tuple[int, ...] = (4, 1, 1, 1)
+    batch_norm: bool = True
+    initial_temperature: float = 0.1
+    decoder_hidden: tuple[int, ...] = (500, 2000)
+    recon_size: int = 60
+
+    def __post_init__(self) -> None:
+        n = len(self.conv_channels)
+        if not (len(self.conv_kernels) == len(self.conv_strides) == n) or n == 0:
+            raise ValueError("conv_channels, conv_kernels and conv_strides must be non-empty and "
+                             f"of equal length, got {n}, {len(self.conv_kernels)}, "
+                             f"{len(self.conv_strides)}")
+        if self.initial_temperature <= 0:
+            raise ValueError(f"initial_temperature must be > 0, got {self.initial_temperature}")
+        if self.feature_map_size < 2:
+            raise ValueError(f"image_size={self.image_size} is too small for the conv layers "
+                             f"(final map {self.feature_map_size}×{self.feature_map_size})")
+
+    @property
+    def n_features(self) -> int:
+        """Length of ``f_p``: two coordinates per filter of the last layer (16 in the paper)."""
+        return 2 * self.conv_channels[-1]
+
+    @property
+    def feature_map_size(self) -> int:
+        """Side of the last response map (valid padding)."""
+        size = self.image_size
+        for k, s in zip(self.conv_kernels, self.conv_strides, strict=True):
+            size = (size - k) // s + 1
+        return size
+
+    @property
+    def pixel_extent(self) -> tuple[float, float]:
+        """Input-image pixel centres of the last map's first and last cell.
+
+        Feature coordinate -1 maps to the first value and +1 to the second (same for rows and
+        columns); used to draw feature points on the input image (Fig. 7).
+        """
+        centre, jump = 0.0, 1
+        for k, s in zip(self.conv_kernels, self.conv_strides, strict=True):
+            centre += (k - 1) / 2 * jump
+            jump *= s
+        return centre, centre + (self.feature_map_size - 1) * jump
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> SpatialAutoencoderConfig:
+        """Rebuild a config from its JSON form (lists back to tuples), e.g. checkpoint metadata."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise ValueError(f"unknown SpatialAutoencoderConfig fields {unknown}; "
+                             f"allowed: {sorted(names)}")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
+
+class SpatialAutoencoder(nn.Module):
+    """Conv encoder → spatial soft-argmax (``f_p``) → FC decoder to a 60×60 grayscale image."""
+
+    def __init__(self, config: SpatialAutoencoderConfig | None = None) -> None:
+        super().__init__()
+        self.config = config = config or SpatialAutoencoderConfig()
+        layers: list[nn.Module] = []
+        channels = config.in_channels
+        last = len(config.conv_channels) - 1
+        for i, (out, k, s) in enumerate(zip(config.conv_channels, config.conv_kernels,
+                                            config.conv_strides, strict=True)):
+            layers.append(nn.Conv2d(channels, out, k, s, bias=not (config.batch_norm and i < last)))
+            if i < last:  # the last layer's raw responses feed the softmax
+                if config.batch_norm:
+                    layers.append(nn.BatchNorm2d(out))
+                layers.append(nn.ReLU(inplace=True))
+            channels = out
+        self.conv = nn.Sequential(*layers)
+        # alpha = exp(log_temperature) stays positive whatever the optimizer does.
+        self.log_temperature = nn.Parameter(torch.tensor(math.log(config.initial_temperature)))
+        widths = (config.n_features, *config.decoder_hidden, config.recon_size**2)
+        decoder: list[nn.Module] = []
+        for i, (a, b) in enumerate(zip(widths[:-1], widths[1:], strict=True)):
+            decoder.append(nn.Linear(a, b))
+            if i < len(widths) - 2:
+                decoder.append(nn.ReLU(inplace=True))
+        self.decoder = nn.Sequential(*decoder)  # linear output, as Finn et al.
+
+    @property
+    def temperature(self) -> Tensor:
+        """The softmax temperature ``alpha``."""
+        return self.log_temperature.exp()
+
+    def _check(self, images: Tensor) -> None:
+        c, n = self.config.in_channels, self.config.image_size
+        if images.dim() != 4 or tuple(images.shape[1:]) != (c, n, n):
+            raise ValueError(f"images must be [B, {c}, {n}, {n}] (mean-centred RGB), "
+                             f"got shape {tuple(images.shape)}")
+
+    def encode(self, images: Tensor) -> Tensor:
+        """``f_p``: mean-centred images ``[B, 3, 200, 200]`` → feature points ``[B, 16]``."""
+        self._check(images)
+        return spatial_soft_argmax(self.conv(images), self.temperature)
+
+    def decode(self, features: Tensor) -> Tensor:
+        """Feature points ``[B, 16]`` → grayscale reconstruction ``[B, 60, 60]``."""
+        n = self.config.recon_size
+        return self.decoder(features).view(-1, n, n)
+
+    def forward(self, images: Tensor) -> tuple[Tensor, Tensor]:
+        """Returns ``(features [B, 16], reconstruction [B, 60, 60])``."""
+        features = self.encode(images)
+        return features, self.decode(features)
+
+
+@torch.no_grad()
+def encode_images(model: SpatialAutoencoder, images: Tensor, batch_size: int = 128) -> Tensor:
+    """``f_p`` over many images, batched, in eval mode (batch-norm running statistics).
+
+    The model's train/eval mode is restored afterwards.
+    """
+    was_training = model.training
+    model.eval()
+    try:
+        parts = [model.encode(images[i:i + batch_size]) for i in range(0, len(images), batch_size)]
+    finally:
+        model.train(was_training)
+    return torch.cat(parts) if parts else images.new_zeros(0, model.config.n_features)

@@ -1,0 +1,273 @@
+"""Training the spatial autoencoder on in-memory tensors (paper Sec. III-A, SPEC §6, §10).
+
+Loss = mean squared reconstruction error of the 60×60 clean grayscale target + ``w`` × a
+smoothness penalty on the feature points of consecutive frames of one sequence.
+
+Smoothness form. The paper says it penalises "the variability of learned features for
+consecutive training data"; Finn et al.'s ``g_slow`` is the second difference
+``||(f_{t+2} - f_{t+1}) - (f_{t+1} - f_t)||²``, which assumes a constant-velocity object. Our
+default is the paper's wording, the first difference ``||f_{t+1} - f_t||²`` (``"velocity"``):
+the paper's "sequences" are small random displacements of one base image (no motion model to
+keep), while the composited distractors jump between consecutive frames, so a first-difference
+penalty directly punishes points that follow a distractor. ``"acceleration"`` gives Finn's form.
+
+Consecutive frames must meet in one batch for the penalty to exist, so an epoch shuffles
+*windows* of ``window`` consecutive frames of one sequence (window borders shift each epoch)
+instead of single frames. Frames belong to one sequence when they share a ``sequence_id`` and
+have consecutive indices.
+
+Speed (issue item 5, ``perception_train_ratio``): batches are gathered with ``index_select``
+into preallocated buffers, the optimizer is fused Adam, and losses are summed as tensors and read
+once per epoch, so the loop adds almost nothing to the bare forward/backward/step.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+from tqdm.auto import tqdm
+
+from dppt.perception.spatial_autoencoder import SpatialAutoencoder, SpatialAutoencoderConfig
+
+SMOOTHNESS_FORMS = ("velocity", "acceleration", "none")
+
+
+@dataclass(frozen=True)
+class PerceptionTrainConfig:
+    """Optimisation settings for :func:`train_spatial_autoencoder`.
+
+    ``smoothness_form``: ``"velocity"`` (first difference, default, the paper's "variability"),
+    ``"acceleration"`` (Finn's second difference ``g_slow``) or ``"none"``. ``window``: how many
+    consecutive frames of a sequence are kept together in a batch (≥ 3 for ``acceleration``).
+    """
+
+    model: SpatialAutoencoderConfig = field(default_factory=SpatialAutoencoderConfig)
+    epochs: int = 40
+    batch_size: int = 32
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    smoothness_weight: float = 0.01
+    smoothness_form: str = "velocity"
+    window: int = 4
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.smoothness_form not in SMOOTHNESS_FORMS:
+            raise ValueError(f"smoothness_form must be one of {SMOOTHNESS_FORMS}, "
+                             f"got {self.smoothness_form!r}")
+        for name in ("epochs", "batch_size", "window"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.batch_size < 2:
+            raise ValueError(f"batch_size must be >= 2 (batch norm), got {self.batch_size}")
+        if self.smoothness_form == "acceleration" and self.window < 3:
+            raise ValueError(f"window must be >= 3 for smoothness_form='acceleration', "
+                             f"got {self.window}")
+        if self.lr <= 0 or self.smoothness_weight < 0 or self.weight_decay < 0:
+            raise ValueError(f"need lr > 0, smoothness_weight >= 0, weight_decay >= 0; got "
+                             f"{self.lr}, {self.smoothness_weight}, {self.weight_decay}")
+
+
+def _check_data(inputs: Tensor, targets: Tensor, sequence_ids: np.ndarray,
+                model: SpatialAutoencoderConfig) -> None:
+    c, n, r = model.in_channels, model.image_size, model.recon_size
+    if inputs.dim() != 4 or tuple(inputs.shape[1:]) != (c, n, n) or inputs.dtype != torch.float32:
+        raise ValueError(f"inputs must be float32 [N, {c}, {n}, {n}], got {inputs.dtype} "
+                         f"{tuple(inputs.shape)}")
+    if tuple(targets.shape) != (len(inputs), r, r) or targets.dtype != torch.float32:
+        raise ValueError(f"targets must be float32 [{len(inputs)}, {r}, {r}], got "
+                         f"{targets.dtype} {tuple(targets.shape)}")
+    if np.shape(sequence_ids) != (len(inputs),):
+        raise ValueError(f"sequence_ids must have shape ({len(inputs)},), "
+                         f"got {np.shape(sequence_ids)}")
+
+
+def _runs(sequence_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame: index of its sequence run and its position within the run."""
+    ids = np.asarray(sequence_ids)
+    new_run = np.ones(len(ids), dtype=bool)
+    new_run[1:] = ids[1:] != ids[:-1]
+    run = np.cumsum(new_run) - 1
+    starts = np.flatnonzero(new_run)
+    return run, np.arange(len(ids)) - starts[run]
+
+
+def epoch_order(sequence_ids: np.ndarray, window: int, rng: np.random.Generator) -> np.ndarray:
+    """A shuffled frame order in which windows of consecutive same-sequence frames stay together.
+
+    Window borders are shifted by a random offset each epoch, so every consecutive pair is
+    adjacent in some epoch.
+    """
+    run, pos = _runs(sequence_ids)
+    chunk = (pos + rng.integers(window)) // window
+    _, group = np.unique(np.stack([run, chunk], axis=1), axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    rank = rng.permutation(group.max() + 1)
+    return np.argsort(rank[group], kind="stable")
+
+
+def _smoothness_masks(order: np.ndarray, sequence_ids: np.ndarray) -> np.ndarray:
+    """``ok[j]``: frame ``order[j + 1]`` directly follows ``order[j]`` in the same sequence."""
+    ids = np.asarray(sequence_ids)
+    nxt, cur = order[1:], order[:-1]
+    return (nxt == cur + 1) & (ids[nxt] == ids[cur])
+
+
+def smoothness_penalty(features: Tensor, pair_ok: Tensor, form: str) -> Tensor:
+    """Mean squared first (``velocity``) or second (``acceleration``) difference of features.
+
+    ``pair_ok[j]`` (bool, ``[B - 1]``) says rows ``j`` and ``j + 1`` are consecutive frames; the
+    mean is over valid pairs (or triplets) and is 0 when there are none. Summed over the 16
+    coordinates.
+    """
+    if form == "none":
+        return features.new_zeros(())
+    diff = features[1:] - features[:-1]
+    ok = pair_ok
+    if form == "acceleration":
+        diff = diff[1:] - diff[:-1]
+        ok = pair_ok[1:] & pair_ok[:-1]
+    w = ok.to(features.dtype)
+    return (diff.square().sum(dim=1) * w).sum() / w.sum().clamp(min=1.0)
+
+
+def _seeded_model(config: SpatialAutoencoderConfig, seed: int) -> SpatialAutoencoder:
+    with torch.random.fork_rng(devices=[]):  # seed the init without touching the global RNG
+        torch.manual_seed(seed)
+        return SpatialAutoencoder(config)
+
+
+def _optimizer(model: SpatialAutoencoder, lr: float, weight_decay: float) -> torch.optim.Adam:
+    # Fused Adam: the 7.2 M-weight 2000→3600 decoder layer makes the foreach version cost ~30 ms
+    # per step on this CPU, the fused one ~6 ms.
+    return torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay, fused=True)
+
+
+def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.ndarray,
+                              config: PerceptionTrainConfig | None = None,
+                              progress: bool = True) -> tuple[SpatialAutoencoder, dict[str, Any]]:
+    """Train a spatial autoencoder; deterministic given ``config.seed``.
+
+    Args:
+        inputs: float32 ``[N, 3, 200, 200]`` mean-centred RGB (the composites).
+        targets: float32 ``[N, 60, 60]`` clean grayscale images in [0, 1].
+        sequence_ids: ``[N]``; equal ids at consecutive indices are consecutive frames.
+        config: optimisation settings, including the model config.
+        progress: show a tqdm bar over all steps.
+
+    Returns:
+        The model in eval mode and a history dict with per-epoch ``loss``, ``recon_loss`` and
+        ``smoothness`` (means over the epoch's batches), final ``temperature``, ``seconds``,
+        ``images_per_second`` and ``steps``.
+    """
+    config = config or PerceptionTrainConfig()
+    _check_data(inputs, targets, sequence_ids, config.model)
+    inputs, targets = inputs.contiguous(), targets.contiguous()
+    sequence_ids = np.asarray(sequence_ids)
+    n, bs = len(inputs), config.batch_size
+    if n < 2:
+        raise ValueError(f"need at least 2 training images, got {n}")
+    model = _seeded_model(config.model, config.seed).train()
+    optimizer = _optimizer(model, config.lr, config.weight_decay)
+    rng = np.random.default_rng(config.seed)
+    batches = [(i, min(i + bs, n)) for i in range(0, n, bs)]
+    if len(batches) > 1 and batches[-1][1] - batches[-1][0] < 2:  # a 1-image batch breaks BN
+        batches = batches[:-1]
+    x_buf = inputs.new_empty((bs, *inputs.shape[1:]))
+    y_buf = targets.new_empty((bs, *targets.shape[1:]))
+    history: dict[str, Any] = {"loss": [], "recon_loss": [], "smoothness": []}
+    bar = tqdm(total=config.epochs * len(batches), desc="spatial autoencoder", unit="batch",
+               disable=not progress)
+    start = time.perf_counter()
+    for _ in range(config.epochs):
+        order = epoch_order(sequence_ids, config.window, rng)
+        pair_ok = torch.from_numpy(_smoothness_masks(order, sequence_ids))
+        order_t = torch.from_numpy(order)
+        sums = torch.zeros(2)
+        for a, b in batches:
+            idx = order_t[a:b]
+            x = torch.index_select(inputs, 0, idx, out=x_buf[:b - a])
+            y = torch.index_select(targets, 0, idx, out=y_buf[:b - a])
+            features, recon = model(x)
+            recon_loss = torch.nn.functional.mse_loss(recon, y)
+            smooth = smoothness_penalty(features, pair_ok[a:b - 1], config.smoothness_form)
+            loss = recon_loss + config.smoothness_weight * smooth
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            sums += torch.stack((recon_loss.detach(), smooth.detach()))
+            bar.update()
+        recon_mean, smooth_mean = (sums / len(batches)).tolist()
+        history["recon_loss"].append(recon_mean)
+        history["smoothness"].append(smooth_mean)
+        history["loss"].append(recon_mean + config.smoothness_weight * smooth_mean)
+        bar.set_postfix(recon=f"{recon_mean:.4g}", smooth=f"{smooth_mean:.3g}")
+    seconds = time.perf_counter() - start
+    bar.close()
+    steps = config.epochs * len(batches)
+    history.update(temperature=float(model.temperature.detach()), seconds=seconds, steps=steps,
+                   images_per_second=sum(b - a for a, b in batches) * config.epochs / seconds)
+    return model.eval(), history
+
+
+def measure_train_ratio(model_config: SpatialAutoencoderConfig | None = None,
+                        batch_size: int = 32, n_batches: int = 30, repeats: int = 3,
+                        seed: int = 0) -> dict[str, float]:
+    """The issue's ``perception_train_ratio``: real training loop vs a bare step, images/s.
+
+    Both run the same network with the same batch size on random in-memory tensors. The real
+    loop is :func:`train_spatial_autoencoder` for one epoch of ``n_batches`` batches, timed by
+    its own clock around the epoch loop (shuffling, gathering, smoothness penalty, loss
+    bookkeeping, progress), i.e. without the one-off model construction, which is also reported
+    (``train_call_images_per_second`` times the whole call). The bare loop repeats forward + MSE
+    + backward + Adam step on one fixed batch, ``n_batches`` times. After a warm-up the two are
+    timed alternately ``repeats`` times and the fastest of each is kept, so other jobs on the
+    machine bias neither. SPEC §10: speed is reported as this ratio, never asserted in a test.
+    """
+    model_config = model_config or SpatialAutoencoderConfig()
+    gen = torch.Generator().manual_seed(seed)
+    n = batch_size * n_batches
+    size, r = model_config.image_size, model_config.recon_size
+    inputs = torch.randn(n, model_config.in_channels, size, size, generator=gen)
+    targets = torch.rand(n, r, r, generator=gen)
+    sequence_ids = np.arange(n) // 8
+    config = PerceptionTrainConfig(model=model_config, epochs=1, batch_size=batch_size, seed=seed)
+
+    model = _seeded_model(model_config, seed).train()
+    optimizer = _optimizer(model, config.lr, config.weight_decay)
+    x, y = inputs[:batch_size], targets[:batch_size]
+
+    def bare_step() -> None:
+        _, recon = model(x)
+        loss = torch.nn.functional.mse_loss(recon, y)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+
+    warm = slice(0, 4 * batch_size)
+    train_spatial_autoencoder(inputs[warm], targets[warm], sequence_ids[warm], config,
+                              progress=False)
+    for _ in range(4):
+        bare_step()
+    real, call, bare = [], [], []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        _, history = train_spatial_autoencoder(inputs, targets, sequence_ids, config,
+                                               progress=False)
+        call.append(time.perf_counter() - start)
+        real.append(history["seconds"])
+        start = time.perf_counter()
+        for _ in range(n_batches):
+            bare_step()
+        bare.append(time.perf_counter() - start)
+    return {"perception_train_ratio": min(bare) / min(real),
+            "train_images_per_second": n / min(real),
+            "train_call_images_per_second": n / min(call),
+            "bare_images_per_second": n / min(bare), "batch_size": batch_size,
+            "ms_per_batch_train": 1000 * min(real) / n_batches,
+            "ms_per_batch_bare": 1000 * min(bare) / n_batches}
