@@ -1,10 +1,18 @@
-"""The ``dppt`` command line: ``dppt bench``, ``dppt reproduce`` and the per-stage commands."""
+"""The ``dppt`` command line.
+
+Each stage module registers its own subcommand through a ``register(subparsers)`` function
+(listed in ``STAGE_COMMANDS``), so a stage's options live beside its code.
+"""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Sequence
+
+#: modules that add subcommands (each defines ``register(subparsers)``)
+STAGE_COMMANDS = ("dppt.sim.gallery", "dppt.behavior.cli", "dppt.perception.cli")
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -29,27 +37,24 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def _render_scenes(args: argparse.Namespace) -> int:
-    from dppt.sim.gallery import render_scenes
-
-    for path in render_scenes(args.out):
-        print(f"wrote {path}")
-    return 0
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="dppt", description=__doc__)
+    parser = argparse.ArgumentParser(prog="dppt", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     bench = sub.add_parser("bench", help="speed and sim-to-robot gap benchmarks")
     bench.add_argument("--quick", action="store_true", help="smaller batches")
     bench.add_argument("--out", help="write the figures to this JSON file")
     bench.set_defaults(func=_bench)
-    gal = sub.add_parser("render-scenes", help="PNG pictures of the three task scenes")
-    gal.add_argument("--out", default="docs/img")
-    gal.set_defaults(func=_render_scenes)
     rep = sub.add_parser("reproduce", help="regenerate every result and report")
     rep.add_argument("--profile", choices=("quick", "paper"), default="paper")
     rep.set_defaults(func=_reproduce)
+    for name in STAGE_COMMANDS:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as err:  # a stage still being built
+            if err.name != name:
+                raise
+            continue
+        module.register(sub)
     return parser
 
 
@@ -60,5 +65,3 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
-
-__all__ = ["build_parser", "main"]

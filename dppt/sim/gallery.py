@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import mujoco
@@ -23,7 +24,7 @@ def render_scenes(out_dir: str | Path, seed: int = 1, width: int = 480,
     for name in TASKS:
         task = make_task(name, "robot" if name != "reach" else "sim")
         scene = task.make_scene(seed, "none" if name == "reach" else "known")
-        obs = task.observe(scene)
+        task.observe(scene)
         renderer = mujoco.Renderer(task.model, height, width)
         renderer.update_scene(task._data, camera="side")
         side = renderer.render()
@@ -45,3 +46,16 @@ def render_scenes(out_dir: str | Path, seed: int = 1, width: int = 480,
 
 
 __all__ = ["render_scenes"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """``dppt render-scenes [--out DIR]``."""
+
+    def run(args: argparse.Namespace) -> int:
+        for path in render_scenes(args.out):
+            print(f"wrote {path}")
+        return 0
+
+    cmd = sub.add_parser("render-scenes", help="PNG pictures of the three task scenes")
+    cmd.add_argument("--out", default="docs/img")
+    cmd.set_defaults(func=run)

@@ -12,7 +12,6 @@ import numpy as np
 from dppt.sim import arm
 from dppt.sim.worlds import arm_ids, load_model
 
-
 #: IK seed for top-down hand postures over the table (elbow up, hand down)
 DOWN_SEED = np.array([0.5, -0.25, 2.0, -1.6, 1.2, -1.1, -1.1])
 

@@ -12,6 +12,7 @@ import numpy as np
 from dppt.sim.kinematics import Kinematics, waypoints_to_velocities
 from dppt.sim.tasks.grasp import CLOSE_STEP, GRASP_HEIGHT
 
+
 def scripted_grasp(kin: Kinematics, home: np.ndarray, object_pos: np.ndarray,
                    offset: np.ndarray | None = None) -> np.ndarray:
     """Approach above the object, descend, hold while the gripper closes, lift. ``[20, 7]``.

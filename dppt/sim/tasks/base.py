@@ -149,12 +149,17 @@ class Task:
             mujoco.mj_getState(self.model, self._data, out[i], STATE_SPEC)
         return out
 
-    def observe(self, scene: Scene, seed: int | None = None) -> Observation:
-        """Render the scene from the overhead camera through the paper's pipeline."""
+    def render(self, scene: Scene, segmentation: bool = False) -> np.ndarray:
+        """The raw 480x640 overhead frame of a scene: RGB uint8, or geom ids (-1: background)."""
         if self._camera is None:
             self._camera = Camera(self.model)
         self.place(self._data, scene)
-        rgb = self._camera.render(self._data)
+        return (self._camera.segmentation(self._data) if segmentation
+                else self._camera.render(self._data))
+
+    def observe(self, scene: Scene, seed: int | None = None) -> Observation:
+        """Render the scene from the overhead camera through the paper's pipeline."""
+        rgb = self.render(scene)
         p = self.world.p
         image = pipeline(rgb, noise_std=p.image_noise_std if p else 0.0,
                          seed=scene.seed * 104729 + 1 if seed is None else seed)

@@ -31,7 +31,7 @@ THROW_HOME = np.array([0.25, -0.35, 0.0, -1.9, 0.0, -0.6, 0.0])
 class Throw(Task):
     name = "throw"
     behaviour = "throw"
-    region = (1.0, 1.45, -0.15, 0.45)
+    region = (0.8, 1.2, 0.0, 0.6)  #: where the blind throws land densely (dppt.behavior)
     home = THROW_HOME
     default_world = "robot"
 
