@@ -1,0 +1,182 @@
+"""Relative Entropy Policy Search with rllab's defaults (SPEC §7; Peters et al. 2010).
+
+Each update has two steps, both solved with scipy's L-BFGS-B (50 iterations):
+
+1. **Dual.** With ``δᵢ = rᵢ - v·φ(sᵢ)`` (rllab's Bellman error ``r + v·(φ(s') - φ(s))`` with
+   ``φ(s') = 0`` after the single step) and ``φ`` the baseline features
+   ``[clip(s, ±10), clip(s, ±10)², 1]``, minimise over ``η ≥ 0`` and ``v``::
+
+       rllab:      g(η, v) = η ε + η log mean_i exp(δᵢ / η)
+       contextual: g(η, v) = η ε + η log mean_i exp(δᵢ / η) + v·mean_i φ(sᵢ)
+
+   ε = 0.5, η₀ = 15, v₀ ~ U[0, 1), warm-started from the previous iteration.
+2. **Policy.** Weighted maximum likelihood: minimise ``-mean_i wᵢ log π(aᵢ|sᵢ)`` over all policy
+   parameters, ``wᵢ = exp(δᵢ/η - max_j δⱼ/η)``, starting from the current parameters.
+
+Variants (``dual=``):
+
+- ``"rllab"`` (default, *faithful*): rllab's dual, which omits the initial-state term
+  ``v·mean φ(s₀)``. For episodic data it is unbounded below: φ holds a constant feature, and
+  ``g(η, v + t·e_const) = g(η, v) - t`` for every t (rllab issue 184). L-BFGS-B just walks down that
+  direction and along the other features, so the weights end up set by ``v·φ(s)`` rather than by
+  the rewards: REPS then does not learn (paper Table I: REPS ≈ 0).
+- ``"contextual"`` (*corrected*): adds ``v·mean φ(s)``, the contextual-REPS dual (Kupcsik et al.
+  2013; Deisenroth et al. 2013): the weights then solve
+  ``max E_q[r]`` s.t. ``KL(q‖p) ≤ ε`` with the state-feature mean of q matched to the samples', and
+  at the dual optimum ``KL(q‖uniform) = ε``. The constant feature is invariant under this dual.
+  It needs more episodes than features: with ``n ≤ 2·state_dim + 1`` (e.g. 25 episodes of 16-D
+  states, 33 features) the feature-matching constraint only admits uniform weights, the dual has
+  no finite minimiser, 50 L-BFGS-B iterations stop anywhere (``weights_kl`` then misses ε), and
+  REPS cannot learn. With the 2-D reaching targets (5 features) it can.
+
+On the synthetic bandit (tests/test_reps.py) the rllab dual falls to -1e14…-1e53 within the first
+update, with η and v of the same magnitude, and reweighting with shuffled rewards gives the same
+weights; the contextual dual converges with ``KL(q‖uniform) = ε`` to 1e-5.
+
+The solves run with scipy's OpenBLAS on one thread (``single_threaded_scipy_blas``), so results do
+not depend on the machine's thread count, and L-BFGS-B's tiny BLAS calls avoid a 40-80x slowdown
+measured on a busy 2-core machine.
+
+η is bounded below by ``1e-8`` instead of rllab's 0, where ``δ/η`` is undefined.
+
+Diagnostics: ``eta``, ``dual_before``, ``dual_after``, ``v_norm``, ``weight_entropy`` (nats of the
+normalised weights; ``log n`` is uniform), ``weights_kl`` (``KL(q‖uniform) = log n - entropy``),
+``loss_before``, ``loss_after`` (weighted negative log-likelihood), plus ``kl`` and ``policy_std``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.optimize
+import torch
+from torch import nn
+
+from dppt.algos.base import Algorithm, single_threaded_scipy_blas
+from dppt.policy.baseline import linear_features
+from dppt.policy.gaussian_mlp import GaussianMLPPolicy
+
+DUALS = ("rllab", "contextual")
+
+
+def reps_dual(
+    x: np.ndarray, rewards: np.ndarray, features: np.ndarray, epsilon: float, contextual: bool
+) -> tuple[float, np.ndarray]:
+    """The dual ``g(η, v)`` at ``x = [η, v...]`` and its analytic gradient (module docstring)."""
+    eta, v = x[0], x[1:]
+    delta = rewards - features @ v
+    z = delta / eta
+    z_max = z.max()
+    w = np.exp(z - z_max)
+    q = w / w.sum()
+    log_mean = np.log(w.mean()) + z_max
+    value = eta * epsilon + eta * log_mean
+    grad_eta = epsilon + log_mean - q @ z  # = ε - KL(q‖uniform)
+    grad_v = -q @ features
+    if contextual:
+        phi_mean = features.mean(axis=0)
+        value += v @ phi_mean
+        grad_v = grad_v + phi_mean
+    return float(value), np.concatenate([[grad_eta], grad_v])
+
+
+def reps_weights(
+    eta: float, v: np.ndarray, rewards: np.ndarray, features: np.ndarray
+) -> np.ndarray:
+    """rllab's sample weights ``exp(δ/η - max δ/η)`` with ``δ = r - v·φ(s)`` (largest weight 1)."""
+    z = (rewards - features @ v) / eta
+    return np.exp(z - z.max())
+
+
+class REPS(Algorithm):
+    """REPS with the dual chosen by ``dual`` (``"rllab"`` faithful, ``"contextual"`` corrected)."""
+
+    name = "reps"
+
+    def __init__(
+        self,
+        policy: GaussianMLPPolicy,
+        epsilon: float = 0.5,
+        dual: str = "rllab",
+        eta0: float = 15.0,
+        max_opt_itr: int = 50,
+        seed: int = 0,
+    ) -> None:
+        super().__init__(policy)
+        if dual not in DUALS:
+            raise ValueError(f"dual must be one of {DUALS}, got {dual!r}")
+        if not epsilon > 0 or not eta0 > 0:
+            raise ValueError(f"epsilon and eta0 must be > 0, got {epsilon!r}, {eta0!r}")
+        self.epsilon, self.dual, self.max_opt_itr = epsilon, dual, max_opt_itr
+        self.eta = float(eta0)
+        # rllab: np.random.rand(2·obs_dim + 4); its three time features are 0 here (one step).
+        self.v = np.random.default_rng(seed).random(2 * policy.state_dim + 1)
+
+    def dual_value(
+        self, x: np.ndarray, rewards: np.ndarray, features: np.ndarray
+    ) -> tuple[float, np.ndarray]:
+        """This REPS' dual and gradient at ``x = [η, v...]`` (:func:`reps_dual`)."""
+        return reps_dual(x, rewards, features, self.epsilon, self.dual == "contextual")
+
+    def _update(self, states: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> dict:
+        with single_threaded_scipy_blas():
+            return self._solve(states, actions, rewards)
+
+    def _solve(self, states: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> dict:
+        # 1. dual over (η, v), warm-started
+        phi = linear_features(states)
+        x0 = np.concatenate([[self.eta], self.v])
+        dual_before = self.dual_value(x0, rewards, phi)[0]
+        bounds = [(1e-8, None)] + [(None, None)] * len(self.v)
+        res = scipy.optimize.minimize(
+            self.dual_value,
+            x0,
+            args=(rewards, phi),
+            jac=True,
+            method="L-BFGS-B",
+            bounds=bounds,
+            options={"maxiter": self.max_opt_itr},
+        )
+        eta, v = float(res.x[0]), res.x[1:]
+        weights = reps_weights(eta, v, rewards, phi)
+        q = weights / weights.sum()
+        entropy = float(-(q[q > 0] * np.log(q[q > 0])).sum())
+
+        # 2. weighted maximum likelihood over all policy parameters
+        s, a, w = (self.policy.as_tensor(x) for x in (states, actions, weights))
+        params = list(self.policy.parameters())
+
+        def loss_and_grad(flat: np.ndarray) -> tuple[float, np.ndarray]:
+            self.policy.set_flat(flat)
+            loss = -(self.policy.log_prob(s, a) * w).mean()
+            grad = nn.utils.parameters_to_vector(torch.autograd.grad(loss, params))
+            return loss.item(), grad.numpy().astype(np.float64)
+
+        theta0 = self.policy.get_flat()
+        loss_before = loss_and_grad(theta0)[0]
+        res_pi = scipy.optimize.minimize(
+            loss_and_grad,
+            theta0,
+            jac=True,
+            method="L-BFGS-B",
+            options={"maxiter": self.max_opt_itr},
+        )
+        self.policy.set_flat(res_pi.x)
+        if np.all(np.isfinite(res.x)):
+            self.eta, self.v = eta, v
+        return {
+            "eta": eta,
+            "dual_before": dual_before,
+            "dual_after": float(res.fun),
+            "v_norm": float(np.linalg.norm(v)),
+            "weight_entropy": entropy,
+            "weights_kl": float(np.log(len(q)) - entropy),
+            "loss_before": loss_before,
+            "loss_after": float(res_pi.fun),
+        }
+
+    def _checkpoint(self) -> dict:
+        return {**super()._checkpoint(), "eta": self.eta, "v": self.v.copy()}
+
+    def _rollback(self, checkpoint: dict) -> None:
+        super()._rollback(checkpoint)
+        self.eta, self.v = checkpoint["eta"], checkpoint["v"]
