@@ -1,0 +1,1 @@
+"""Behaviour super-layer: blind controllers, trajectory datasets, the trajectory VAE."""

@@ -1,0 +1,104 @@
+"""Behaviour datasets: blind-controller trajectories executed in ``sim``, with their outcomes.
+
+10 000 trajectories per behaviour (paper Sec. III-B), executed only in the ``sim`` world (the
+paper's Gazebo), batched through ``mujoco.rollout``. The outcome stored with each trajectory is
+what the coverage metric needs: the final tool-frame position (``grasp``) or the ball's first
+landing point (``throw``). Datasets are cached outside git under a key that hashes the generator
+config, size, seed and the scene description, so a changed config regenerates instead of
+loading a stale file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from dppt.behavior.blind import (
+    BEHAVIOURS,
+    GraspBlindConfig,
+    ThrowBlindConfig,
+    grasp_trajectories,
+    throw_trajectories,
+)
+from dppt.io import atomic_write, cache_dir, config_hash
+from dppt.sim import arm
+from dppt.sim.tasks import make_task
+from dppt.sim.worlds import scene_xml_path
+
+BATCH = 500  #: trajectories per executed batch (progress granularity)
+
+
+@dataclass
+class TrajectoryDataset:
+    """Trajectories ``[N, 20, 7]`` (rad/s) and outcomes ``[N, 3]`` (m) of one behaviour."""
+
+    behavior: str
+    trajectories: np.ndarray
+    outcomes: np.ndarray
+    key: str
+    seconds: float = 0.0  #: generation time (0 when loaded from the cache)
+
+    def __len__(self) -> int:
+        return len(self.trajectories)
+
+    def split(self, held_out: float = 0.1, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """Indices (train, held-out), a fixed random split."""
+        idx = np.random.default_rng(seed).permutation(len(self))
+        k = int(round(held_out * len(self)))
+        return np.sort(idx[k:]), np.sort(idx[:k])
+
+
+def blind_config(behavior: str) -> GraspBlindConfig | ThrowBlindConfig:
+    if behavior not in BEHAVIOURS:
+        raise ValueError(f"behavior must be one of {BEHAVIOURS}, got {behavior!r}")
+    return GraspBlindConfig() if behavior == "grasp" else ThrowBlindConfig()
+
+
+def outcomes_of(behavior: str, trajectories: np.ndarray, task=None) -> np.ndarray:
+    """Execute trajectories in ``sim`` and return their outcomes ``[N, 3]``."""
+    own = task is None
+    task = task or make_task("reach" if behavior == "grasp" else "throw", "sim")
+    out = task.execute(trajectories, task.make_scene(0))
+    if own:
+        task.close()
+    return out.tool_final if behavior == "grasp" else out.extra["landing"]
+
+
+def dataset_key(behavior: str, n: int, seed: int, config=None) -> str:
+    config = config or blind_config(behavior)
+    scene = hashlib.sha256(Path(scene_xml_path()).read_bytes()).hexdigest()
+    return config_hash(behavior, n, seed, config, scene, arm.HOME_QPOS)
+
+
+def build_dataset(behavior: str, n: int = 10_000, seed: int = 0, config=None,
+                  progress: bool = True, use_cache: bool = True) -> TrajectoryDataset:
+    """Generate (or load from the cache) ``n`` blind trajectories of ``behavior`` with outcomes."""
+    config = config or blind_config(behavior)
+    if n <= 0:
+        raise ValueError(f"n must be a positive number of trajectories, got {n}")
+    key = dataset_key(behavior, n, seed, config)
+    path = cache_dir() / "behavior" / f"{behavior}-{key}.npz"
+    if use_cache and path.exists():
+        with np.load(path) as f:
+            return TrajectoryDataset(behavior, f["trajectories"], f["outcomes"], key)
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    u = (grasp_trajectories(n, rng, config) if behavior == "grasp"
+         else throw_trajectories(n, rng, config))
+    task = make_task("reach" if behavior == "grasp" else "throw", "sim")
+    outcomes = np.empty((n, 3))
+    for start in tqdm(range(0, n, BATCH), desc=f"{behavior} dataset (sim)", disable=not progress,
+                      unit="batch"):
+        outcomes[start:start + BATCH] = outcomes_of(behavior, u[start:start + BATCH], task)
+    task.close()
+    ds = TrajectoryDataset(behavior, u.astype(np.float32), outcomes.astype(np.float32), key,
+                           time.perf_counter() - t0)
+    if use_cache:
+        atomic_write(path, lambda p: np.savez(p, trajectories=ds.trajectories,
+                                              outcomes=ds.outcomes))
+    return ds

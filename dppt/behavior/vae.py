@@ -1,0 +1,151 @@
+"""The trajectory VAE whose decoder is the behaviour super-layer ``g_b`` (paper Sec. II-C, III-B).
+
+Architecture (paper, SPEC §5): the 20x7 velocity trajectory is flattened to 140 values; encoder
+140 -> 1000 -> 500 (shared) then two 250-unit branches for the mean and the log-variance of a
+5-D latent; decoder 5 -> 250 -> 500 -> 1000 -> 140. Prior N(0, I); the decoder's *mean* output is
+``g_b(a)``.
+
+Choices the paper leaves open:
+- Inputs are scaled per joint: each joint's velocities are divided by that joint's standard
+  deviation over the training set (``scale`` buffer, saved in the checkpoint), so the wrist's
+  small motions weigh as much as the shoulder's.
+- Loss = sum of squared errors over the 140 scaled values / 2 + ``kl_weight`` x KL. A
+  ``kl_weight`` of 1 is the textbook VAE with unit output variance; we use a smaller value
+  (``VAEConfig.kl_weight``, documented there) because reconstructions must land within 2 cm, and
+  check that the prior still produces valid, covering trajectories (``dppt.behavior.evaluate``).
+- ELU hidden activations; Adam.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm.auto import trange
+
+from dppt.sim import arm
+
+N_IN = arm.T * arm.N_JOINTS  # 140
+
+
+@dataclass(frozen=True)
+class VAEConfig:
+    """Architecture and training of the trajectory VAE (paper values as defaults)."""
+
+    latent_dim: int = 5
+    encoder_hidden: tuple[int, int] = (1000, 500)  #: shared layers
+    branch_hidden: int = 250  #: each of the mean and log-variance branches
+    #: weight of the KL term; 1.0 would be the unit-variance Gaussian likelihood VAE. 0.05 keeps
+    #: the reconstruction error of executed trajectories under 2 cm while the prior stays valid.
+    kl_weight: float = 0.05
+    epochs: int = 120
+    batch_size: int = 128
+    lr: float = 1e-3
+    lr_final: float = 1e-4  #: cosine decay target
+    seed: int = 0
+
+
+class TrajectoryVAE(nn.Module):
+    """Encoder ``f_b(a|u)`` and decoder ``g_b(a)`` over 20x7 velocity trajectories."""
+
+    def __init__(self, config: VAEConfig | None = None) -> None:
+        super().__init__()
+        c = self.config = config or VAEConfig()
+        h1, h2 = c.encoder_hidden
+        self.shared = nn.Sequential(nn.Linear(N_IN, h1), nn.ELU(), nn.Linear(h1, h2), nn.ELU())
+        self.mean_head = nn.Sequential(nn.Linear(h2, c.branch_hidden), nn.ELU(),
+                                       nn.Linear(c.branch_hidden, c.latent_dim))
+        self.logvar_head = nn.Sequential(nn.Linear(h2, c.branch_hidden), nn.ELU(),
+                                         nn.Linear(c.branch_hidden, c.latent_dim))
+        self.decoder = nn.Sequential(
+            nn.Linear(c.latent_dim, c.branch_hidden), nn.ELU(), nn.Linear(c.branch_hidden, h2),
+            nn.ELU(), nn.Linear(h2, h1), nn.ELU(), nn.Linear(h1, N_IN))
+        self.register_buffer("scale", torch.ones(arm.N_JOINTS))
+
+    def _flat(self, u: torch.Tensor) -> torch.Tensor:
+        return (u / self.scale).reshape(-1, N_IN)
+
+    def encode(self, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean and log-variance of ``f_b(a | u)`` for trajectories ``[B, 20, 7]`` (rad/s)."""
+        h = self.shared(self._flat(u))
+        return self.mean_head(h), self.logvar_head(h)
+
+    def decode(self, a: torch.Tensor) -> torch.Tensor:
+        """``g_b(a)``: latent actions ``[B, 5]`` -> mean trajectories ``[B, 20, 7]`` (rad/s)."""
+        return self.decoder(a).reshape(-1, arm.T, arm.N_JOINTS) * self.scale
+
+    def forward(self, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        mu, logvar = self.encode(u)
+        a = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar)
+        return self.decode(a), mu, logvar
+
+    def loss(self, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(total, reconstruction, KL) per trajectory, averaged over the batch."""
+        recon, mu, logvar = self(u)
+        rec = 0.5 * ((self._flat(recon) - self._flat(u)) ** 2).sum(1).mean()
+        kl = kl_per_dim(mu, logvar).sum(1).mean()
+        return rec + self.config.kl_weight * kl, rec, kl
+
+
+def kl_per_dim(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
+    """KL(N(mu, exp(logvar)) || N(0, 1)) per latent dimension (paper Eq. 1)."""
+    return 0.5 * (mu**2 + logvar.exp() - 1.0 - logvar)
+
+
+def train_vae(trajectories: np.ndarray, config: VAEConfig | None = None,
+              progress: bool = True) -> tuple[TrajectoryVAE, dict]:
+    """Train a trajectory VAE on ``[N, 20, 7]`` trajectories; returns (model in eval, history)."""
+    c = config or VAEConfig()
+    u = torch.as_tensor(np.asarray(trajectories), dtype=torch.float32)
+    if u.ndim != 3 or u.shape[1:] != (arm.T, arm.N_JOINTS) or len(u) < 2:
+        raise ValueError(f"trajectories must have shape [N >= 2, {arm.T}, {arm.N_JOINTS}], "
+                         f"got {tuple(u.shape)}")
+    gen = torch.Generator().manual_seed(c.seed)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(c.seed)
+        model = TrajectoryVAE(c)
+    model.scale.copy_(u.std(dim=(0, 1)).clamp_min(1e-3))
+    opt = torch.optim.Adam(model.parameters(), lr=c.lr)
+    steps_per_epoch = max(1, len(u) // c.batch_size)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, c.epochs * steps_per_epoch,
+                                                       eta_min=c.lr_final)
+    history: dict[str, list] = {"loss": [], "recon": [], "kl": []}
+    t0 = time.perf_counter()
+    model.train()
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(c.seed + 1)  # the reparameterisation noise
+        for _ in trange(c.epochs, desc="trajectory VAE", disable=not progress, unit="epoch"):
+            order = torch.randperm(len(u), generator=gen)
+            sums = torch.zeros(3)
+            for b in range(steps_per_epoch):
+                batch = u[order[b * c.batch_size:(b + 1) * c.batch_size]]
+                loss, rec, kl = model.loss(batch)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                sched.step()
+                sums += torch.stack([loss.detach(), rec.detach(), kl.detach()])
+            for key, v in zip(("loss", "recon", "kl"), (sums / steps_per_epoch).tolist(),
+                              strict=True):
+                history[key].append(v)
+    history["train_seconds"] = time.perf_counter() - t0
+    history["samples_per_second"] = c.epochs * steps_per_epoch * c.batch_size / max(
+        history["train_seconds"], 1e-9)
+    model.eval()
+    return model, history
+
+
+@torch.no_grad()
+def decode(model: TrajectoryVAE, a: np.ndarray) -> np.ndarray:
+    """``g_b`` on numpy: latent actions ``[B, 5]`` -> trajectories ``[B, 20, 7]`` (float64)."""
+    return model.decode(torch.as_tensor(np.asarray(a), dtype=torch.float32)).double().numpy()
+
+
+@torch.no_grad()
+def reconstruct(model: TrajectoryVAE, u: np.ndarray) -> np.ndarray:
+    """Decode the encoder means of trajectories ``[B, 20, 7]``."""
+    mu, _ = model.encode(torch.as_tensor(np.asarray(u), dtype=torch.float32))
+    return model.decode(mu).double().numpy()
