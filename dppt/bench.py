@@ -8,7 +8,10 @@ the same run (SPEC §10), never a timed unit test.
   resize, centre, noise) over bare ``mujoco.Renderer`` 640x480 frames/s of the same scene.
 - ``sim_gap_cm``: mean end-effector distance between ``sim`` and ``robot`` after the same
   blind-ish trajectories; ``clipped_fraction`` and ``joint_limit_violations`` over them.
-- ``trpo_update_ms``: one TRPO update on a 25-episode batch, 16-D state, 5-D action.
+- ``trpo_update_ms``: one TRPO update on a 25-episode batch, 16-D state, 5-D action (with the
+  bare forward+backward of the same policy beside it).
+- ``perception_train_ratio``: training images/s of the real spatial-autoencoder loop over a bare
+  forward+backward+step of the same network on in-memory tensors, same batch size.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ import mujoco
 import numpy as np
 
 from dppt.io import git_commit, machine
+from dppt.perception.train import measure_train_ratio
+from dppt.policy.benchmarks import policy_forward_backward_ms, trpo_update_ms
 from dppt.sim import arm
 from dppt.sim.execution import CONTROL_SPEC, Executor
 from dppt.sim.kinematics import Kinematics
@@ -121,12 +126,11 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     results.update(bench_gap(n_gap))
     limits = bench_limits(n_roll)
     results["joint_limit_violations"] += limits["random_joint_limit_violations"]
-    try:
-        from dppt.policy.benchmarks import trpo_update_ms
-    except ImportError:  # the policy layer is optional for the simulator benchmarks
-        pass
-    else:
-        results["trpo_update_ms"] = trpo_update_ms()
+    results["trpo_update_ms"] = trpo_update_ms()
+    results["policy_forward_backward_ms"] = policy_forward_backward_ms()
+    perception = measure_train_ratio(n_batches=10 if quick else 30)
+    results["perception_train_ratio"] = perception["perception_train_ratio"]
+    results["perception_ms_per_batch"] = perception["ms_per_batch_train"]
     results["git_commit"] = git_commit()
     results["machine"] = machine()
     return results
