@@ -41,7 +41,7 @@ class TrajectoryDataset:
     trajectories: np.ndarray
     outcomes: np.ndarray
     key: str
-    seconds: float = 0.0  #: generation time (0 when loaded from the cache)
+    seconds: float = 0.0  #: how long generating it took (also when loaded from the cache)
 
     def __len__(self) -> int:
         return len(self.trajectories)
@@ -85,7 +85,8 @@ def build_dataset(behavior: str, n: int = 10_000, seed: int = 0, config=None,
     path = cache_dir() / "behavior" / f"{behavior}-{key}.npz"
     if use_cache and path.exists():
         with np.load(path) as f:
-            return TrajectoryDataset(behavior, f["trajectories"], f["outcomes"], key)
+            return TrajectoryDataset(behavior, f["trajectories"], f["outcomes"], key,
+                                     float(f["seconds"]) if "seconds" in f else 0.0)
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
     u = (grasp_trajectories(n, rng, config) if behavior == "grasp"
@@ -100,5 +101,5 @@ def build_dataset(behavior: str, n: int = 10_000, seed: int = 0, config=None,
                            time.perf_counter() - t0)
     if use_cache:
         atomic_write(path, lambda p: np.savez(p, trajectories=ds.trajectories,
-                                              outcomes=ds.outcomes))
+                                              outcomes=ds.outcomes, seconds=ds.seconds))
     return ds

@@ -1,0 +1,90 @@
+"""How good a behaviour super-layer is *for policy search* (SPEC §5, issue 3).
+
+A VAE that reconstructs well is not enough: the policy explores the latent space around the
+prior, so decoded prior samples must be valid trajectories (inside the velocity and position
+limits before any clipping) and must reach every part of the task region (coverage). Outcomes
+are executed in ``sim``: the final tool position (``grasp``) or the ball's landing point
+(``throw``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from dppt.behavior.dataset import TrajectoryDataset, outcomes_of
+from dppt.behavior.vae import TrajectoryVAE, decode, kl_per_dim, reconstruct
+from dppt.sim import arm
+from dppt.sim.tasks import Grasp, Throw
+from dppt.sim.tasks.throw import THROW_HOME
+
+
+def start_posture(behavior: str) -> np.ndarray:
+    return arm.HOME_QPOS if behavior == "grasp" else THROW_HOME
+
+
+def task_region(behavior: str) -> tuple[float, float, float, float]:
+    """Where the behaviour's task puts its object (coverage targets are drawn here)."""
+    return Grasp.region if behavior == "grasp" else Throw.region
+
+
+def within_limits(u: np.ndarray, q0: np.ndarray) -> np.ndarray:
+    """Per trajectory: all commands within the velocity limits and the commanded path within the
+    joints' position ranges (the hard limits of SPEC §3), *before* the safety layer clips."""
+    path = q0 + np.cumsum(u, axis=1) * arm.DT_COMMAND
+    ok_v = np.all(np.abs(u) <= arm.VMAX, axis=(1, 2))
+    ok_q = np.all((path >= arm.LOWER) & (path <= arm.UPPER), axis=(1, 2))
+    return ok_v & ok_q
+
+
+def coverage_cm(outcomes_xy: np.ndarray, region, n_targets: int = 200,
+                seed: int = 0) -> np.ndarray:
+    """For random targets in ``region``: distance (cm) to the nearest outcome."""
+    rng = np.random.default_rng(seed)
+    x0, x1, y0, y1 = region
+    targets = np.column_stack([rng.uniform(x0, x1, n_targets), rng.uniform(y0, y1, n_targets)])
+    d = np.linalg.norm(targets[:, None] - outcomes_xy[None], axis=-1).min(axis=1)
+    return 100 * d
+
+
+def evaluate_behavior(model: TrajectoryVAE, dataset: TrajectoryDataset, n_prior: int = 2000,
+                      n_recon: int = 1000, n_targets: int = 200, seed: int = 0) -> dict:
+    """The metrics of issue 3 (keys as named there), computed on held-out data and the prior."""
+    behavior = dataset.behavior
+    _, held = dataset.split()
+    held = held[:n_recon]
+    original = dataset.trajectories[held].astype(np.float64)
+    recon = reconstruct(model, original)
+    recon_out = outcomes_of(behavior, np.clip(recon, -arm.VMAX, arm.VMAX))
+    orig_out = dataset.outcomes[held]
+    # grasp: 3-D tool-frame distance; throw: distance between landing points on the table
+    dims = slice(0, 3) if behavior == "grasp" else slice(0, 2)
+    recon_err = 100 * np.linalg.norm(recon_out[:, dims] - orig_out[:, dims], axis=1)
+
+    a = np.random.default_rng(seed).standard_normal((n_prior, model.config.latent_dim))
+    prior = decode(model, a)
+    valid = within_limits(prior, start_posture(behavior))
+    prior_out = outcomes_of(behavior, np.clip(prior, -arm.VMAX, arm.VMAX))
+    cov = coverage_cm(prior_out[:, :2], task_region(behavior), n_targets, seed)
+    data_cov = coverage_cm(dataset.outcomes[:n_prior, :2], task_region(behavior), n_targets, seed)
+
+    with torch.no_grad():
+        mu, logvar = model.encode(torch.as_tensor(original, dtype=torch.float32))
+    kl = kl_per_dim(mu, logvar).mean(0).numpy()
+    active = (mu.var(0) > 0.01).numpy()  # Burda et al.: Cov_u E[a|u] > 0.01
+    return {
+        "behavior": behavior,
+        "n_trajectories": len(dataset),
+        "recon_rmse": float(np.sqrt(((recon - original) ** 2).mean())),
+        "recon_tool_error_cm_median": float(np.median(recon_err)),
+        "recon_tool_error_cm_p90": float(np.percentile(recon_err, 90)),
+        "prior_valid_fraction": float(valid.mean()),
+        "coverage_cm_median": float(np.median(cov)),
+        "coverage_cm_p90": float(np.percentile(cov, 90)),
+        "dataset_coverage_cm_median": float(np.median(data_cov)),
+        "kl_per_dim": kl.tolist(),
+        "active_units": int(active.sum()),
+        "outcome": "final tool position" if behavior == "grasp" else "first landing point",
+        "_prior_outcomes": prior_out,  # for figures; dropped before writing JSON
+        "_prior_actions": a,
+    }
