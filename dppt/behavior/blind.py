@@ -19,6 +19,7 @@ the safety layer never has to change a blind trajectory.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -109,13 +110,19 @@ class IKGrid:
         return out
 
 
+@lru_cache(maxsize=4)
+def ik_grid(region: tuple[float, float, float, float], step: float) -> IKGrid:
+    """The IK grid of a region, built once per process (about 7 s at 2 cm)."""
+    z_grasp = TABLE_Z + GRASP_HEIGHT
+    return IKGrid(region, z_grasp + np.array([-0.02, 0.04, 0.10, 0.16]), step)
+
+
 def grasp_trajectories(n: int, rng: np.random.Generator, config: GraspBlindConfig | None = None,
                        grid: IKGrid | None = None) -> np.ndarray:
     """``n`` blind grasp motions ``[n, 20, 7]`` (rad/s) from ``arm.HOME_QPOS``."""
     c = config or GraspBlindConfig()
     z_grasp = TABLE_Z + GRASP_HEIGHT
-    if grid is None:
-        grid = IKGrid(c.region, z_grasp + np.array([-0.02, 0.04, 0.10, 0.16]), c.grid_step)
+    grid = grid or ik_grid(c.region, c.grid_step)
     out = np.empty((0, arm.T, arm.N_JOINTS))
     home = arm.HOME_QPOS
     while len(out) < n:
