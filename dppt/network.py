@@ -1,0 +1,61 @@
+"""The deep predictive policy as one object: image -> 2 s of joint-velocity commands (paper Fig. 3).
+
+``u_{t:t+T} = g_b(a_t)``, ``a_t ~ π'(s_t)``, ``s_t = f_p(o_t)``: the perception encoder ``f_p``
+(spatial autoencoder, frozen), the policy super-layer ``π'`` (Gaussian MLP, the only part policy
+search trains) and the behaviour decoder ``g_b`` (trajectory VAE, frozen; trained on ``sim``
+data only). With ``deterministic=True`` the policy's mean action is used (the paper's
+deterministic policy, Tables I and II).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from dppt.behavior.vae import TrajectoryVAE, decode
+from dppt.policy.gaussian_mlp import GaussianMLPPolicy
+
+
+def freeze(module: nn.Module) -> nn.Module:
+    """Eval mode and no gradients: a pre-trained super-layer kept fixed (paper Sec. IV-C)."""
+    module.eval()
+    for p in module.parameters():
+        p.requires_grad_(False)
+    return module
+
+
+class DeepPredictivePolicy:
+    """``f_p`` -> ``π'`` -> ``g_b``; ``perception`` may be None when the state is given directly
+    (the reaching task's 2-D target)."""
+
+    def __init__(self, perception: nn.Module | None, policy: GaussianMLPPolicy,
+                 behavior: TrajectoryVAE) -> None:
+        self.perception = freeze(perception) if perception is not None else None
+        self.policy = policy
+        self.behavior = freeze(behavior)
+
+    @torch.no_grad()
+    def states(self, images: np.ndarray, batch_size: int = 64) -> np.ndarray:
+        """``s = f_p(o)``: mean-centred images ``[N, 200, 200, 3]`` -> features ``[N, 16]``."""
+        if self.perception is None:
+            raise ValueError("this network has no perception layer; pass states directly")
+        x = torch.as_tensor(np.asarray(images, dtype=np.float32)).permute(0, 3, 1, 2)
+        parts = [self.perception.encode(x[i:i + batch_size]) for i in range(0, len(x), batch_size)]
+        return torch.cat(parts).double().numpy()
+
+    def actions(self, states: np.ndarray, deterministic: bool = False,
+                rng: np.random.Generator | None = None) -> np.ndarray:
+        """``a ~ π'(s)`` (or its mean)."""
+        if deterministic:
+            return self.policy.mean_action(states)
+        return self.policy.sample(states, rng if rng is not None else np.random.default_rng())
+
+    def trajectories(self, actions: np.ndarray) -> np.ndarray:
+        """``u = g_b(a)``: latent actions ``[N, 5]`` -> ``[N, 20, 7]`` rad/s."""
+        return decode(self.behavior, actions)
+
+    def __call__(self, images: np.ndarray, deterministic: bool = False,
+                 rng: np.random.Generator | None = None) -> np.ndarray:
+        """Images -> trajectories, the whole network."""
+        return self.trajectories(self.actions(self.states(images), deterministic, rng))
