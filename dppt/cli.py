@@ -32,11 +32,6 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _reproduce(args: argparse.Namespace) -> int:
-    print(f"nothing to reproduce yet (profile={args.profile}): the experiments are not built")
-    return 0
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dppt", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -44,9 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--quick", action="store_true", help="smaller batches")
     bench.add_argument("--out", help="write the figures to this JSON file")
     bench.set_defaults(func=_bench)
-    rep = sub.add_parser("reproduce", help="regenerate every result and report")
-    rep.add_argument("--profile", choices=("quick", "paper"), default="paper")
-    rep.set_defaults(func=_reproduce)
+    from dppt.reproduce.cli import register as register_reproduce
+
+    register_reproduce(sub)
     for name in STAGE_COMMANDS:
         try:
             module = importlib.import_module(name)

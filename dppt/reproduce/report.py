@@ -1,0 +1,310 @@
+"""Notebooks → executed notebooks → self-contained HTML reports, and the ``reports/index.html``.
+
+Each stage has a notebook in ``notebooks/`` (stored without outputs) whose first code cell,
+tagged ``parameters``, declares its papermill parameters with type annotations::
+
+    profile: str = "paper"  # tiny, quick or paper
+    trials: Optional[int] = None  # independent trials (None: the profile's)
+
+:func:`check_parameters` validates values against those declarations (a wrong name or type is a
+ValueError naming the parameter and what is allowed) before a kernel starts, and the notebook
+checks them again in its own first cell (for a user running papermill by hand).
+:func:`execute_notebook` runs a notebook with papermill into ``reports/<name>.ipynb`` and
+:func:`export_html` turns it into ``reports/<name>.html`` with the code hidden and every image
+embedded. :func:`write_index` writes one page with both tables beside the paper's values, every
+figure (linked relative to the page, or embedded), links to the reports and provenance.
+"""
+
+from __future__ import annotations
+
+import ast
+import base64
+import html
+import json
+import os
+import sys
+import types
+import typing
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from dppt.io import REPO_ROOT, atomic_write
+from dppt.reproduce import tables
+from dppt.reproduce.stages import STAGES
+
+NOTEBOOKS_DIR = REPO_ROOT / "notebooks"
+KERNEL = "dppt"  #: kernelspec installed into this environment if ``python3`` is not ours
+_TYPES = {"int": int, "float": float, "str": str, "bool": bool, "list": list, "dict": dict,
+          "None": None, "Optional": typing.Optional}
+
+
+# ------------------------------------------------------------------------------- parameters
+def notebook_path(name: str) -> Path:
+    path = NOTEBOOKS_DIR / f"{name}.ipynb"
+    if not path.exists():
+        names = sorted(p.stem for p in NOTEBOOKS_DIR.glob("*.ipynb"))
+        raise ValueError(f"notebook must be one of {names}, got {name!r}")
+    return path
+
+
+def declared_parameters(name: str) -> dict[str, tuple[str, Any]]:
+    """``{parameter: (annotation, default)}`` from the notebook's ``parameters`` cell."""
+    import nbformat
+
+    nb = nbformat.read(notebook_path(name), as_version=4)
+    cells = [c for c in nb.cells if "parameters" in c.get("metadata", {}).get("tags", [])]
+    if len(cells) != 1:
+        raise ValueError(f"{name}.ipynb must have exactly one cell tagged 'parameters'")
+    declared = {}
+    for node in ast.parse(cells[0].source).body:
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            declared[node.target.id] = (ast.unparse(node.annotation),
+                                        ast.literal_eval(node.value) if node.value else None)
+    return declared
+
+
+def _matches(value: Any, annotation: Any) -> bool:
+    """Whether ``value`` fits a simple annotation (int, str, list[str], X | None, ...)."""
+    if annotation is None or annotation is type(None):
+        return value is None
+    origin = typing.get_origin(annotation)
+    if origin in (types.UnionType, typing.Union):
+        return any(_matches(value, a) for a in typing.get_args(annotation))
+    if origin in (list, tuple):
+        (item,) = typing.get_args(annotation)[:1] or (typing.Any,)
+        return isinstance(value, list | tuple) and (
+            item is typing.Any or all(_matches(v, item) for v in value))
+    if annotation is float:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if annotation is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    return isinstance(value, annotation)
+
+
+def check_parameters(name: str, values: Mapping[str, Any]) -> dict[str, Any]:
+    """Validate papermill parameters of notebook ``name``; return them as a dict."""
+    declared = declared_parameters(name)
+    unknown = sorted(set(values) - set(declared))
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {unknown} for notebook {name}.ipynb: allowed "
+                         f"{list(declared)}")
+    for key, value in values.items():
+        annotation = declared[key][0]
+        if not _matches(value, eval(annotation, {"__builtins__": {}}, _TYPES)):
+            raise ValueError(f"notebook parameter {key!r} of {name}.ipynb must be {annotation}, "
+                             f"got {value!r} ({type(value).__name__})")
+    return dict(values)
+
+
+def notebook_parameters(name: str, namespace: Mapping[str, Any]) -> dict[str, Any]:
+    """Inside a notebook: the declared parameters' current values, validated."""
+    return check_parameters(name, {k: namespace[k] for k in declared_parameters(name)})
+
+
+# -------------------------------------------------------------------------------- execution
+def kernel_name() -> str:
+    """A Jupyter kernel running this interpreter (so papermill uses this environment).
+
+    ``python3`` qualifies when its spec launches ``python`` (jupyter_client substitutes
+    ``sys.executable``) or this very interpreter; otherwise (e.g. a user-level spec pointing at
+    another Python) a ``dppt`` kernelspec is installed into ``sys.prefix`` once.
+    """
+    from jupyter_client.kernelspec import KernelSpecManager, NoSuchKernel
+
+    manager = KernelSpecManager()
+    for name in ("python3", KERNEL):
+        try:
+            argv = manager.get_kernel_spec(name).argv
+        except NoSuchKernel:
+            continue
+        if argv and (argv[0] in ("python", "python3") or
+                     Path(argv[0]).resolve() == Path(sys.executable).resolve()):
+            return name
+    from ipykernel.kernelspec import install
+
+    install(kernel_name=KERNEL, display_name="Python (dppt)", prefix=sys.prefix)
+    return KERNEL
+
+
+def execute_notebook(name: str, parameters: Mapping[str, Any], reports_dir: Path) -> Path:
+    """Run notebook ``name`` with papermill into ``reports_dir/<name>.ipynb`` (atomically)."""
+    import papermill
+
+    parameters = check_parameters(name, parameters)
+    reports_dir.mkdir(parents=True, exist_ok=True)
+    output = reports_dir / f"{name}.ipynb"
+    running = reports_dir / f".{name}.running.ipynb"
+    try:
+        papermill.execute_notebook(notebook_path(name), running, parameters=parameters,
+                                   kernel_name=kernel_name(), cwd=str(NOTEBOOKS_DIR),
+                                   progress_bar=False)
+        os.replace(running, output)
+    finally:
+        running.unlink(missing_ok=True)
+    return output
+
+
+def export_html(notebook: Path, output: Path | None = None) -> Path:
+    """A self-contained HTML report of an executed notebook: code hidden, images embedded."""
+    from nbconvert import HTMLExporter
+
+    exporter = HTMLExporter(exclude_input=True, exclude_input_prompt=True,
+                            exclude_output_prompt=True, embed_images=True)
+    body, _ = exporter.from_filename(str(notebook))
+    output = output or notebook.with_suffix(".html")
+    return atomic_write(output, lambda p: p.write_text(body, encoding="utf-8"))
+
+
+# ------------------------------------------------------------------------------------ index
+CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1240px;
+margin:1.5em auto;padding:0 1em;color:#222;line-height:1.45}
+h1{font-size:1.6em;margin-bottom:.2em}h2{border-bottom:1px solid #ddd;padding-bottom:.2em;
+margin-top:1.6em}table{border-collapse:collapse;margin:.6em 0;font-size:.88em}
+th,td{border:1px solid #ccc;padding:.25em .55em;text-align:right}th{background:#f4f4f4}
+td:first-child,th:first-child{text-align:left}.meta{color:#555;font-size:.92em}
+.missing{color:#a33}.grid{display:grid;grid-template-columns:repeat(2,minmax(0,1fr));gap:1em}
+figure{margin:.6em 0}figure img{width:100%;border:1px solid #eee}
+figcaption{color:#555;font-size:.85em}nav a{margin-right:1em}
+"""
+
+
+def read_json(path: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+
+
+def _missing(what: str, stage: str, skipped: Mapping[str, str]) -> str:
+    why = skipped.get(stage) or f"stage {stage} has not been run"
+    return f"<p class='missing'>{html.escape(what)} not available: {html.escape(why)}.</p>"
+
+
+def _table(csv: Path, view: Any, note: str, skipped: Mapping[str, str]) -> str:
+    """A stage's table through ``view`` (beside the paper's values), with a note."""
+    if not csv.exists():
+        return _missing(csv.name, csv.parent.name, skipped)
+    return (view(pd.read_csv(csv)).to_html(border=0, na_rep="") +
+            f"<p class='meta'>{html.escape(note)}</p>")
+
+
+def _figures(results_dir: Path, stage: str, pattern: str, caption: str, page_dir: Path,
+             embed: bool, skipped: Mapping[str, str]) -> str:
+    """The figures ``results_dir/stage/pattern`` side by side (two per row)."""
+    paths = sorted((results_dir / stage).glob(pattern))
+    if not paths:
+        return _missing(caption, stage, skipped)
+    cells = []
+    for path in paths:
+        label = f" ({path.stem.split('_')[0]})" if "*" in pattern else ""
+        if embed:
+            src = "data:image/png;base64," + base64.b64encode(path.read_bytes()).decode()
+        else:  # relative to the page: displays from disk in a checkout, keeps the page small
+            src = Path(os.path.relpath(path.resolve(), page_dir.resolve())).as_posix()
+        cells.append(f'<figure><img src="{html.escape(src)}" alt="{html.escape(path.name)}">'
+                     f"<figcaption>{html.escape(caption + label)}. <code>results/{stage}/"
+                     f"{html.escape(path.name)}</code></figcaption></figure>")
+    return "<div class='grid'>" + "".join(cells) + "</div>"
+
+
+def _seconds(value: Any) -> str:
+    if not isinstance(value, int | float):
+        return ""
+    return f"{value / 60:.1f} min" if value >= 120 else f"{value:.0f} s"
+
+
+def write_index(results_dir: Path, reports_dir: Path, run: Mapping[str, Any] | None = None,
+                embed_images: bool = False) -> Path:
+    """Write ``reports_dir/index.html`` from the stage outputs under ``results_dir``.
+
+    Both tables beside the paper's values, every figure, links to the stage reports and
+    provenance. Figures are linked relative to the page (``../results/...``: they display when
+    the page is opened from disk in a checkout and keep the page small in git), or embedded as
+    base64 with ``embed_images`` for a page that stands alone. ``run`` is ``reproduce``'s record.
+    """
+    run = dict(run or {})
+    skipped = run.get("skipped", {})
+
+    def figures(stage: str, pattern: str, caption: str) -> str:
+        return _figures(results_dir, stage, pattern, caption, reports_dir, embed_images,
+                        skipped)
+
+    parts = ["<h1>Deep Predictive Policy Training, reproduced</h1>",
+             "<p class='meta'>Ghadirzadeh, Maki, Kragic and Björkman, <i>Deep Predictive Policy "
+             "Training using Reinforcement Learning</i>, IROS 2017, reproduced in MuJoCo on a CPU "
+             "by <code>dppt</code>.</p>"]
+    if run:
+        machine = run.get("machine", {})
+        parts.append(
+            f"<p class='meta'>profile <b>{html.escape(str(run.get('profile')))}</b> · commit "
+            f"<code>{html.escape(str(run.get('git_commit')))}</code> · finished "
+            f"{html.escape(str(run.get('finished')))} · took "
+            f"<b>{_seconds(run.get('duration_seconds'))}</b> on "
+            f"{html.escape(str(machine.get('platform')))} "
+            f"({machine.get('cpus')} CPUs) · <code>{html.escape(str(run.get('command')))}</code>"
+            "</p>")
+    links = [f'<a href="{s.notebook}.html">{html.escape(s.title)}</a>' for s in STAGES.values()
+             if (reports_dir / f"{s.notebook}.html").exists()]
+    parts.append("<nav>Reports: " + (" ".join(links) or "none yet") + "</nav>")
+    parts += [
+        "<h2>Table I: simulated reaching, deterministic policies</h2>",
+        _table(results_dir / "reaching" / "table1.csv", tables.table1_beside_paper,
+               "Mean reward over targets of the mean action after training, mean over trials "
+               "[bootstrap 95 % interval], beside the paper's value; each policy scored with the "
+               "reward it was trained with.", skipped),
+        "<h2>Table II: robot tasks, deterministic policies</h2>",
+        _table(results_dir / "robot_tasks" / "table2.csv", tables.table2_beside_paper,
+               "Mean reward over attempts (and seeds) with no, known and unknown distractors "
+               "[bootstrap 95 % interval over seeds], or ± std over the attempts of one seed.",
+               skipped),
+        "<h2>Fig. 5 and Fig. 6: learning curves</h2>",
+        figures("reaching", "fig5.png", "Fig. 5: average reward of the stochastic policy per "
+                "iteration, simulated reaching (faithful rllab defaults, as the paper)"),
+        figures("reaching", "fig5_extended.png", "Fig. 5 with every variant (corrected "
+                "algorithms, sb3-contrib peer, no behaviour layer)"),
+        figures("robot_tasks", "fig6.png", "Fig. 6: reward of the stochastic policy per "
+                "iteration on the robot (grasping and ball throwing, TRPO)"),
+        "<h2>Fig. 7: feature points with known (top) and unknown (bottom) distractors</h2>",
+        figures("perception", "*_features.png", "Fig. 7: feature points of f_p"),
+        "<h2>Perception super-layer</h2>",
+        _table(results_dir / "perception" / "summary.csv", tables.perception_summary,
+               "Linear read-out of the 16 feature points to the object's table position, on real "
+               "renders of the robot world (the paper shows Fig. 7 only).", skipped),
+        figures("perception", "*_dataset.png", "Training inputs and their clean targets"),
+        "<h2>Behaviour super-layer</h2>",
+        _table(results_dir / "behavior" / "summary.csv", tables.behavior_summary,
+               "Decoded prior samples should be valid and cover the training outcomes (SPEC §5; "
+               "the paper reports no numbers).", skipped),
+        figures("behavior", "*_reconstructions.png", "Trajectory VAE: reconstructions"),
+        figures("behavior", "*_traversal.png", "Trajectory VAE: latent traversals, coverage"),
+        _stages_table(results_dir, reports_dir, run),
+    ]
+    page = ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+            "<title>dppt: reproduction report</title>"
+            f"<style>{CSS}</style></head><body>{''.join(parts)}</body></html>\n")
+    return atomic_write(reports_dir / "index.html", lambda p: p.write_text(page, "utf-8"))
+
+
+def _stages_table(results_dir: Path, reports_dir: Path, run: Mapping[str, Any]) -> str:
+    rows = []
+    for stage in STAGES.values():
+        prov = read_json(results_dir / stage.name / "provenance.json") or {}
+        sweep = prov.get("sweep", {})
+        report = (f'<a href="{stage.notebook}.html">{stage.notebook}.html</a>'
+                  if (reports_dir / f"{stage.notebook}.html").exists() else "")
+        status = run.get("skipped", {}).get(stage.name) or ("" if prov else "not run")
+        rows.append({"stage": stage.name, "report": report, "profile": prov.get("profile", ""),
+                     "commit": str(prov.get("git_commit", ""))[:12],
+                     "trials": sweep.get("trials", ""), "cached": sweep.get("cached", ""),
+                     "compute": _seconds(sweep.get("compute_seconds")),
+                     "wall": _seconds(sweep.get("wall_seconds")),
+                     "finished": prov.get("finished", ""), "note": html.escape(status)})
+    frame = pd.DataFrame(rows).set_index("stage")
+    return ("<h2>Stages and provenance</h2>" + frame.to_html(escape=False, border=0) +
+            "<p class='meta'>compute: sum of the trials' seconds (including trials finished by "
+            "earlier, interrupted runs); wall: the last run that wrote the stage. Per-stage "
+            "details in <code>results/&lt;stage&gt;/provenance.json</code>.</p>")

@@ -1,0 +1,253 @@
+"""Resumable sweeps of independent trials, locally (joblib/loky) or on a Ray cluster.
+
+A *trial* is a top-level function applied to a frozen, picklable config dataclass (a reaching
+:class:`~dppt.experiments.reaching.TrialConfig`, a robot-task
+:class:`~dppt.experiments.robot_tasks.RunConfig`, a behaviour model to train, ...); its result is
+a pure function of the config. Each finished trial is written at once, atomically, to
+
+    <cache>/trials/<stage>/<key>.pkl        (cache = dppt.io.cache_dir(), outside git)
+
+where ``key`` is a hash of the stage, the config's type and its fields (:func:`trial_key`). A
+sweep first loads every trial whose file exists and runs only the others, so a re-run skips
+finished work and a run killed at any point (even by SIGKILL: a file is either complete or absent)
+resumes where it stopped and ends with exactly the results of an uninterrupted run. The key does
+not include the code version: after changing an experiment's code, delete its
+``<cache>/trials/<stage>`` folder (or the whole cache).
+
+Backends: in-process when ``jobs == 1``; ``loky`` (joblib's process pool) for ``jobs > 1``;
+``ray`` (``ray.init(address)`` of a running cluster, or a local instance with ``jobs`` CPUs).
+Workers get the rendering and thread settings of :func:`worker_env`; the driver, not the worker,
+writes each result file, so a Ray cluster needs no shared file system for the trial files (its
+nodes do need dppt installed, and train or find the shared models in their own cache).
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import sys
+import time
+import warnings
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+from tqdm.auto import tqdm
+
+from dppt.io import atomic_write, cache_dir, config_hash
+
+BACKENDS = ("loky", "ray")
+#: bump when the layout of a trial file changes (it is part of every key)
+TRIAL_FORMAT = 1
+#: environment variables forwarded to workers (rendering backend, caches)
+FORWARDED_ENV = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DPPT_CACHE")
+THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "DPPT_THREADS")
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One independent unit of work of a stage: ``fn(config)``, cached under :attr:`key`."""
+
+    stage: str
+    fn: Callable[[Any], Any]
+    config: Any
+
+    @cached_property
+    def key(self) -> str:
+        return trial_key(self.stage, self.config)
+
+    @property
+    def path(self) -> Path:
+        return trials_dir(self.stage) / f"{self.key}.pkl"
+
+
+def trial_key(stage: str, config: Any) -> str:
+    """A stable hash of a trial: stage, config type and config fields, and :data:`TRIAL_FORMAT`."""
+    kind = f"{type(config).__module__}.{type(config).__qualname__}"
+    return config_hash("dppt-trial", TRIAL_FORMAT, stage, kind, config)
+
+
+def trials_dir(stage: str) -> Path:
+    """Where the finished trials of ``stage`` are kept (in the cache, never in git)."""
+    return cache_dir() / "trials" / stage
+
+
+def validate_execution(jobs: Any, backend: Any) -> tuple[int, str]:
+    """Check ``jobs`` and ``backend`` (ValueError naming the parameter and the allowed values)."""
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError as err:
+            raise ValueError("backend 'ray' needs the optional extra: pip install -e '.[ray]' "
+                             f"({err})") from err
+    return jobs, backend
+
+
+def worker_env(threads: int) -> dict[str, str]:
+    """Environment of a worker: rendering backend, cache location and ``threads`` per library."""
+    env = {name: os.environ[name] for name in FORWARDED_ENV if name in os.environ}
+    env.setdefault("DPPT_CACHE", str(cache_dir()))
+    env.update({name: str(threads) for name in THREAD_ENV})
+    return env
+
+
+def execute(fn: Callable[[Any], Any], config: Any, env: dict[str, str] | None = None
+            ) -> tuple[Any, float]:
+    """Run one trial in a worker (after applying ``env``); return its result and its seconds."""
+    if env:
+        os.environ.update(env)
+        if "torch" in sys.modules:
+            sys.modules["torch"].set_num_threads(int(env["OMP_NUM_THREADS"]))
+    start = time.perf_counter()
+    result = fn(config)
+    return result, time.perf_counter() - start
+
+
+def load_trial(trial: Trial) -> dict[str, Any] | None:
+    """The stored record of a finished trial, or None; a file of another config is an error."""
+    try:
+        with open(trial.path, "rb") as f:
+            record = pickle.load(f)
+    except FileNotFoundError:
+        return None
+    except (EOFError, pickle.UnpicklingError, AttributeError, ImportError) as err:
+        warnings.warn(f"ignoring unreadable trial file {trial.path} ({err}); re-running it",
+                      RuntimeWarning, stacklevel=2)
+        return None
+    if record.get("config") != trial.config or record.get("stage") != trial.stage:
+        raise ValueError(f"trial file {trial.path} holds {record.get('config')!r}, expected "
+                         f"{trial.config!r}; delete it")
+    return record
+
+
+def save_trial(trial: Trial, result: Any, seconds: float) -> dict[str, Any]:
+    """Atomically store a finished trial (the file appears complete or not at all)."""
+    record = {"stage": trial.stage, "key": trial.key, "config": trial.config, "result": result,
+              "seconds": seconds, "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    data = pickle.dumps(record, protocol=pickle.HIGHEST_PROTOCOL)
+    atomic_write(trial.path, lambda p: p.write_bytes(data))
+    return record
+
+
+def _remove_stale_temporaries(folder: Path, age_s: float = 600.0) -> None:
+    """Delete temp files an interrupted :func:`save_trial` left behind (older than ``age_s``)."""
+    now = time.time()
+    for tmp in folder.glob(".*.pkl"):
+        try:
+            if now - tmp.stat().st_mtime > age_s:
+                tmp.unlink()
+        except FileNotFoundError:
+            pass
+
+
+@dataclass
+class SweepResult:
+    """The trials' results in plan order, with how many came from the cache and their costs."""
+
+    trials: list[Trial]
+    results: list[Any]
+    seconds: list[float]  #: compute seconds of each trial (when it was run)
+    cached: int  #: trials found finished before this call
+    wall_seconds: float
+
+    @property
+    def ran(self) -> int:
+        return len(self.trials) - self.cached
+
+
+def run_trials(trials: Sequence[Trial], jobs: int = 1, backend: str = "loky",
+               progress: bool = True, desc: str = "trials", ray_address: str | None = None
+               ) -> SweepResult:
+    """Run every unfinished trial (finished ones are loaded) and return all results in order."""
+    jobs, backend = validate_execution(jobs, backend)
+    start = time.perf_counter()
+    records: dict[str, dict[str, Any]] = {}
+    for folder in {trials_dir(t.stage) for t in trials}:
+        if folder.exists():
+            _remove_stale_temporaries(folder)
+    todo: dict[str, Trial] = {}  # unfinished trials by key (a repeated config runs once)
+    for trial in trials:
+        if trial.key in records or trial.key in todo:
+            continue
+        record = load_trial(trial)
+        if record is None:
+            todo[trial.key] = trial
+        else:
+            records[trial.key] = record
+    cached = len(records)
+    bar = tqdm(total=len(records) + len(todo), initial=cached, desc=desc, unit="trial",
+               disable=not progress, leave=False)
+    for trial, result, seconds in _execute_all(list(todo.values()), jobs, backend, ray_address):
+        records[trial.key] = save_trial(trial, result, seconds)
+        bar.update()
+    bar.close()
+    ordered = [records[t.key] for t in trials]
+    return SweepResult(list(trials), [r["result"] for r in ordered],
+                       [r["seconds"] for r in ordered], cached, time.perf_counter() - start)
+
+
+def _execute_all(todo: list[Trial], jobs: int, backend: str, ray_address: str | None
+                 ) -> Iterator[tuple[Trial, Any, float]]:
+    """Yield ``(trial, result, seconds)`` as trials finish, on the chosen backend."""
+    if not todo:
+        return
+    if backend == "ray":
+        yield from _execute_ray(todo, jobs, ray_address)
+    elif jobs == 1:
+        for trial in todo:
+            yield trial, *execute(trial.fn, trial.config)
+    else:
+        from joblib import Parallel, delayed, parallel_config
+
+        threads = max(1, (os.cpu_count() or 1) // jobs)
+        env = worker_env(threads)
+        with parallel_config(backend="loky", inner_max_num_threads=threads):
+            outputs = Parallel(n_jobs=min(jobs, len(todo)), return_as="generator_unordered")(
+                delayed(_indexed)(i, t.fn, t.config, env) for i, t in enumerate(todo))
+            for i, result, seconds in outputs:
+                yield todo[i], result, seconds
+
+
+def _indexed(index: int, fn: Callable[[Any], Any], config: Any, env: dict[str, str]
+             ) -> tuple[int, Any, float]:
+    return index, *execute(fn, config, env)
+
+
+def init_ray(jobs: int, address: str | None = None) -> None:
+    """Connect to the Ray cluster at ``address`` (or ``$RAY_ADDRESS``), else start a local one.
+
+    Workers get :func:`worker_env` with one thread per library (a Ray task holds one CPU).
+    """
+    import ray
+
+    if ray.is_initialized():
+        return
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    runtime_env = {"env_vars": worker_env(1)}
+    if address:
+        ray.init(address=address, runtime_env=runtime_env, log_to_driver=False)
+    else:
+        ray.init(num_cpus=jobs, include_dashboard=False, runtime_env=runtime_env,
+                 log_to_driver=False)
+
+
+def _execute_ray(todo: list[Trial], jobs: int, address: str | None
+                 ) -> Iterator[tuple[Trial, Any, float]]:
+    import ray
+
+    init_ray(jobs, address)
+    remote = ray.remote(num_cpus=1, max_retries=0)(execute)
+    env = worker_env(1)
+    pending = {remote.remote(t.fn, t.config, env): t for t in todo}
+    while pending:
+        done, _ = ray.wait(list(pending), num_returns=1)
+        for ref in done:
+            trial = pending.pop(ref)
+            result, seconds = ray.get(ref)
+            yield trial, result, seconds

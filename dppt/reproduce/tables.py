@@ -1,0 +1,116 @@
+"""The result tables as a reader compares them: our value (with its interval) beside the paper's.
+
+Used by the notebooks and by ``reports/index.html``, so both show the same numbers. Each
+function takes the tidy table a stage wrote (``results/<stage>/*.csv``) and returns a small
+DataFrame of formatted strings, with the paper's layout where the paper has a table.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import pandas as pd
+
+TARGETS = ("training", "novel")
+REWARDS = ("continuous", "discrete")
+CONDITIONS = ("none", "known", "unknown")
+TASK_NAMES = {"throw": "ball throwing", "grasp": "grasping"}  #: the paper's row order
+
+
+def _number(value: Any, digits: int = 2) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    return f"{value:.{digits}f}"
+
+
+def _interval(mean: float, low: float, high: float) -> str:
+    if any(isinstance(v, float) and math.isnan(v) for v in (low, high)):
+        return _number(mean)
+    return f"{mean:.2f} [{low:.2f}, {high:.2f}]"
+
+
+def table1_beside_paper(table1: pd.DataFrame) -> pd.DataFrame:
+    """Table I: rows algorithm (variant), columns (targets, reward) x (ours, paper).
+
+    "ours" is the mean over trials of the deterministic policy's mean reward, with its bootstrap
+    95 % interval, each policy scored with the reward it was trained with (the paper's reading).
+    """
+    main = table1[table1.eval_reward == table1.reward_type]
+    columns = pd.MultiIndex.from_tuples(
+        [(f"{t} targets", r, who) for t in TARGETS for r in REWARDS for who in ("ours", "paper")])
+    rows, index = [], []
+    for (algorithm, variant), frame in main.groupby(["algorithm", "variant"], sort=False):
+        row = []
+        for t in TARGETS:
+            for r in REWARDS:
+                hit = frame[(frame.targets == t) & (frame.reward_type == r)]
+                if hit.empty:
+                    row += ["", ""]
+                    continue
+                h = hit.iloc[0]
+                row += [_interval(h.mean_reward, h.ci_low, h.ci_high), _number(h.paper)]
+        rows.append(row)
+        index.append(algorithm.upper() + ("" if variant == "faithful" else f" ({variant})"))
+    return pd.DataFrame(rows, index=pd.Index(index, name="algorithm"), columns=columns)
+
+
+def table2_beside_paper(table2: pd.DataFrame) -> pd.DataFrame:
+    """Table II: rows task (perception, training world), columns distractors x (ours, paper).
+
+    "ours" is the mean reward of the deterministic policy over attempts and seeds, with the
+    bootstrap 95 % interval over seeds when there are several seeds (± std of the attempts when
+    there is one).
+    """
+    columns = pd.MultiIndex.from_tuples(
+        [(c, who) for c in CONDITIONS for who in ("ours", "paper")], names=["distractors", ""])
+    order = {t: i for i, t in enumerate(TASK_NAMES)}
+    rows, index = [], []
+    groups = table2.groupby(["task", "perception_variant", "trained_in"], sort=False)
+    for (task, variant, world), frame in sorted(groups, key=lambda g: order.get(g[0][0], 9)):
+        row = []
+        for condition in CONDITIONS:
+            hit = frame[frame.distractors == condition]
+            if hit.empty:
+                row += ["", ""]
+                continue
+            h = hit.iloc[0]
+            ours = (_interval(h.mean_reward, h.ci_low, h.ci_high) if h.n_seeds > 1
+                    else f"{h.mean_reward:.2f} ± {h.at['std']:.2f}")
+            row += [ours, _number(h.paper)]
+        rows.append(row)
+        notes = [n for n, default in ((f"{variant} perception", "paper perception"),
+                                      (f"trained in {world}", "trained in robot"))
+                 if n != default]
+        index.append(TASK_NAMES.get(task, task) + (f" ({', '.join(notes)})" if notes else ""))
+    return pd.DataFrame(rows, index=pd.Index(index, name="task"), columns=columns)
+
+
+def behavior_summary(summary: pd.DataFrame) -> pd.DataFrame:
+    """Behaviour VAE quality: reconstruction, validity and coverage of decoded prior samples."""
+    names = {"recon_tool_error_cm_median": "reconstruction tool error, median (cm)",
+             "prior_valid_fraction": "prior samples within limits (fraction)",
+             "coverage_cm_median": "coverage of training outcomes, median (cm)",
+             "coverage_cm_p90": "coverage of training outcomes, p90 (cm)",
+             "active_units": "active latent units (of 5)",
+             "n_trajectories": "training trajectories", "train_seconds": "training seconds"}
+    frame = summary.set_index("behavior")[[c for c in names if c in summary]]
+    return frame.rename(columns=names).T.map(lambda v: _fmt(v))
+
+
+def perception_summary(summary: pd.DataFrame) -> pd.DataFrame:
+    """f_p's object localisation (linear read-out, median cm) per distractor condition."""
+    names = {**{f"error_cm_{c}": f"median error, {c} distractors (cm)" for c in CONDITIONS},
+             **{f"error_cm_p90_{c}": f"p90 error, {c} distractors (cm)" for c in CONDITIONS},
+             "recon_loss_none": "reconstruction MSE (no distractors)",
+             "n_train_images": "training images", "train_seconds": "training seconds"}
+    frame = summary.set_index("variant")[[c for c in names if c in summary]]
+    return frame.rename(columns=names).T.map(lambda v: _fmt(v))
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        if math.isnan(value):
+            return ""
+        return f"{value:.0f}" if abs(value) >= 100 else f"{value:.3g}"
+    return str(value)

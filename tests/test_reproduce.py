@@ -1,0 +1,384 @@
+"""``dppt reproduce``: resumable sweeps, fail-fast validation, Ray, notebooks, reports (issue 8).
+
+Every test uses the ``tiny`` profile, its own ``DPPT_CACHE`` and an output folder under the
+test's temporary directory: the repository's ``results/`` and ``reports/`` are never touched.
+The tiny grasp VAE is trained once per session and copied into each test's cache.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from contextlib import nullcontext
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from dppt.io import REPO_ROOT
+from dppt.reproduce import STAGES, run_stage
+from dppt.reproduce.stages import ReachingStage
+
+REACHING_TABLES = ("curves.csv", "evaluation.csv", "table1.csv", "table1.md",
+                   "references.csv", "targets.csv")
+
+needs_reaching = pytest.mark.skipif(
+    ReachingStage().missing() is not None, reason=f"reaching stage: {ReachingStage().missing()}")
+
+
+# ----------------------------------------------------------------------------------- fixtures
+@pytest.fixture(scope="session")
+def model_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A cache holding the tiny grasp VAE (what the reaching stage loads), trained once."""
+    if ReachingStage().missing():
+        pytest.skip(f"reaching stage: {ReachingStage().missing()}")
+    path = tmp_path_factory.mktemp("models")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DPPT_CACHE", str(path))
+        from dppt.behavior.model import load_behavior
+
+        load_behavior("grasp", "tiny", progress=False)
+    return path
+
+
+def fresh_cache(model_cache: Path, path: Path) -> Path:
+    """A cache with the trained models and no finished trials."""
+    shutil.copytree(model_cache, path)
+    return path
+
+
+@pytest.fixture
+def cache(model_cache: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    path = fresh_cache(model_cache, tmp_path / "cache")
+    monkeypatch.setenv("DPPT_CACHE", str(path))
+    return path
+
+
+def dppt_command(*args: str) -> list[str]:
+    return [sys.executable, "-m", "dppt.cli", "reproduce", "--profile", "tiny", *args]
+
+
+def run_env(cache: Path) -> dict[str, str]:
+    return {**os.environ, "DPPT_CACHE": str(cache), "MUJOCO_GL": "egl"}
+
+
+def run_dppt(cache: Path, *args: str) -> subprocess.CompletedProcess:
+    done = subprocess.run(dppt_command(*args), env=run_env(cache), capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return done
+
+
+def tables(out: Path) -> dict[str, bytes]:
+    return {name: (out / "results" / "reaching" / name).read_bytes() for name in REACHING_TABLES}
+
+
+@pytest.fixture(scope="module")
+def clean_tables(model_cache: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """Reaching tables of one clean, uninterrupted run (``--jobs 1``, local)."""
+    root = tmp_path_factory.mktemp("clean")
+    run_dppt(fresh_cache(model_cache, root / "cache"), "--only", "reaching", "--no-reports",
+             "--out", str(root / "out"))
+    return tables(root / "out")
+
+
+# ------------------------------------------------------------------------------ sweep runner
+@dataclass(frozen=True)
+class Square:
+    x: int
+
+
+def square(config: Square) -> int:
+    return config.x ** 2
+
+
+def must_not_run(config: Square) -> int:
+    raise AssertionError(f"trial {config} ran again although it was finished")
+
+
+def test_sweep_caches_each_trial_and_skips_finished_ones(tmp_path, monkeypatch):
+    from dppt.reproduce.sweep import Trial, run_trials, trials_dir
+
+    monkeypatch.setenv("DPPT_CACHE", str(tmp_path))
+    first = run_trials([Trial("unit", square, Square(x)) for x in range(4)], progress=False)
+    assert first.results == [0, 1, 4, 9] and first.cached == 0
+    assert len(list(trials_dir("unit").glob("*.pkl"))) == 4
+    # same stage and configs: loaded, never run again, in plan order
+    again = run_trials([Trial("unit", must_not_run, Square(x)) for x in (3, 1)], progress=False)
+    assert again.results == [9, 1] and again.cached == 2 and again.ran == 0
+    # parallel (loky) runs give the same results in plan order
+    parallel = run_trials([Trial("unit2", square, Square(x)) for x in range(5)], jobs=2,
+                          progress=False)
+    assert parallel.results == [0, 1, 4, 9, 16]
+
+
+def test_sweep_rejects_a_trial_file_of_another_config(tmp_path, monkeypatch):
+    from dppt.reproduce.sweep import Trial, run_trials
+
+    monkeypatch.setenv("DPPT_CACHE", str(tmp_path))
+    trial = Trial("unit", square, Square(2))
+    run_trials([trial], progress=False)
+    record = pickle.loads(trial.path.read_bytes())
+    trial.path.write_bytes(pickle.dumps({**record, "config": Square(3)}))
+    with pytest.raises(ValueError, match="holds Square"):
+        run_trials([trial], progress=False)
+    trial.path.write_bytes(b"truncated")  # unreadable: warned about and run again
+    with pytest.warns(RuntimeWarning, match="unreadable trial file"):
+        assert run_trials([trial], progress=False).results == [4]
+
+
+# --------------------------------------------------------------------------- resumability
+@needs_reaching
+def test_killed_reproduction_resumes_to_identical_tables(model_cache, tmp_path, clean_tables):
+    cache, out = fresh_cache(model_cache, tmp_path / "cache"), tmp_path / "out"
+    trials = cache / "trials" / "reaching"
+    args = ("--only", "reaching", "--no-reports", "--out", str(out))
+    proc = subprocess.Popen(dppt_command(*args, "--jobs", "2"), env=run_env(cache),
+                            start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 300
+        while len(list(trials.glob("*.pkl"))) < 3:
+            assert proc.poll() is None, "the reproduction ended before it could be killed"
+            assert time.monotonic() < deadline, "no trial finished in 300 s"
+            time.sleep(0.01)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the run and its loky workers
+        proc.wait()
+    finished, total = len(list(trials.glob("*.pkl"))), len(ReachingStage().plan("tiny"))
+    assert 3 <= finished < total
+    assert not (out / "results" / "reaching" / "provenance.json").exists()
+    resumed = run_dppt(cache, *args)  # killed with 2 loky workers, resumed with 1
+    assert f"reaching: {total} trials ({finished} cached)" in resumed.stdout
+    assert tables(out) == clean_tables
+    provenance = json.loads((out / "results" / "reaching" / "provenance.json").read_text())
+    assert provenance["sweep"]["cached"] == finished
+    with pytest.MonkeyPatch.context() as mp:  # nothing left to do: all cached, nothing rewritten
+        mp.setenv("DPPT_CACHE", str(cache))
+        again = run_stage("reaching", "tiny", out / "results" / "reaching", progress=False)
+    assert again.sweep.cached == total
+    assert json.loads((out / "results" / "reaching" / "provenance.json").read_text()) == \
+        provenance
+
+
+@needs_reaching
+@pytest.mark.filterwarnings("ignore:skipping the sb3_contrib peer:RuntimeWarning")
+def test_assembled_tables_equal_the_experiments_own_run(cache, tmp_path, clean_tables):
+    """Trials cached one by one and assembled here give exactly ``run_reaching``'s tables."""
+    from dppt.experiments.reaching import run_reaching
+
+    run_reaching("tiny", out=tmp_path / "direct", progress=False)
+    assert {n: (tmp_path / "direct" / n).read_bytes() for n in REACHING_TABLES} == clean_tables
+
+
+@needs_reaching
+def test_ray_backend_gives_the_same_tables(model_cache, tmp_path, clean_tables):
+    pytest.importorskip("ray", reason="ray is an optional extra (pip install -e '.[ray]')")
+    cache, out = fresh_cache(model_cache, tmp_path / "cache"), tmp_path / "out"
+    env = {k: v for k, v in run_env(cache).items() if k not in ("RAY_ADDRESS",
+                                                                "DPPT_RAY_ADDRESS")}
+    done = subprocess.run(dppt_command("--only", "reaching", "--no-reports", "--backend", "ray",
+                                       "--jobs", "2", "--out", str(out)),
+                          env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert tables(out) == clean_tables
+
+
+# ------------------------------------------------------------------------------- validation
+@pytest.mark.parametrize(("args", "message"), [
+    (["--profile", "huge"], r"--profile: invalid choice: 'huge' \(choose from .*'tiny'"),
+    (["--only", "fig9"], r"--only: invalid choice: 'fig9' \(choose from .*'reaching'"),
+    (["--backend", "dask"], r"--backend: invalid choice: 'dask' \(choose from .*'ray'"),
+    (["--jobs", "0"], r"--jobs: must be a positive integer, got '0'"),
+    (["--jobs", "two"], r"--jobs: must be a positive integer, got 'two'"),
+])
+def test_bad_arguments_fail_before_any_work(args, message, tmp_path, monkeypatch, capsys):
+    from dppt.cli import main
+
+    monkeypatch.setenv("DPPT_CACHE", str(tmp_path / "cache"))
+    with pytest.raises(SystemExit) as exit_:
+        main(["reproduce", *args, "--out", str(tmp_path / "out")])
+    assert exit_.value.code == 2
+    assert re.search(message, capsys.readouterr().err)
+    assert list(tmp_path.iterdir()) == []  # no cache, no results, no reports
+
+
+@needs_reaching
+@pytest.mark.parametrize(("options", "message"), [
+    ({"reaching": {"algorithms": ["ppo"]}}, r"algorithms must be among \('trpo', 'vpg'"),
+    ({"reaching": {"trials": 0}}, r"trials must be a positive integer, got 0"),
+    ({"reaching": {"trials": "3"}}, r"trials must be a positive integer, got '3'"),
+    ({"reaching": {"trails": 3}}, r"unknown option\(s\) \['trails'\].*allowed \('trials'"),
+    ({"reachin": {}}, r"stage must be one of \('behavior', 'perception', 'reaching'"),
+])
+def test_bad_stage_options_fail_before_any_work(options, message, tmp_path, monkeypatch):
+    from dppt.reproduce import reproduce
+
+    monkeypatch.setenv("DPPT_CACHE", str(tmp_path / "cache"))
+    with pytest.raises(ValueError, match=message):
+        reproduce("tiny", only=["reaching"], out=tmp_path / "out", stage_options=options,
+                  progress=False)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_notebook_parameters_fail_before_the_kernel_starts(tmp_path):
+    from dppt.reproduce.report import execute_notebook
+
+    reports = tmp_path / "reports"
+    with pytest.raises(ValueError, match=r"parameter 'trials' of reaching.ipynb must be "
+                                         r"Optional\[int\], got 'three' \(str\)"):
+        execute_notebook("reaching", {"profile": "tiny", "trials": "three"}, reports)
+    with pytest.raises(ValueError, match=r"parameter 'algorithms' .* must be "
+                                         r"Optional\[list\[str\]\], got \[1\]"):
+        execute_notebook("reaching", {"algorithms": [1]}, reports)
+    with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['trial'\] .*'trials'"):
+        execute_notebook("reaching", {"trial": 3}, reports)
+    with pytest.raises(ValueError, match=r"notebook must be one of \['behavior_models'"):
+        execute_notebook("fig9", {}, reports)
+    assert not reports.exists()
+
+
+def test_notebook_checks_its_own_parameters(tmp_path, monkeypatch):
+    """Run by hand with papermill, a notebook stops in its first cell on a wrongly typed value."""
+    import papermill
+
+    from dppt.reproduce.report import kernel_name
+
+    monkeypatch.setenv("DPPT_CACHE", str(tmp_path / "cache"))
+    with pytest.raises(papermill.PapermillExecutionError, match="parameter 'trials'"):
+        papermill.execute_notebook(REPO_ROOT / "notebooks" / "reaching.ipynb",
+                                   tmp_path / "out.ipynb", parameters={"trials": "three"},
+                                   kernel_name=kernel_name(), progress_bar=False)
+    assert not (tmp_path / "cache" / "trials").exists()
+
+
+def test_notebooks_are_stored_without_outputs_and_in_sync():
+    import nbformat
+
+    names = sorted(p.stem for p in (REPO_ROOT / "notebooks").glob("*.ipynb"))
+    assert names == sorted(s.notebook for s in STAGES.values())
+    for name in names:
+        nb = nbformat.read(REPO_ROOT / "notebooks" / f"{name}.ipynb", as_version=4)
+        nbformat.validate(nb)
+        code = [c for c in nb.cells if c.cell_type == "code"]
+        assert all(not c.outputs and c.execution_count is None for c in code), name
+        assert "parameters" in code[0].metadata.get("tags", []), name
+    done = subprocess.run([sys.executable, str(REPO_ROOT / "scripts" / "make_notebooks.py"),
+                           "--check"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+
+
+def test_cli_names_match_the_library():
+    from dppt.reproduce import cli, stages, sweep
+
+    assert cli.STAGE_NAMES == tuple(STAGES)
+    assert cli.PROFILES == stages.PROFILES
+    assert cli.BACKENDS == sweep.BACKENDS
+
+
+def test_robot_tasks_assembly_and_table2_beside_the_paper(tmp_path):
+    """Table II and Fig. 6 from synthetic runs (no simulation): adapter, view and index."""
+    pd = pytest.importorskip("pandas")
+    robot_tasks = pytest.importorskip("dppt.experiments.robot_tasks")
+    from dppt.reproduce.report import write_index
+    from dppt.reproduce.stages import RobotTasksStage
+    from dppt.reproduce.sweep import SweepResult, Trial
+
+    stage, runs = RobotTasksStage(), robot_tasks.plan("tiny", seeds=2, trained_in=["robot"],
+                                                      perception_variants=["paper"])
+    results = []
+    for i, c in enumerate(runs):
+        key = pd.DataFrame([c.key])
+        curves = key.merge(pd.DataFrame({"iteration": [0, 1], "mean_reward": [0.1 * i, 0.5],
+                                         "std_reward": 0.1, "policy_std": 1.0, "kl": 0.01}),
+                           how="cross")
+        rows = [{"distractors": d, "attempt": a, "scene_seed": a, "reward": 2.0 * (a % 2),
+                 "success": bool(a % 2)} for d in ("none", "known", "unknown") for a in range(4)]
+        evaluation = key.merge(pd.DataFrame(rows), how="cross")
+        results.append(robot_tasks.RunResult(c, curves, evaluation, 1.0))
+    trials = [Trial(stage.name, robot_tasks.run, c) for c in runs]
+    output = stage.assemble(SweepResult(trials, results, [1.0] * len(runs), 0, 2.0), "tiny",
+                            {}, {})
+    out = tmp_path / "results" / "robot_tasks"
+    stage.write(output, out)
+    assert sorted(p.name for p in out.iterdir()) == sorted(stage.expected_files(output))
+    table = pd.read_csv(out / "table2.csv")
+    assert set(table.task) == {"grasp", "throw"} and (table.mean_reward == 1.0).all()
+    index = write_index(tmp_path / "results", tmp_path / "reports").read_text()
+    assert "ball throwing" in index and "1.58" in index and "0.61" in index
+    assert "1.00 [1.00, 1.00]" in index  # ours, with the interval over 2 seeds
+    assert '<img src="../results/robot_tasks/fig6.png"' in index
+
+
+# ------------------------------------------------------------------- notebooks and reports
+#: tagged output cells every executed notebook must show: tag -> mime type
+EXPECTED_OUTPUTS = {
+    "behavior_models": {"behavior_summary": "text/html", "figures": "image/png"},
+    "perception": {"perception_summary": "text/html", "fig7": "image/png",
+                   "dataset": "image/png"},
+    "reaching": {"table1": "text/html", "fig5": "image/png", "distance": "text/html"},
+    "robot_tasks": {"table2": "text/html", "fig6": "image/png", "success": "text/html"},
+}
+#: small tiny-profile runs of each stage (one behaviour, one perception variant)
+TINY_OPTIONS = {"behavior": {"behaviors": ["grasp"]}, "perception": {"variants": ["paper"]},
+                "robot_tasks": {"tasks": ["grasp"], "perception_variants": ["paper"],
+                                "trained_in": ["robot"]}}
+
+
+def tagged_outputs(nb, tag: str) -> list[dict]:
+    cells = [c for c in nb.cells if tag in c.get("metadata", {}).get("tags", [])]
+    assert len(cells) == 1, tag
+    return cells[0].outputs
+
+
+@needs_reaching
+def test_tiny_reproduction_writes_notebooks_reports_and_index(cache, tmp_path):
+    import nbformat
+
+    from dppt.reproduce import reproduce
+
+    out = tmp_path / "out"
+    skipping = any(s.missing() for s in STAGES.values())
+    with pytest.warns(RuntimeWarning, match="skipping stage") if skipping else nullcontext():
+        record = reproduce("tiny", out=out, progress=False, stage_options=TINY_OPTIONS)
+    ran = [name for name in STAGES if name in record["stages"]]
+    assert ran == [n for n in STAGES if not STAGES[n].missing()]
+    assert set(record["skipped"]) == {n for n in STAGES if STAGES[n].missing()}
+    reports = out / "reports"
+    for name in ran:
+        notebook = STAGES[name].notebook
+        nb = nbformat.read(reports / f"{notebook}.ipynb", as_version=4)
+        assert not [o for c in nb.cells if c.cell_type == "code" for o in c.outputs
+                    if o.output_type == "error"]
+        for tag, mime in EXPECTED_OUTPUTS[notebook].items():
+            shown = [o for o in tagged_outputs(nb, tag) if mime in o.get("data", {})]
+            assert shown, f"{notebook}.ipynb: no {mime} output in the {tag!r} cell"
+            if mime == "text/html":
+                assert "<table" in shown[0]["data"][mime]
+        page = (reports / f"{notebook}.html").read_text()
+        assert "data:image/png;base64," in page  # figures embedded
+        assert "run_stage(" not in page  # code hidden
+    reaching_nb = nbformat.read(reports / "reaching.ipynb", as_version=4)
+    table1 = tagged_outputs(reaching_nb, "table1")[0]["data"]["text/html"]
+    assert "paper" in table1 and "0.57" in table1 and "-1.12" in table1  # beside the paper's
+
+    index = (reports / "index.html").read_text()
+    assert "Table I" in index and "Table II" in index and "0.57" in index
+    sources = re.findall(r'<img src="([^"]+)"', index)
+    figures = sorted((out / "results").glob("*/*.png"))
+    assert len(sources) == len(figures) >= 4
+    assert all((reports / s).resolve() in figures for s in sources)  # relative, displayable
+    for link in re.findall(r'<a href="([^"]+\.html)"', index):
+        assert (reports / link).exists()
+    assert record["profile"] == "tiny" and record["git_commit"]
+    assert json.loads((reports / "provenance.json").read_text())["stages"].keys() == set(ran)
+    if STAGES["robot_tasks"].missing():
+        assert "table2.csv not available" in index
+
