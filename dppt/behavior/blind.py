@@ -39,11 +39,13 @@ class GraspBlindConfig:
     region: tuple[float, float, float, float] = (0.33, 0.67, -0.07, 0.47)  #: x0, x1, y0, y1
     grasp_height_jitter: float = 0.01  #: +- around the object's grasp height
     above: tuple[float, float] = (0.06, 0.12)  #: via point height above the grasp point
-    via_offset: float = 0.03  #: lateral jitter of the via point
+    #: lateral jitter of the via point (small: each extra random degree of freedom the 5-D latent
+    #: must encode costs end-point accuracy; 3 cm gave 4.4 cm reconstruction error, 1 cm 1.9 cm)
+    via_offset: float = 0.01
     approach_steps: tuple[int, int] = (9, 11)  #: the via point is reached at one of these
     grasp_step: int = CLOSE_STEP - 1  #: at the grasp posture by here, held to CLOSE_STEP + 1
     lift: tuple[float, float] = (0.06, 0.14)  #: lift height at the end
-    lift_offset: float = 0.03  #: lateral drift while lifting
+    lift_offset: float = 0.01  #: lateral drift while lifting
     grid_step: float = 0.02  #: IK grid resolution
 
 

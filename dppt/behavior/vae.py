@@ -13,7 +13,8 @@ Choices the paper leaves open:
   ``kl_weight`` of 1 is the textbook VAE with unit output variance; we use a smaller value
   (``VAEConfig.kl_weight``, documented there) because reconstructions must land within 2 cm, and
   check that the prior still produces valid, covering trajectories (``dppt.behavior.evaluate``).
-- ELU hidden activations; Adam.
+- ELU hidden activations; Adam with cosine learning-rate decay; one torch thread (the
+  network is small: a second thread gains little and oversubscribes a busy 2-core machine).
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ class VAEConfig:
     #: weight of the KL term; 1.0 would be the unit-variance Gaussian likelihood VAE. 0.05 keeps
     #: the reconstruction error of executed trajectories under 2 cm while the prior stays valid.
     kl_weight: float = 0.05
-    epochs: int = 120
+    epochs: int = 80
     batch_size: int = 128
     lr: float = 1e-3
     lr_final: float = 1e-4  #: cosine decay target
@@ -115,6 +116,8 @@ def train_vae(trajectories: np.ndarray, config: VAEConfig | None = None,
     history: dict[str, list] = {"loss": [], "recon": [], "kl": []}
     t0 = time.perf_counter()
     model.train()
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # deterministic, and no oversubscription on a busy 2-core machine
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(c.seed + 1)  # the reparameterisation noise
         for _ in trange(c.epochs, desc="trajectory VAE", disable=not progress, unit="epoch"):
@@ -131,6 +134,7 @@ def train_vae(trajectories: np.ndarray, config: VAEConfig | None = None,
             for key, v in zip(("loss", "recon", "kl"), (sums / steps_per_epoch).tolist(),
                               strict=True):
                 history[key].append(v)
+    torch.set_num_threads(threads)
     history["train_seconds"] = time.perf_counter() - t0
     history["samples_per_second"] = c.epochs * steps_per_epoch * c.batch_size / max(
         history["train_seconds"], 1e-9)
