@@ -12,7 +12,8 @@ import sys
 from collections.abc import Sequence
 
 #: modules that add subcommands (each defines ``register(subparsers)``)
-STAGE_COMMANDS = ("dppt.sim.gallery", "dppt.behavior.cli", "dppt.perception.cli")
+STAGE_COMMANDS = ("dppt.sim.gallery", "dppt.behavior.cli", "dppt.perception.cli",
+                  "dppt.experiments.cli")
 
 
 def _bench(args: argparse.Namespace) -> int:

@@ -1,0 +1,697 @@
+"""The simulated reaching experiment: Fig. 5 and Table I of the paper (Sec. IV-B; SPEC §4, §8).
+
+The network is the policy super-layer π'(s) followed by the frozen *grasp* behaviour decoder g_b
+("the reaching task utilizes the same behavior model as the grasping task", paper Sec. IV-B);
+there is no perception layer: the state is the 2-D target. Episodes run in the ``sim`` world
+(:class:`dppt.sim.tasks.reach.Reach`), rewards in decimetres (SPEC §4).
+
+Protocol (paper Sec. IV-B, Algorithm 1), one *trial* per (algorithm, variant, reward type, trial)::
+
+    training, novel = trial_targets(seed, trial)        # 25 + 25 targets, disjoint, seeded
+    for iteration in range(15):                         # Algorithm 1 (dppt.policy.train_policy)
+        s = normalise(targets in a random order)        # one episode per training target
+        a ~ π'(s);  u = g_b(a);  r = reward(run u in sim)
+        update π' with (s, a, r)                        # TRPO, VPG, REPS or CEM
+    for targets in (training, novel):                   # Table I
+        run g_b(μ(s)) once per target, score it with both reward types
+
+Choices the paper leaves open (SPEC §8 asks to write them down):
+
+- **State**: the target's table (x, y), mapped per axis to [-1, 1] over the target region
+  ``Reach.region`` (:func:`normalise`), so the policy's inputs are O(1) like the N(0, I) prior.
+- **Targets**: per trial, 25 training targets uniform in ``Reach.region`` and 25 novel targets
+  uniform in the same region, each at least ``NOVEL_MIN_DISTANCE`` (1 cm) from every training
+  target. Every iteration runs each training target once, in a fresh random order.
+- **Seeds**: a trial's targets and its seed (policy initialisation, episode order, action noise,
+  REPS' v₀, CEM's samples) depend only on ``(seed, trial)``, so every algorithm and variant of
+  trial k sees the same targets and starts from the same N(0, I) policy (common random numbers).
+- **Table I's columns**: ``reward_type`` is the reward a policy is *trained* with (the Fig. 5
+  panel); the deterministic policy is scored with both rewards (``eval_reward``). The paper's
+  "continuous"/"discrete" columns are read as the rows with ``eval_reward == reward_type``; the
+  ``paper`` column is filled there (faithful variant only).
+- **Intervals**: percentile bootstrap over trials (10 000 resamples, seeded by the row's key) of
+  the mean over trials of each trial's mean over targets (:func:`bootstrap_ci`).
+
+Variants (``variant`` column):
+
+- ``faithful``: rllab's defaults (the paper), all four algorithms;
+- ``corrected``: REPS with the contextual dual, CEM with at least 5 elites
+  (``dppt.algos.CORRECTED``);
+- ``sb3_contrib``: a peer, sb3-contrib's TRPO with its own defaults on a gymnasium one-step env
+  with the same task, state, reward, decoder, targets and budget (:mod:`dppt.experiments.peers`;
+  skipped with a message when the optional ``peers`` extra is not installed);
+- ``no_behavior``: the ablation the paper argues but never shows: faithful TRPO directly over the
+  140-D trajectory space, without the behaviour layer. The action ``a ∈ R^140`` is the trajectory
+  ``u = a.reshape(20, 7) · scale``, ``scale`` the behaviour data's per-joint velocity std (the VAE's
+  input scaling), so the initial N(0, I) policy explores velocities of the data's magnitude.
+
+Beyond the paper the ``paper`` profile runs 10 trials (the first 3 are exactly the 3-trial
+protocol's). Outputs (:func:`write_outputs`) under ``results/reaching/``: ``curves.csv`` (Fig. 5),
+``evaluation.csv`` (per trial), ``table1.csv`` and ``table1.md`` (Table I beside the paper's),
+``references.csv`` (the untrained policy and the decoder's coverage ceiling, :func:`references`),
+``targets.csv``, ``fig5.png`` (faithful, as the paper), ``fig5_extended.png`` (every variant) and
+``provenance.json``.
+Each trial is a pure function of its :class:`TrialConfig` (:func:`run_trial`, top level and
+picklable), so an orchestrator can run and cache trials one by one.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.util
+import os
+import time
+import warnings
+import zlib
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+from tqdm.auto import tqdm
+
+from dppt.algos import CORRECTED, make_algorithm
+from dppt.behavior.model import load_behavior
+from dppt.behavior.vae import decode
+from dppt.io import atomic_write, git_commit, machine, write_csv, write_json
+from dppt.policy import GaussianMLPPolicy, train_policy
+from dppt.sim import arm
+from dppt.sim.tasks import make_task
+from dppt.sim.tasks.base import TABLE_Z, Outcome, Scene, Task
+from dppt.sim.tasks.reach import REWARD_TYPES, Reach, discretise
+
+ALGORITHMS = ("trpo", "vpg", "reps", "cem")
+VARIANTS = ("faithful", "corrected", "sb3_contrib", "no_behavior")
+#: the algorithms each variant exists for
+VARIANT_ALGORITHMS: dict[str, tuple[str, ...]] = {
+    "faithful": ALGORITHMS,
+    "corrected": tuple(a for a in ALGORITHMS if a in CORRECTED),
+    "sb3_contrib": ("trpo",),
+    "no_behavior": ("trpo",),
+}
+TARGET_SETS = ("training", "novel")
+NOVEL_MIN_DISTANCE = 0.01  #: m; novel targets keep this far from every training target
+N_BOOTSTRAP = 10_000
+#: paper Table I (SPEC §8): (training continuous, training discrete, novel cont., novel disc.)
+PAPER_TABLE1: dict[str, tuple[float, float, float, float]] = {
+    "trpo": (0.57, 0.50, 0.55, 0.50),
+    "reps": (0.01, 0.00, -0.01, 0.00),
+    "vpg": (0.03, 0.04, 0.02, 0.02),
+    "cem": (-1.12, -0.24, -1.3, -0.26),
+}
+
+
+def paper_value(algorithm: str, targets: str, reward_type: str) -> float:
+    """The paper's Table I entry (NaN for algorithms the paper did not run)."""
+    if algorithm not in PAPER_TABLE1:
+        return float("nan")
+    column = 2 * TARGET_SETS.index(targets) + REWARD_TYPES.index(reward_type)
+    return PAPER_TABLE1[algorithm][column]
+
+
+# --------------------------------------------------------------------------------- configuration
+@dataclass(frozen=True)
+class ReachingProfile:
+    """Sizes of a profile (everything else is the paper's protocol)."""
+
+    behavior: str  #: profile of ``load_behavior("grasp", ...)``
+    n_iterations: int
+    n_episodes: int  #: per iteration
+    n_targets: int  #: training targets per trial, and as many novel ones
+    trials: int
+    ceiling_samples: int  #: prior samples of the decoder-ceiling reference (:func:`references`)
+
+
+PROFILES: dict[str, ReachingProfile] = {
+    "tiny": ReachingProfile("tiny", 2, n_episodes=4, n_targets=4, trials=2, ceiling_samples=50),
+    "quick": ReachingProfile("quick", 15, n_episodes=25, n_targets=25, trials=3,
+                             ceiling_samples=2000),
+    "paper": ReachingProfile("paper", 15, n_episodes=25, n_targets=25, trials=10,
+                             ceiling_samples=4000),
+}
+
+
+@dataclass(frozen=True)
+class TrialConfig:
+    """Everything one trial depends on; :func:`run_trial` is a pure function of it."""
+
+    algorithm: str
+    variant: str
+    reward_type: str
+    trial: int
+    seed: int = 0
+    n_iterations: int = 15
+    n_episodes: int = 25
+    n_targets: int = 25
+    behavior: str = "paper"
+
+    @property
+    def key(self) -> dict[str, Any]:
+        return {"algorithm": self.algorithm, "variant": self.variant,
+                "reward_type": self.reward_type, "trial": self.trial}
+
+
+def _names(param: str, values: Sequence[str] | str | None, allowed: tuple[str, ...]
+           ) -> tuple[str, ...]:
+    if values is None:
+        return allowed
+    values = [values] if isinstance(values, str) else list(values)
+    flat = [v.strip() for value in values for v in str(value).split(",") if v.strip()]
+    bad = [v for v in flat if v not in allowed]
+    if bad or not flat:
+        raise ValueError(f"{param} must be among {allowed}, got {bad or values!r}")
+    return tuple(a for a in allowed if a in flat)
+
+
+def _positive(param: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{param} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def plan(profile: str = "paper", trials: int | None = None,
+         algorithms: Sequence[str] | str | None = None,
+         variants: Sequence[str] | str | None = None,
+         reward_types: Sequence[str] | str | None = None, seed: int = 0,
+         n_iterations: int | None = None, n_episodes: int | None = None,
+         n_targets: int | None = None) -> list[TrialConfig]:
+    """Validate the arguments (ValueError naming the parameter) and list the trials to run.
+
+    ``None`` means the profile's size, or every algorithm / variant / reward type. Variants only
+    exist for some algorithms (``VARIANT_ALGORITHMS``); pairs that do not exist are left out.
+    """
+    if profile not in PROFILES:
+        raise ValueError(f"profile must be one of {tuple(PROFILES)}, got {profile!r}")
+    p = PROFILES[profile]
+    sizes = {name: _positive(name, p_value if value is None else value) for name, value, p_value
+             in (("trials", trials, p.trials), ("n_iterations", n_iterations, p.n_iterations),
+                 ("n_episodes", n_episodes, p.n_episodes), ("n_targets", n_targets, p.n_targets))}
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    algorithms = _names("algorithms", algorithms, ALGORITHMS)
+    variants = _names("variants", variants, VARIANTS)
+    reward_types = _names("reward_types", reward_types, REWARD_TYPES)
+    pairs = [(a, v) for v in variants for a in algorithms if a in VARIANT_ALGORITHMS[v]]
+    if not pairs:
+        raise ValueError(f"no (algorithm, variant) pair to run for algorithms={algorithms} and "
+                         f"variants={variants}: variants exist for {VARIANT_ALGORITHMS}")
+    return [TrialConfig(a, v, r, trial, int(seed), sizes["n_iterations"], sizes["n_episodes"],
+                        sizes["n_targets"], p.behavior)
+            for a, v in pairs for r in reward_types for trial in range(sizes["trials"])]
+
+
+# ------------------------------------------------------------------------------ targets, states
+def trial_seed(seed: int, trial: int) -> int:
+    """The seed of trial ``trial`` (policy init, episode order, action noise, algorithm RNG)."""
+    return int(np.random.SeedSequence([int(seed), int(trial)]).generate_state(1)[0])
+
+
+def trial_targets(seed: int, trial: int, n_targets: int = 25) -> tuple[np.ndarray, np.ndarray]:
+    """The trial's training and novel targets ``[n, 3]`` (m, on the table), disjoint."""
+    rng = np.random.default_rng([int(seed), int(trial), 0x7EAC])
+    x0, x1, y0, y1 = Reach.region
+
+    def draw() -> np.ndarray:
+        return np.array([rng.uniform(x0, x1), rng.uniform(y0, y1), TABLE_Z])
+
+    training = np.stack([draw() for _ in range(n_targets)])
+    novel: list[np.ndarray] = []
+    while len(novel) < n_targets:
+        p = draw()
+        if np.min(np.linalg.norm(training[:, :2] - p[:2], axis=1)) >= NOVEL_MIN_DISTANCE:
+            novel.append(p)
+    return training, np.stack(novel)
+
+
+def normalise(targets: np.ndarray) -> np.ndarray:
+    """Table (x, y) of targets ``[n, >=2]`` → states in [-1, 1]² over ``Reach.region``."""
+    x0, x1, y0, y1 = Reach.region
+    lo, hi = np.array([x0, y0]), np.array([x1, y1])
+    return 2.0 * (np.asarray(targets, dtype=np.float64)[:, :2] - lo) / (hi - lo) - 1.0
+
+
+# ------------------------------------------------------------------------------------- episodes
+class ReachEpisodes:
+    """Reaching as a batched :class:`dppt.policy.train.Episodes` source over fixed targets.
+
+    ``reset(n, rng)`` picks ``n`` targets: consecutive random permutations of all of them (with
+    n = number of targets: each target once); ``step(actions)`` maps the actions to trajectories
+    (``to_trajectory``: g_b, or the scaled identity of the ablation), executes them in one batch
+    and returns the ``reward_type`` reward. Every step is logged for the learning curves.
+    """
+
+    state_dim = 2
+
+    def __init__(self, task: Task, targets: np.ndarray, reward_type: str,
+                 to_trajectory: Callable[[np.ndarray], np.ndarray]) -> None:
+        if reward_type not in REWARD_TYPES:
+            raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {reward_type!r}")
+        self.task, self.reward_type, self.to_trajectory = task, reward_type, to_trajectory
+        self.targets = np.asarray(targets, dtype=np.float64)
+        self.states = normalise(self.targets)
+        self.scenes = [Scene(i, t) for i, t in enumerate(self.targets)]
+        self.log: list[dict[str, Any]] = []
+        self._picked: np.ndarray | None = None
+
+    def order(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        k = len(self.targets)
+        return np.concatenate([rng.permutation(k) for _ in range(-(-n // k))])[:n]
+
+    def select(self, indices: np.ndarray) -> np.ndarray:
+        """Set up episodes on the targets ``indices``; return their states."""
+        self._picked = np.asarray(indices, dtype=int)
+        return self.states[self._picked].copy()
+
+    def reset(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        return self.select(self.order(n, rng))
+
+    def run(self, indices: np.ndarray, actions: np.ndarray) -> Outcome:
+        """Execute ``to_trajectory(actions)`` on the targets ``indices`` (not logged)."""
+        u = self.to_trajectory(np.asarray(actions, dtype=np.float64))
+        return self.task.execute(u, [self.scenes[i] for i in indices])
+
+    def step(self, actions: np.ndarray) -> np.ndarray:
+        if self._picked is None:
+            raise ValueError("call reset(n, rng) before step(actions)")
+        out = self.run(self._picked, actions)
+        self.log.append({"continuous": out.extra["continuous"], "discrete": out.extra["discrete"],
+                         "velocity_clipped": out.velocity_clipped,
+                         "position_clipped": out.position_clipped})
+        self._picked = None
+        return out.extra[self.reward_type].copy()
+
+    def curves(self, n_episodes: int) -> pd.DataFrame:
+        """Per-iteration statistics of the logged (stochastic) episodes, ``n_episodes`` each."""
+        rows: list[dict[str, Any]] = []
+        done = 0
+        for entry in self.log:
+            iteration = done // n_episodes
+            if iteration == len(rows):
+                rows.append({"iteration": iteration, "continuous": [], "discrete": [],
+                             "velocity_clipped": 0, "position_clipped": 0})
+            row = rows[iteration]
+            for key in ("continuous", "discrete"):
+                row[key].extend(entry[key])
+            row["velocity_clipped"] += entry["velocity_clipped"]
+            row["position_clipped"] += entry["position_clipped"]
+            done += len(entry["continuous"])
+        records = []
+        for row in rows:
+            r = np.asarray(row[self.reward_type])
+            records.append({
+                "iteration": row["iteration"],
+                "episodes": (row["iteration"] + 1) * n_episodes,
+                "mean_reward": r.mean(), "std_reward": r.std(),
+                "mean_continuous": np.mean(row["continuous"]),
+                "mean_discrete": np.mean(row["discrete"]),
+                "velocity_clipped": row["velocity_clipped"],
+                "position_clipped": row["position_clipped"]})
+        return pd.DataFrame.from_records(records)
+
+
+def evaluate(act: Callable[[np.ndarray], np.ndarray], episodes: ReachEpisodes) -> pd.DataFrame:
+    """The deterministic policy ``act`` (e.g. μ(s)) once on every target of ``episodes``.
+
+    One row per target: ``target``, ``x``, ``y``, ``distance_cm``, ``continuous``, ``discrete``,
+    and the batch's clipping counts.
+    """
+    indices = np.arange(len(episodes.targets))
+    out = episodes.run(indices, act(episodes.states))
+    distance = np.linalg.norm(out.tool_final[:, :2] - episodes.targets[:, :2], axis=1)
+    return pd.DataFrame({"target": indices, "x": episodes.targets[:, 0],
+                         "y": episodes.targets[:, 1], "distance_cm": 100 * distance,
+                         "continuous": out.extra["continuous"], "discrete": out.extra["discrete"],
+                         "velocity_clipped": out.velocity_clipped,
+                         "position_clipped": out.position_clipped})
+
+
+# --------------------------------------------------------------------------------------- trials
+@functools.cache
+def _task() -> Task:
+    """One reach task per process (model compile + rollout thread pool)."""
+    return make_task("reach", "sim")
+
+
+@functools.cache
+def _behavior(profile: str) -> tuple[Any, str]:
+    """The frozen grasp VAE of ``profile`` and its checkpoint key, once per process."""
+    model, info = load_behavior("grasp", profile, progress=False)
+    return model, Path(info["checkpoint"]).name
+
+
+def trajectory_map(config: TrialConfig) -> Callable[[np.ndarray], np.ndarray]:
+    """Actions → trajectories ``[B, 20, 7]``: g_b, or the scaled identity (``no_behavior``)."""
+    vae, _ = _behavior(config.behavior)
+    if config.variant == "no_behavior":
+        scale = vae.scale.double().numpy()
+        return lambda a: np.asarray(a).reshape(-1, arm.T, arm.N_JOINTS) * scale
+    return lambda a: decode(vae, a)
+
+
+@contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """torch on ``n`` threads inside the block: the policy nets are tiny (see module notes)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+@dataclass
+class TrialResult:
+    config: TrialConfig
+    curves: pd.DataFrame  #: one row per iteration
+    evaluation: pd.DataFrame  #: one row per target set x eval reward
+    seconds: float
+
+
+def run_trial(config: TrialConfig) -> TrialResult:
+    """Train one policy (Algorithm 1) and evaluate its deterministic version (Table I).
+
+    A pure function of ``config``: torch runs single-threaded (the policy nets are tiny and
+    thread start-up on a busy 2-core machine costs more than it saves), MuJoCo stays batched
+    and multi-threaded.
+    """
+    start = time.perf_counter()
+    c = config
+    seed = trial_seed(c.seed, c.trial)
+    training, novel = trial_targets(c.seed, c.trial, c.n_targets)
+    to_trajectory = trajectory_map(c)
+    episodes = ReachEpisodes(_task(), training, c.reward_type, to_trajectory)
+    with torch_threads(1):
+        if c.variant == "sb3_contrib":
+            from dppt.experiments.peers import train_sb3_trpo
+
+            act = train_sb3_trpo(episodes, c.n_iterations, c.n_episodes, seed)
+            policy_std = np.full(c.n_iterations, np.nan)
+        else:
+            action_dim = arm.T * arm.N_JOINTS if c.variant == "no_behavior" else 5
+            policy = GaussianMLPPolicy(2, action_dim, seed=seed)
+            kwargs = dict(CORRECTED[c.algorithm]) if c.variant == "corrected" else {}
+            if c.algorithm == "reps":
+                kwargs["seed"] = seed  # rllab draws v₀ from the run's RNG
+            algorithm = make_algorithm(c.algorithm, policy, **kwargs)
+            record, policy = train_policy(episodes, algorithm, c.n_iterations, c.n_episodes,
+                                          seed=seed)
+            act, policy_std = policy.mean_action, record["policy_std"].to_numpy()
+        curves = episodes.curves(c.n_episodes).assign(policy_std=policy_std)
+        evaluations = []
+        for name, targets in zip(TARGET_SETS, (training, novel), strict=True):
+            per_target = evaluate(act, ReachEpisodes(_task(), targets, c.reward_type,
+                                                     to_trajectory))
+            for eval_reward in REWARD_TYPES:
+                evaluations.append({
+                    "targets": name, "eval_reward": eval_reward,
+                    "mean_reward": per_target[eval_reward].mean(),
+                    "mean_distance_cm": per_target["distance_cm"].mean(),
+                    "within_2cm": (per_target["distance_cm"] < 2.0).mean(),
+                    "velocity_clipped": per_target["velocity_clipped"].iloc[0],
+                    "position_clipped": per_target["position_clipped"].iloc[0]})
+    key = pd.DataFrame([c.key])
+    curves = key.merge(curves, how="cross")
+    evaluation = key.merge(pd.DataFrame(evaluations), how="cross")
+    return TrialResult(c, curves, evaluation, time.perf_counter() - start)
+
+
+def references(seed: int, trials: int, n_targets: int, behavior: str, n_samples: int
+               ) -> pd.DataFrame:
+    """Two reference scores per trial and target set, to read Table I against (not policies).
+
+    - ``initial_policy``: the deterministic initial policy, μ(s) = 0 for every s (the output
+      layer is zero-initialised), i.e. ``g_b(0)`` on every target: where a policy search that
+      does not move its mean stays (paper Table I: VPG, REPS ≈ 0).
+    - ``decoder_ceiling``: the best of ``n_samples`` prior samples ``a ~ N(0, I)`` per target,
+      an estimate from below of the best reward reachable through ``g_b``: behaviour coverage.
+    """
+    config = TrialConfig("trpo", "faithful", "continuous", 0, seed, n_targets=n_targets,
+                         behavior=behavior)
+    to_trajectory, task = trajectory_map(config), _task()
+    rng = np.random.default_rng([seed, 0xCE11])
+    with torch_threads(1):
+        prior = task.execute(to_trajectory(rng.standard_normal((n_samples, 5))),
+                             Scene(0, np.array([0.5, 0.2, TABLE_Z]))).tool_final[:, :2]
+        rows = []
+        for trial in range(trials):
+            for name, targets in zip(TARGET_SETS, trial_targets(seed, trial, n_targets),
+                                     strict=True):
+                episodes = ReachEpisodes(task, targets, "continuous", to_trajectory)
+                initial = evaluate(lambda s: np.zeros((len(s), 5)), episodes)
+                gaps = np.linalg.norm(prior[None] - targets[:, None, :2], axis=-1).min(axis=1)
+                best = {"continuous": task.distance_reward(gaps)}
+                best["discrete"] = discretise(best["continuous"])
+                for eval_reward in REWARD_TYPES:
+                    rows.append({"reference": "initial_policy", "trial": trial, "targets": name,
+                                 "eval_reward": eval_reward,
+                                 "mean_reward": initial[eval_reward].mean(),
+                                 "mean_distance_cm": initial["distance_cm"].mean()})
+                    rows.append({"reference": "decoder_ceiling", "trial": trial,
+                                 "targets": name, "eval_reward": eval_reward,
+                                 "mean_reward": best[eval_reward].mean(),
+                                 "mean_distance_cm": 100 * gaps.mean()})
+    return _ordered(pd.DataFrame.from_records(rows),
+                    ["reference", "trial", "targets", "eval_reward"])
+
+
+def targets_frame(seed: int, trials: int, n_targets: int) -> pd.DataFrame:
+    """Every trial's training and novel targets (table x, y in m), tidy."""
+    rows = [{"trial": trial, "targets": name, "index": i, "x": p[0], "y": p[1]}
+            for trial in range(trials)
+            for name, targets in zip(TARGET_SETS, trial_targets(seed, trial, n_targets),
+                                     strict=True)
+            for i, p in enumerate(targets)]
+    return pd.DataFrame.from_records(rows)
+
+
+# ------------------------------------------------------------------------------------ summaries
+def bootstrap_ci(values: np.ndarray, rng: np.random.Generator, n_boot: int = N_BOOTSTRAP,
+                 level: float = 0.95) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean of ``values`` (one per trial)."""
+    values = np.asarray(values, dtype=np.float64)
+    means = values[rng.integers(0, len(values), (n_boot, len(values)))].mean(axis=1)
+    alpha = (1.0 - level) / 2
+    return float(np.quantile(means, alpha)), float(np.quantile(means, 1 - alpha))
+
+
+def _ordered(frame: pd.DataFrame, columns: Sequence[str]) -> pd.DataFrame:
+    orders = {"algorithm": ALGORITHMS, "variant": VARIANTS, "reward_type": REWARD_TYPES,
+              "targets": TARGET_SETS, "eval_reward": REWARD_TYPES}
+    keys = [c for c in columns if c in frame]
+
+    def sort_key(col: pd.Series) -> pd.Series:
+        return col.map({v: i for i, v in enumerate(orders[col.name])}) if col.name in orders \
+            else col
+
+    return frame.sort_values(keys, key=sort_key, kind="stable").reset_index(drop=True)
+
+
+def table1(evaluation: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
+    """Table I: mean over trials with a bootstrap 95 % interval, beside the paper's value."""
+    keys = ["algorithm", "variant", "reward_type", "targets", "eval_reward"]
+    rows = []
+    for group, frame in evaluation.groupby(keys, sort=False):
+        values = frame.sort_values("trial")["mean_reward"].to_numpy()
+        rng = np.random.default_rng([seed, zlib.crc32("/".join(group).encode())])
+        low, high = bootstrap_ci(values, rng)
+        row = dict(zip(keys, group, strict=True))
+        algorithm, variant, reward_type, targets, eval_reward = group
+        paper = (paper_value(algorithm, targets, reward_type)
+                 if variant == "faithful" and eval_reward == reward_type else float("nan"))
+        rows.append({**row, "mean_reward": values.mean(), "ci_low": low, "ci_high": high,
+                     "n_trials": len(values), "paper": paper,
+                     "mean_distance_cm": frame["mean_distance_cm"].mean()})
+    return _ordered(pd.DataFrame.from_records(rows), keys)
+
+
+def table1_markdown(table: pd.DataFrame, refs: pd.DataFrame | None = None) -> str:
+    """Table I in the paper's layout (rows: algorithm/variant; columns: targets x reward).
+
+    ``refs`` (from :func:`references`) adds the reference rows, mean over trials.
+    """
+    main = table[table.eval_reward == table.reward_type]
+    columns = [(t, r) for t in TARGET_SETS for r in REWARD_TYPES]
+    lines = ["| algorithm | variant | " + " | ".join(f"{t} {r}" for t, r in columns) + " |",
+             "|---|---|" + "---|" * len(columns)]
+    for (algorithm, variant), frame in main.groupby(["algorithm", "variant"], sort=False):
+        cells = []
+        for t, r in columns:
+            hit = frame[(frame.targets == t) & (frame.reward_type == r)]
+            cells.append("" if hit.empty else
+                         "{:.2f} [{:.2f}, {:.2f}]".format(*hit.iloc[0][
+                             ["mean_reward", "ci_low", "ci_high"]]))
+        lines.append(f"| {algorithm} | {variant} | " + " | ".join(cells) + " |")
+        if variant == "faithful" and algorithm in PAPER_TABLE1:
+            paper = [f"{paper_value(algorithm, t, r):.2f}" for t, r in columns]
+            lines.append(f"| {algorithm} | paper | " + " | ".join(paper) + " |")
+    if refs is not None and len(refs):
+        means = refs.groupby(["reference", "targets", "eval_reward"]).mean_reward.mean()
+        for reference in ("initial_policy", "decoder_ceiling"):
+            cells = [f"{means[reference, t, r]:.2f}" for t, r in columns]
+            lines.append(f"| (reference) | {reference} | " + " | ".join(cells) + " |")
+    n = sorted(main.n_trials.unique().tolist())
+    return ("Table I: deterministic policy (mean action) after training, mean reward over "
+            f"targets, mean over {n} trials [bootstrap 95 % interval]; each policy scored with "
+            "the reward it was trained with. References: initial_policy = g_b(0) on every "
+            "target (the untrained mean); decoder_ceiling = best of the prior samples per "
+            "target (behaviour coverage).\n\n" + "\n".join(lines) + "\n")
+
+
+STYLES = {"faithful": "-", "corrected": "--", "sb3_contrib": ":", "no_behavior": "-."}
+COLOURS = {"trpo": "tab:blue", "vpg": "tab:green", "reps": "tab:orange", "cem": "tab:red"}
+
+
+def fig5(curves: pd.DataFrame, path: str | Path, variants: Sequence[str] = VARIANTS,
+         seed: int = 0) -> Path:
+    """Fig. 5: mean reward of the stochastic episodes per iteration, mean ± 95 % band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = curves[curves.variant.isin(variants)]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharex=True)
+    for ax, reward_type in zip(axes, REWARD_TYPES, strict=True):
+        panel = data[data.reward_type == reward_type]
+        for (algorithm, variant), frame in _ordered(panel, ["algorithm", "variant"]).groupby(
+                ["algorithm", "variant"], sort=False):
+            pivot = frame.pivot(index="iteration", columns="trial", values="mean_reward")
+            mean = pivot.mean(axis=1)
+            rng = np.random.default_rng(seed)
+            band = np.array([bootstrap_ci(row, rng, 2000) for row in pivot.to_numpy()])
+            x = pivot.index.to_numpy() + 1
+            label = algorithm.upper() + ("" if variant == "faithful" else f" ({variant})")
+            ax.plot(x, mean, STYLES[variant], color=COLOURS[algorithm], label=label)
+            ax.fill_between(x, band[:, 0], band[:, 1], color=COLOURS[algorithm], alpha=0.12)
+        n_trials, n_episodes = panel.trial.nunique(), panel.episodes.min()
+        ax.set(title=f"{reward_type} reward ({n_trials} trials, mean ± bootstrap 95 %)",
+               xlabel=f"iteration ({n_episodes} episodes each)", ylabel="average reward")
+        ax.xaxis.get_major_locator().set_params(integer=True)
+        ax.grid(alpha=0.3)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 4), frameon=False)
+    fig.tight_layout(rect=(0, 0.06 + 0.05 * (len(labels) > 4), 1, 1))
+    path = Path(path)
+    atomic_write(path, lambda p: fig.savefig(p, dpi=120))
+    plt.close(fig)
+    return path
+
+
+# ------------------------------------------------------------------------------------- protocol
+def peers_missing() -> str | None:
+    """Why the ``sb3_contrib`` peer cannot run here, or None if it can."""
+    missing = [m for m in ("sb3_contrib", "stable_baselines3", "gymnasium")
+               if importlib.util.find_spec(m) is None]
+    if missing:
+        return (f"{', '.join(missing)} not installed (optional extra: pip install -e "
+                "'.[peers]')")
+    return None
+
+
+def run_reaching(profile: str = "paper", trials: int | None = None,
+                 algorithms: Sequence[str] | str | None = None,
+                 variants: Sequence[str] | str | None = None,
+                 reward_types: Sequence[str] | str | None = None, seed: int = 0,
+                 out: str | Path | None = "results/reaching", progress: bool = True,
+                 **sizes: int | None) -> dict[str, Any]:
+    """Run the reaching protocol and (if ``out``) write its tidy outputs (module docstring).
+
+    Arguments are validated before any work (:func:`plan`); ``sizes`` override the profile's
+    ``n_iterations``, ``n_episodes``, ``n_targets``. Returns the frames ``curves``,
+    ``evaluation``, ``table1``, ``references``, ``targets`` and the ``provenance`` dict.
+    """
+    configs = plan(profile, trials, algorithms, variants, reward_types, seed, **sizes)
+    skipped = {}
+    if any(c.variant == "sb3_contrib" for c in configs) and (reason := peers_missing()):
+        warnings.warn(f"skipping the sb3_contrib peer rows: {reason}", RuntimeWarning,
+                      stacklevel=2)
+        skipped["sb3_contrib"] = reason
+        configs = [c for c in configs if c.variant != "sb3_contrib"]
+        if not configs:
+            raise ValueError(f"nothing to run: variants=['sb3_contrib'] but {reason}")
+    started = time.time()
+    _, checkpoint = _behavior(configs[0].behavior)  # trains it on first use (not timed below)
+    behavior_seconds = time.time() - started
+    started, load_before = time.time(), os.getloadavg()
+    results = []
+    bar = tqdm(configs, desc="reaching trials", unit="trial", disable=not progress)
+    for config in bar:
+        bar.set_postfix_str(f"{config.algorithm}/{config.variant}/{config.reward_type}/"
+                            f"trial {config.trial}")
+        results.append(run_trial(config))
+    curves = _ordered(pd.concat([r.curves for r in results], ignore_index=True),
+                      ["algorithm", "variant", "reward_type", "trial", "iteration"])
+    evaluation = _ordered(pd.concat([r.evaluation for r in results], ignore_index=True),
+                          ["algorithm", "variant", "reward_type", "trial", "targets",
+                           "eval_reward"])
+    table = table1(evaluation, seed)
+    first = configs[0]
+    n_trials = max(c.trial for c in configs) + 1
+    refs = references(first.seed, n_trials, first.n_targets, first.behavior,
+                      PROFILES[profile].ceiling_samples)
+    seconds: dict[str, float] = {}
+    for r in results:
+        name = f"{r.config.algorithm}/{r.config.variant}"
+        seconds[name] = seconds.get(name, 0.0) + r.seconds
+    provenance = {
+        "experiment": "reaching (paper Sec. IV-B, Fig. 5, Table I)",
+        "git_commit": git_commit(),
+        "profile": profile,
+        "sizes": {"trials": n_trials, "n_iterations": first.n_iterations,
+                  "n_episodes": first.n_episodes, "n_targets": first.n_targets},
+        "algorithms": sorted({c.algorithm for c in configs}, key=ALGORITHMS.index),
+        "variants": sorted({c.variant for c in configs}, key=VARIANTS.index),
+        "reward_types": sorted({c.reward_type for c in configs}, key=REWARD_TYPES.index),
+        "skipped": skipped,
+        "seed": first.seed,
+        "trial_seeds": {t: trial_seed(first.seed, t) for t in range(n_trials)},
+        "behavior": {"behavior": "grasp", "profile": first.behavior, "checkpoint": checkpoint,
+                     "load_seconds": behavior_seconds},
+        "duration_seconds": time.time() - started,
+        "trial_seconds": seconds,
+        "load_average": {"start": load_before, "end": os.getloadavg()},
+        "machine": machine(),
+        "versions": _versions(),
+        "paper_table1": PAPER_TABLE1,
+        "ceiling_samples": PROFILES[profile].ceiling_samples,
+    }
+    result = {"curves": curves, "evaluation": evaluation, "table1": table,
+              "references": refs, "targets": targets_frame(first.seed, n_trials, first.n_targets),
+              "provenance": provenance}
+    if out is not None:
+        write_outputs(out, result)
+    return result
+
+
+def _versions() -> dict[str, str]:
+    import mujoco
+
+    versions = {"torch": torch.__version__, "mujoco": mujoco.__version__}
+    for name in ("sb3_contrib", "stable_baselines3", "gymnasium"):
+        if importlib.util.find_spec(name) is not None:
+            versions[name] = getattr(importlib.import_module(name), "__version__", "?")
+    return versions
+
+
+def write_outputs(out: str | Path, result: dict[str, Any]) -> list[Path]:
+    """Write the CSVs, Table I markdown, figures and provenance (each atomically)."""
+    out = Path(out)
+    seed = result["provenance"]["seed"]
+    paths = [write_csv(out / "curves.csv", result["curves"]),
+             write_csv(out / "evaluation.csv", result["evaluation"]),
+             write_csv(out / "table1.csv", result["table1"]),
+             write_csv(out / "references.csv", result["references"]),
+             write_csv(out / "targets.csv", result["targets"])]
+    text = table1_markdown(result["table1"], result["references"])
+    paths.append(atomic_write(out / "table1.md", lambda p: p.write_text(text)))
+    variants = set(result["curves"].variant)
+    if "faithful" in variants:  # the paper's figure
+        paths.append(fig5(result["curves"], out / "fig5.png", ("faithful",), seed))
+    if variants != {"faithful"}:
+        paths.append(fig5(result["curves"], out / "fig5_extended.png", VARIANTS, seed))
+    paths.append(write_json(out / "provenance.json", result["provenance"]))
+    return paths

@@ -1,0 +1,228 @@
+"""The simulated reaching protocol (issue 5) at tiny scale: outputs, evaluation, seeds, errors."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from dppt.cli import main
+from dppt.experiments import reaching
+from dppt.experiments.reaching import (
+    NOVEL_MIN_DISTANCE,
+    ReachEpisodes,
+    TrialConfig,
+    bootstrap_ci,
+    normalise,
+    plan,
+    run_reaching,
+    run_trial,
+    trial_targets,
+)
+from dppt.policy import GaussianMLPPolicy
+from dppt.sim.tasks import Reach
+
+TINY = {"profile": "tiny", "trials": 2, "progress": False}
+RUN = {**TINY, "algorithms": ["trpo", "cem"], "variants": ["faithful", "no_behavior"]}
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reaching")
+    return out, run_reaching(**RUN, out=out)
+
+
+def test_protocol_writes_the_documented_columns(tiny_run):
+    out, result = tiny_run
+    names = {"curves.csv", "evaluation.csv", "table1.csv", "table1.md", "provenance.json",
+             "references.csv", "targets.csv", "fig5.png", "fig5_extended.png"}
+    assert names <= {p.name for p in out.iterdir()}
+    curves = pd.read_csv(out / "curves.csv")
+    assert {"algorithm", "variant", "reward_type", "trial", "iteration", "mean_reward",
+            "episodes", "velocity_clipped", "position_clipped"} <= set(curves.columns)
+    # (trpo, cem) faithful + trpo no_behavior, x 2 rewards x 2 trials x 2 iterations
+    assert len(curves) == 3 * 2 * 2 * 2
+    assert set(curves.variant) == {"faithful", "no_behavior"}
+    assert sorted(curves.iteration.unique()) == [0, 1]
+    assert sorted(curves.episodes.unique()) == [4, 8]
+    for reward_type in ("continuous", "discrete"):
+        rows = curves[curves.reward_type == reward_type]
+        np.testing.assert_allclose(rows.mean_reward, rows[f"mean_{reward_type}"])
+
+    table = pd.read_csv(out / "table1.csv")
+    assert list(table.columns[:9]) == ["algorithm", "variant", "reward_type", "targets",
+                                       "eval_reward", "mean_reward", "ci_low", "ci_high",
+                                       "n_trials"]
+    assert "paper" in table
+    assert set(table.targets) == {"training", "novel"}
+    assert (table.n_trials == 2).all()
+    assert (table.ci_low <= table.mean_reward + 1e-9).all()
+    assert (table.mean_reward <= table.ci_high + 1e-9).all()
+    trpo = table[(table.algorithm == "trpo") & (table.variant == "faithful")
+                 & (table.eval_reward == table.reward_type)].set_index(["targets", "reward_type"])
+    assert trpo.loc[("training", "continuous"), "paper"] == 0.57
+    assert trpo.loc[("novel", "discrete"), "paper"] == 0.50
+    assert table[table.variant == "no_behavior"].paper.isna().all()
+
+    prov = json.loads((out / "provenance.json").read_text())
+    assert {"git_commit", "profile", "seed", "trial_seeds", "duration_seconds", "machine",
+            "behavior"} <= set(prov)
+    assert prov["profile"] == "tiny" and prov["sizes"]["trials"] == 2
+    assert prov["behavior"]["checkpoint"].startswith("vae-grasp-")
+    assert "| trpo | paper | 0.57 | 0.50 | 0.55 | 0.50 |" in (out / "table1.md").read_text()
+
+    refs = pd.read_csv(out / "references.csv")
+    assert set(refs.reference) == {"initial_policy", "decoder_ceiling"}
+    assert len(refs) == 2 * 2 * 2 * 2  # references x trials x target sets x eval rewards
+    by_reference = refs[refs.eval_reward == "continuous"].groupby("reference").mean_reward.mean()
+    assert by_reference["decoder_ceiling"] > by_reference["initial_policy"]  # best of 50 vs g_b(0)
+    targets = pd.read_csv(out / "targets.csv")
+    assert len(targets) == 2 * 2 * 4 and set(targets.targets) == {"training", "novel"}
+
+
+def test_same_seed_gives_an_identical_table1(tiny_run, tmp_path):
+    out, _ = tiny_run
+    run_reaching(**RUN, out=tmp_path / "again")
+    assert (tmp_path / "again" / "table1.csv").read_bytes() == (out / "table1.csv").read_bytes()
+    assert ((tmp_path / "again" / "curves.csv").read_bytes()
+            == (out / "curves.csv").read_bytes())
+    other = run_reaching(**{**RUN, "variants": ["faithful"], "algorithms": ["trpo"]}, seed=1,
+                         out=None)
+    first = pd.read_csv(out / "table1.csv")
+    first = first[(first.algorithm == "trpo") & (first.variant == "faithful")]
+    assert not np.allclose(first.mean_reward, other["table1"].mean_reward)
+
+
+def test_targets_are_seeded_in_the_region_and_novel_ones_are_disjoint():
+    training, novel = trial_targets(0, 0, 25)
+    again, _ = trial_targets(0, 0, 25)
+    other, _ = trial_targets(0, 1, 25)
+    assert np.array_equal(training, again) and not np.allclose(training, other)
+    gaps = np.linalg.norm(training[:, None, :2] - novel[None, :, :2], axis=-1)
+    assert gaps.min() >= NOVEL_MIN_DISTANCE
+    x0, x1, y0, y1 = Reach.region
+    for t in (training, novel):
+        assert ((t[:, 0] >= x0) & (t[:, 0] <= x1) & (t[:, 1] >= y0) & (t[:, 1] <= y1)).all()
+    states = normalise(np.array([[x0, y0], [x1, y1], [(x0 + x1) / 2, (y0 + y1) / 2]]))
+    np.testing.assert_allclose(states, [[-1, -1], [1, 1], [0, 0]], atol=1e-12)
+
+
+def test_every_iteration_runs_each_training_target_once():
+    episodes = ReachEpisodes(None, trial_targets(0, 0, 6)[0], "continuous", lambda a: a)
+    rng = np.random.default_rng(0)
+    assert sorted(episodes.order(6, rng)) == list(range(6))
+    assert np.bincount(episodes.order(12, rng)).tolist() == [2] * 6
+
+
+def test_deterministic_evaluation_uses_the_mean_action_on_the_stated_targets(monkeypatch):
+    config = TrialConfig("trpo", "faithful", "continuous", trial=1, n_iterations=1,
+                         n_episodes=4, n_targets=4, behavior="tiny")
+    calls = []
+    real_evaluate = reaching.evaluate
+
+    def spy(act, episodes):
+        frame = real_evaluate(act, episodes)
+        calls.append((act, episodes.targets.copy(), frame))
+        return frame
+
+    monkeypatch.setattr(reaching, "evaluate", spy)
+    result = run_trial(config)
+    training, novel = trial_targets(0, 1, 4)
+    assert [c[1].tolist() for c in calls] == [training.tolist(), novel.tolist()]
+    act = calls[0][0]
+    assert isinstance(act.__self__, GaussianMLPPolicy)
+    assert act.__func__ is GaussianMLPPolicy.mean_action
+    policy = act.__self__
+    assert policy.std().min() > 0.5  # a stochastic policy, evaluated by its mean
+
+    # the recorded rewards are those of g_b(μ(s)) executed on those targets, both reward types
+    to_trajectory = reaching.trajectory_map(config)
+    episodes = ReachEpisodes(reaching._task(), novel, "continuous", to_trajectory)
+    with reaching.torch_threads(1):  # as run_trial: float32 g_b sums depend on the threads
+        out = episodes.run(np.arange(4), policy.mean_action(normalise(novel)))
+    rows = result.evaluation.set_index(["targets", "eval_reward"])
+    assert rows.loc[("novel", "continuous"), "mean_reward"] == pytest.approx(
+        out.extra["continuous"].mean(), abs=1e-12)
+    assert rows.loc[("novel", "discrete"), "mean_reward"] == pytest.approx(
+        out.extra["discrete"].mean(), abs=1e-12)
+    sampled = episodes.run(np.arange(4), policy.sample(normalise(novel),
+                                                       np.random.default_rng(0)))
+    assert not np.allclose(sampled.extra["continuous"], out.extra["continuous"])
+
+
+def test_the_ablation_acts_in_the_scaled_140d_trajectory_space():
+    config = TrialConfig("trpo", "no_behavior", "continuous", 0, behavior="tiny")
+    vae, _ = reaching._behavior("tiny")
+    u = reaching.trajectory_map(config)(np.ones((3, 140)))
+    assert u.shape == (3, 20, 7)
+    np.testing.assert_allclose(u[0, 5], vae.scale.double().numpy())
+
+
+def test_bootstrap_interval():
+    rng = np.random.default_rng(0)
+    assert bootstrap_ci(np.full(3, 0.2), rng) == pytest.approx((0.2, 0.2))
+    low, high = bootstrap_ci(np.array([0.0, 1.0, 2.0, 3.0]), rng)
+    assert 0.0 <= low < 1.5 < high <= 3.0
+
+
+def test_bad_arguments_raise_before_any_work(tmp_path):
+    with pytest.raises(ValueError, match=r"profile must be one of \('tiny', 'quick', 'paper'\)"):
+        plan("huge")
+    with pytest.raises(ValueError, match=r"algorithms must be among \('trpo', 'vpg', 'reps'"):
+        plan("tiny", algorithms=["ppo"])
+    with pytest.raises(ValueError, match=r"variants must be among \('faithful', 'corrected'"):
+        plan("tiny", variants="fancy")
+    with pytest.raises(ValueError, match="reward_types must be among"):
+        plan("tiny", reward_types=["sparse"])
+    with pytest.raises(ValueError, match="trials must be a positive integer, got 0"):
+        plan("tiny", trials=0)
+    with pytest.raises(ValueError, match="n_episodes must be a positive integer, got -3"):
+        plan("tiny", n_episodes=-3)
+    with pytest.raises(ValueError, match="no .algorithm, variant. pair"):
+        plan("tiny", algorithms=["vpg"], variants=["corrected"])
+    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+        plan("tiny", seed=-1)
+    with pytest.raises(ValueError, match="trials must be a positive integer"):
+        main(["reaching", "--profile", "tiny", "--trials", "-1", "--out", str(tmp_path / "o")])
+    with pytest.raises(ValueError, match="algorithms must be among"):
+        run_reaching("tiny", algorithms="trpo,sac", out=tmp_path / "x")
+    assert not (tmp_path / "o").exists() and not (tmp_path / "x").exists()
+    configs = plan("tiny", algorithms="trpo,reps", variants=["corrected", "faithful"])
+    assert {(c.algorithm, c.variant) for c in configs} == {
+        ("trpo", "faithful"), ("reps", "faithful"), ("reps", "corrected")}
+    assert len(configs) == 3 * 2 * 2
+
+
+def test_peer_rows_are_skipped_with_a_message_when_not_installed(monkeypatch):
+    monkeypatch.setattr(reaching, "peers_missing", lambda: "sb3_contrib not installed")
+    with pytest.warns(RuntimeWarning, match="skipping the sb3_contrib peer rows"):
+        result = run_reaching(**{**TINY, "trials": 1}, algorithms="trpo",
+                              variants=["faithful", "sb3_contrib"], reward_types="continuous",
+                              out=None)
+    assert set(result["table1"].variant) == {"faithful"}
+    assert result["provenance"]["skipped"] == {"sb3_contrib": "sb3_contrib not installed"}
+    with pytest.raises(ValueError, match="nothing to run"), pytest.warns(RuntimeWarning):
+        run_reaching(**TINY, variants="sb3_contrib", out=None)
+
+
+@pytest.mark.skipif(reaching.peers_missing() is not None, reason="peers extra not installed")
+def test_sb3_peer_has_the_same_budget_and_targets():
+    config = TrialConfig("trpo", "sb3_contrib", "discrete", 0, n_iterations=2, n_episodes=4,
+                         n_targets=4, behavior="tiny")
+    result = run_trial(config)
+    assert result.curves.episodes.tolist() == [4, 8]
+    # trained on the discrete reward: each iteration's mean is a mean of 4 levels in ±{0.5, 1}
+    assert np.isin(result.curves.mean_reward * 4, np.arange(-4, 4.5, 0.5)).all()
+    np.testing.assert_allclose(result.curves.mean_reward, result.curves.mean_discrete)
+    assert len(result.evaluation) == 4
+
+
+def test_cli_runs_the_protocol(tmp_path, capsys):
+    out = tmp_path / "reaching"
+    assert main(["reaching", "--profile", "tiny", "--trials", "1", "--algorithms", "trpo",
+                 "--variants", "faithful", "--reward-types", "continuous", "--out", str(out),
+                 "--no-progress"]) == 0
+    table = pd.read_csv(out / "table1.csv")
+    assert set(table.algorithm) == {"trpo"} and set(table.reward_type) == {"continuous"}
+    assert (out / "fig5.png").exists() and not (out / "fig5_extended.png").exists()
+    assert "| trpo | faithful |" in capsys.readouterr().out
