@@ -118,23 +118,25 @@ def train_vae(trajectories: np.ndarray, config: VAEConfig | None = None,
     model.train()
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # deterministic, and no oversubscription on a busy 2-core machine
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(c.seed + 1)  # the reparameterisation noise
-        for _ in trange(c.epochs, desc="trajectory VAE", disable=not progress, unit="epoch"):
-            order = torch.randperm(len(u), generator=gen)
-            sums = torch.zeros(3)
-            for b in range(steps_per_epoch):
-                batch = u[order[b * c.batch_size:(b + 1) * c.batch_size]]
-                loss, rec, kl = model.loss(batch)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                sched.step()
-                sums += torch.stack([loss.detach(), rec.detach(), kl.detach()])
-            for key, v in zip(("loss", "recon", "kl"), (sums / steps_per_epoch).tolist(),
-                              strict=True):
-                history[key].append(v)
-    torch.set_num_threads(threads)
+    try:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(c.seed + 1)  # the reparameterisation noise
+            for _ in trange(c.epochs, desc="trajectory VAE", disable=not progress, unit="epoch"):
+                order = torch.randperm(len(u), generator=gen)
+                sums = torch.zeros(3)
+                for b in range(steps_per_epoch):
+                    batch = u[order[b * c.batch_size:(b + 1) * c.batch_size]]
+                    loss, rec, kl = model.loss(batch)
+                    opt.zero_grad(set_to_none=True)
+                    loss.backward()
+                    opt.step()
+                    sched.step()
+                    sums += torch.stack([loss.detach(), rec.detach(), kl.detach()])
+                for key, v in zip(("loss", "recon", "kl"), (sums / steps_per_epoch).tolist(),
+                                  strict=True):
+                    history[key].append(v)
+    finally:
+        torch.set_num_threads(threads)
     history["train_seconds"] = time.perf_counter() - t0
     history["samples_per_second"] = c.epochs * steps_per_epoch * c.batch_size / max(
         history["train_seconds"], 1e-9)
