@@ -216,8 +216,15 @@ seed: int = 0
 '''
     body = [
         markdown("## Table I: deterministic policies, beside the paper's values"),
-        code("display(HTML(tables.table1_beside_paper(stage.tables['table1']).to_html()))",
-             "table1"),
+        code("""\
+table = tables.table1_beside_paper(stage.tables["table1"], stage.tables["references"])
+display(HTML(table.to_html()))""", "table1"),
+        markdown("""
+The *reference* rows are not policies: the untrained policy (its mean action is 0 for every
+target, so it always decodes the same trajectory: where a search that never moves its mean
+stays) and the best of many prior samples through g<sub>b</sub> (what the behaviour layer can
+reach at all).
+"""),
         markdown("## Fig. 5: average reward of the stochastic policy per iteration"),
         code('display(Image(filename=out / "fig5.png"))', "fig5"),
         code("""\

@@ -113,6 +113,9 @@ def test_sweep_caches_each_trial_and_skips_finished_ones(tmp_path, monkeypatch):
     # same stage and configs: loaded, never run again, in plan order
     again = run_trials([Trial("unit", must_not_run, Square(x)) for x in (3, 1)], progress=False)
     assert again.results == [9, 1] and again.cached == 2 and again.ran == 0
+    # a trial whose models changed (other deps) is not finished
+    changed = run_trials([Trial("unit", square, Square(3), deps={"vae": "new"})], progress=False)
+    assert changed.results == [9] and changed.ran == 1
     # parallel (loky) runs give the same results in plan order
     parallel = run_trials([Trial("unit2", square, Square(x)) for x in range(5)], jobs=2,
                           progress=False)

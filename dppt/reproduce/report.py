@@ -192,6 +192,13 @@ def _table(csv: Path, view: Any, note: str, skipped: Mapping[str, str]) -> str:
             f"<p class='meta'>{html.escape(note)}</p>")
 
 
+def _with_references(results_dir: Path) -> Any:
+    """Table I's view, with the reference rows when ``references.csv`` exists."""
+    path = results_dir / "reaching" / "references.csv"
+    refs = pd.read_csv(path) if path.exists() else None
+    return lambda table: tables.table1_beside_paper(table, refs)
+
+
 def _figures(results_dir: Path, stage: str, pattern: str, caption: str, page_dir: Path,
              embed: bool, skipped: Mapping[str, str]) -> str:
     """The figures ``results_dir/stage/pattern`` side by side (two per row)."""
@@ -252,10 +259,12 @@ def write_index(results_dir: Path, reports_dir: Path, run: Mapping[str, Any] | N
     parts.append("<nav>Reports: " + (" ".join(links) or "none yet") + "</nav>")
     parts += [
         "<h2>Table I: simulated reaching, deterministic policies</h2>",
-        _table(results_dir / "reaching" / "table1.csv", tables.table1_beside_paper,
+        _table(results_dir / "reaching" / "table1.csv", _with_references(results_dir),
                "Mean reward over targets of the mean action after training, mean over trials "
                "[bootstrap 95 % interval], beside the paper's value; each policy scored with the "
-               "reward it was trained with.", skipped),
+               "reward it was trained with. References (not policies): the untrained policy "
+               "(mean action 0) and the best of many prior samples through g_b (the decoder's "
+               "ceiling).", skipped),
         "<h2>Table II: robot tasks, deterministic policies</h2>",
         _table(results_dir / "robot_tasks" / "table2.csv", tables.table2_beside_paper,
                "Mean reward over attempts (and seeds) with no, known and unknown distractors "

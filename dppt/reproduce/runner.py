@@ -59,7 +59,7 @@ def run_stage(name: str, profile: str = "paper", out: str | Path | None = None, 
     out = Path(out) if out is not None else REPO_ROOT / "results" / name
     _stages.LIBRARY_PROGRESS["enabled"] = progress and jobs == 1 and backend == "loky"
     try:
-        extra = stage.prepare(trials, options)
+        trials, extra = stage.prepare(trials, options)
         sweep = run_trials(trials, jobs, backend, progress, f"{name} trials", ray_address)
     finally:
         _stages.LIBRARY_PROGRESS["enabled"] = False

@@ -23,8 +23,9 @@ outputs already carry the same sweep key is not rewritten (re-running a notebook
 
 The behaviour and perception trials write their figures into a temporary folder and return the
 files' bytes, so a finished trial holds its whole output and the results folder is written only
-by the assembly. Shared models (the VAEs, the spatial autoencoders) are trained in the driver
-before trials are dispatched (:meth:`Stage.prepare`), so parallel workers only load them.
+by the assembly. The models trials load (the VAEs, the spatial autoencoders) are trained or
+loaded in the driver before trials are dispatched (:meth:`Stage.prepare`), so parallel workers
+only load them, and their cache keys become part of the trial keys (``Trial.deps``).
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ import tempfile
 import time
 import warnings
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -90,9 +91,13 @@ class Stage:
     def plan(self, profile: str, **options: Any) -> list[Trial]:
         raise NotImplementedError
 
-    def prepare(self, trials: list[Trial], options: dict[str, Any]) -> dict[str, Any]:
-        """Train the models every trial shares, in this process; return provenance extras."""
-        return {}
+    def prepare(self, trials: list[Trial], options: dict[str, Any]
+                ) -> tuple[list[Trial], dict[str, Any]]:
+        """Train (or load) the models the trials load, in this process, before they run.
+
+        Returns the trials with their ``deps`` (those models' cache keys) and provenance extras.
+        """
+        return trials, {}
 
     def assemble(self, sweep: SweepResult, profile: str, options: dict[str, Any],
                  extra: dict[str, Any]) -> StageOutput:
@@ -192,13 +197,23 @@ class BehaviorStage(Stage):
         return [Trial(self.name, behavior_trial, BehaviorUnit(b, profile))
                 for b in _names("behaviors", behaviors, BEHAVIOURS)]
 
+    def prepare(self, trials, options):
+        from dppt.behavior.model import load_behavior
+
+        checkpoints = {}
+        for t in trials:
+            _, info = load_behavior(t.config.behavior, t.config.profile,
+                                    progress=LIBRARY_PROGRESS["enabled"])
+            checkpoints[t.config.behavior] = Path(info["checkpoint"]).name
+        return ([replace(t, deps={"vae": checkpoints[t.config.behavior]}) for t in trials],
+                {"checkpoints": checkpoints})
+
     def assemble(self, sweep, profile, options, extra) -> StageOutput:
         records = [r["record"] for r in sweep.results]
         summary = pd.DataFrame([{"behavior": r["behavior"],
                                  **{m: r.get(m) for m in self.metrics}} for r in records])
         files = {name: data for r in sweep.results for name, data in r["files"].items()}
-        provenance = base_provenance(self, profile, options, sweep) | {
-            "checkpoints": {r["behavior"]: r.get("checkpoint") for r in records}}
+        provenance = base_provenance(self, profile, options, sweep) | extra
         return StageOutput(self.name, {"summary": summary}, provenance, files)
 
 
@@ -220,6 +235,20 @@ def perception_trial(unit: PerceptionUnit) -> dict[str, Any]:
                    seed=unit.seed)
 
 
+def perception_dependency(variant: str, profile: str, seed: int = 0) -> dict[str, str]:
+    """Cache keys of a perception model's training set and training config (as ``dppt
+    train-perception`` builds them), without rendering or training anything."""
+    from dppt.perception.dataset import DatasetConfig
+    from dppt.perception.profiles import get_profile
+    from dppt.perception.train import PerceptionTrainConfig
+
+    prof = get_profile(profile)
+    data = DatasetConfig(variant=variant, n_base=prof.n_base, n_variants=prof.n_variants,
+                         seed=seed)
+    return {"dataset": data.key(),
+            "train": config_hash(PerceptionTrainConfig(epochs=prof.epochs, seed=seed))}
+
+
 class PerceptionStage(Stage):
     name, title, notebook = "perception", "Perception super-layer (spatial autoencoder)", \
         "perception"
@@ -235,6 +264,12 @@ class PerceptionStage(Stage):
         return [Trial(self.name, perception_trial, PerceptionUnit(v, profile, seed))
                 for v in _names("variants", variants, VARIANTS)]
 
+    def prepare(self, trials, options):
+        deps = {t.config.variant: perception_dependency(t.config.variant, t.config.profile,
+                                                        t.config.seed) for t in trials}
+        return ([replace(t, deps=deps[t.config.variant]) for t in trials],
+                {"dependencies": deps})
+
     def assemble(self, sweep, profile, options, extra) -> StageOutput:
         rows = []
         for result in sweep.results:
@@ -248,7 +283,7 @@ class PerceptionStage(Stage):
                          "n_train_images": r.get("n_train_images"),
                          "train_seconds": r.get("train_seconds")})
         files = {name: data for r in sweep.results for name, data in r["files"].items()}
-        provenance = base_provenance(self, profile, options, sweep)
+        provenance = base_provenance(self, profile, options, sweep) | extra
         return StageOutput(self.name, {"summary": pd.DataFrame(rows).dropna(axis=1, how="all")},
                            provenance, files)
 
@@ -309,7 +344,7 @@ class ReachingStage(Stage):
         return ([Trial(self.name, reaching.run_trial, c) for c in configs] +
                 [Trial(self.name, reaching_references, refs)])
 
-    def prepare(self, trials: list[Trial], options: dict[str, Any]) -> dict[str, Any]:
+    def prepare(self, trials, options):
         from dppt.behavior.model import load_behavior
         from dppt.experiments import reaching
 
@@ -322,8 +357,10 @@ class ReachingStage(Stage):
             warnings.warn(f"skipping the sb3_contrib peer rows: {reason}", RuntimeWarning,
                           stacklevel=2)
             skipped["sb3_contrib"] = reason
-        return {"skipped": skipped, "behavior": {"behavior": "grasp", "profile": profile,
-                                                 "checkpoint": Path(info["checkpoint"]).name}}
+        checkpoint = Path(info["checkpoint"]).name
+        return [replace(t, deps={"vae": checkpoint}) for t in trials], {
+            "skipped": skipped,
+            "behavior": {"behavior": "grasp", "profile": profile, "checkpoint": checkpoint}}
 
     def assemble(self, sweep, profile, options, extra) -> StageOutput:
         from dppt.experiments import reaching
@@ -408,21 +445,27 @@ class RobotTasksStage(Stage):
         runs = robot_tasks.plan(_check_profile(profile), **options)
         return [Trial(self.name, robot_tasks.run, c) for c in runs]
 
-    def prepare(self, trials: list[Trial], options: dict[str, Any]) -> dict[str, Any]:
+    def prepare(self, trials, options):
         from dppt.behavior.model import load_behavior
         from dppt.experiments import robot_tasks
         from dppt.sim.tasks import TASKS
 
-        configs = [t.config for t in trials]
-        checkpoints = {}
-        for behavior, profile in sorted({(TASKS[c.task].behaviour, c.behavior_profile)
-                                         for c in configs}):
-            _, info = load_behavior(behavior, profile, progress=LIBRARY_PROGRESS["enabled"])
-            checkpoints[behavior] = Path(info["checkpoint"]).name
-        for variant, profile in sorted({(c.perception_variant, c.perception_profile)
-                                        for c in configs}):
-            robot_tasks.load_perception(variant, profile)
-        return {"behavior_checkpoints": checkpoints}
+        checkpoints, perception = {}, {}
+        for t in trials:
+            c = t.config
+            behavior = TASKS[c.task].behaviour
+            if behavior not in checkpoints:
+                _, info = load_behavior(behavior, c.behavior_profile,
+                                        progress=LIBRARY_PROGRESS["enabled"])
+                checkpoints[behavior] = Path(info["checkpoint"]).name
+            if c.perception_variant not in perception:
+                robot_tasks.load_perception(c.perception_variant, c.perception_profile)
+                perception[c.perception_variant] = perception_dependency(
+                    c.perception_variant, c.perception_profile)
+        trials = [replace(t, deps={"vae": checkpoints[TASKS[t.config.task].behaviour],
+                                   "perception": perception[t.config.perception_variant]})
+                  for t in trials]
+        return trials, {"behavior_checkpoints": checkpoints, "perception": perception}
 
     def assemble(self, sweep, profile, options, extra) -> StageOutput:
         from dppt.experiments import robot_tasks

@@ -7,12 +7,13 @@ a pure function of the config. Each finished trial is written at once, atomicall
 
     <cache>/trials/<stage>/<key>.pkl        (cache = dppt.io.cache_dir(), outside git)
 
-where ``key`` is a hash of the stage, the config's type and its fields (:func:`trial_key`). A
+where ``key`` is a hash of the stage, the config's type and fields, and the cache keys of the
+models the trial loads (:func:`trial_key`). A
 sweep first loads every trial whose file exists and runs only the others, so a re-run skips
 finished work and a run killed at any point (even by SIGKILL: a file is either complete or absent)
-resumes where it stopped and ends with exactly the results of an uninterrupted run. The key does
-not include the code version: after changing an experiment's code, delete its
-``<cache>/trials/<stage>`` folder (or the whole cache).
+resumes where it stopped and ends with exactly the results of an uninterrupted run. A retrained
+upstream model (new behaviour data, say) changes the keys; the key does not include the
+experiment's own code, so after changing it delete ``<cache>/trials/<stage>``.
 
 Backends: in-process when ``jobs == 1``; ``loky`` (joblib's process pool) for ``jobs > 1``;
 ``ray`` (``ray.init(address)`` of a running cluster, or a local instance with ``jobs`` CPUs).
@@ -48,25 +49,32 @@ THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "DPP
 
 @dataclass(frozen=True)
 class Trial:
-    """One independent unit of work of a stage: ``fn(config)``, cached under :attr:`key`."""
+    """One independent unit of work of a stage: ``fn(config)``, cached under :attr:`key`.
+
+    ``deps`` names what the result depends on besides its config: the cache keys of the frozen
+    models it loads (a behaviour VAE, a perception model). Those keys change when the models'
+    data or configs do, so a trial computed with an older model is not mistaken for a finished
+    one.
+    """
 
     stage: str
     fn: Callable[[Any], Any]
     config: Any
+    deps: Any = None
 
     @cached_property
     def key(self) -> str:
-        return trial_key(self.stage, self.config)
+        return trial_key(self.stage, self.config, self.deps)
 
     @property
     def path(self) -> Path:
         return trials_dir(self.stage) / f"{self.key}.pkl"
 
 
-def trial_key(stage: str, config: Any) -> str:
-    """A stable hash of a trial: stage, config type and config fields, and :data:`TRIAL_FORMAT`."""
+def trial_key(stage: str, config: Any, deps: Any = None) -> str:
+    """A stable hash of a trial: stage, config type and fields, dependencies, file format."""
     kind = f"{type(config).__module__}.{type(config).__qualname__}"
-    return config_hash("dppt-trial", TRIAL_FORMAT, stage, kind, config)
+    return config_hash("dppt-trial", TRIAL_FORMAT, stage, kind, config, deps)
 
 
 def trials_dir(stage: str) -> Path:
@@ -120,7 +128,8 @@ def load_trial(trial: Trial) -> dict[str, Any] | None:
         warnings.warn(f"ignoring unreadable trial file {trial.path} ({err}); re-running it",
                       RuntimeWarning, stacklevel=2)
         return None
-    if record.get("config") != trial.config or record.get("stage") != trial.stage:
+    if (record.get("config"), record.get("stage"), record.get("deps")) != (
+            trial.config, trial.stage, trial.deps):
         raise ValueError(f"trial file {trial.path} holds {record.get('config')!r}, expected "
                          f"{trial.config!r}; delete it")
     return record
@@ -128,8 +137,9 @@ def load_trial(trial: Trial) -> dict[str, Any] | None:
 
 def save_trial(trial: Trial, result: Any, seconds: float) -> dict[str, Any]:
     """Atomically store a finished trial (the file appears complete or not at all)."""
-    record = {"stage": trial.stage, "key": trial.key, "config": trial.config, "result": result,
-              "seconds": seconds, "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    record = {"stage": trial.stage, "key": trial.key, "config": trial.config,
+              "deps": trial.deps, "result": result, "seconds": seconds,
+              "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     data = pickle.dumps(record, protocol=pickle.HIGHEST_PROTOCOL)
     atomic_write(trial.path, lambda p: p.write_bytes(data))
     return record

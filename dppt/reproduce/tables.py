@@ -30,11 +30,14 @@ def _interval(mean: float, low: float, high: float) -> str:
     return f"{mean:.2f} [{low:.2f}, {high:.2f}]"
 
 
-def table1_beside_paper(table1: pd.DataFrame) -> pd.DataFrame:
+def table1_beside_paper(table1: pd.DataFrame, references: pd.DataFrame | None = None
+                        ) -> pd.DataFrame:
     """Table I: rows algorithm (variant), columns (targets, reward) x (ours, paper).
 
     "ours" is the mean over trials of the deterministic policy's mean reward, with its bootstrap
     95 % interval, each policy scored with the reward it was trained with (the paper's reading).
+    ``references`` (``results/reaching/references.csv``) adds its reference rows (the untrained
+    policy, the decoder's ceiling), mean over trials, to read the policies against.
     """
     main = table1[table1.eval_reward == table1.reward_type]
     columns = pd.MultiIndex.from_tuples(
@@ -52,6 +55,13 @@ def table1_beside_paper(table1: pd.DataFrame) -> pd.DataFrame:
                 row += [_interval(h.mean_reward, h.ci_low, h.ci_high), _number(h.paper)]
         rows.append(row)
         index.append(algorithm.upper() + ("" if variant == "faithful" else f" ({variant})"))
+    if references is not None:
+        means = references.groupby(["reference", "targets", "eval_reward"], sort=False)[
+            "mean_reward"].mean()
+        for name in references.reference.unique():
+            rows.append([cell for t in TARGETS for r in REWARDS
+                         for cell in (_number(means.get((name, t, r))), "")])
+            index.append(f"reference: {name.replace('_', ' ')}")
     return pd.DataFrame(rows, index=pd.Index(index, name="algorithm"), columns=columns)
 
 
