@@ -433,7 +433,7 @@ def _versions() -> dict[str, str]:
 class RobotTasksStage(Stage):
     name, title, notebook = "robot_tasks", "Grasping and throwing: Fig. 6 and Table II", \
         "robot_tasks"
-    modules = ("dppt.experiments.robot_tasks", "dppt.perception.model")
+    modules = ("dppt.experiments.robot_tasks", "dppt.perception.cli")
     options = ("seeds", "tasks", "perception_variants", "trained_in")
 
     def plan(self, profile: str, **options: Any) -> list[Trial]:
