@@ -93,14 +93,14 @@
                     <!-- Tool frame: 0.18 m beyond the wrist-roll axis, between the fingertips. -->
                     <site name="tool" pos="0.18 0 0" size="0.008" rgba="1 0 0 0.6" group="2"/>
                     <body name="l_finger_l" pos="0.13 0.045 0" gravcomp="1">
-                      <joint name="l_finger_l_joint" type="slide" axis="0 1 0" range="-0.045 0"
+                      <joint name="l_finger_l_joint" type="slide" axis="0 1 0" range="-0.045 0" margin="0"
                              damping="2" armature="0.01"/>
                       <inertial pos="0.02 0 0" mass="0.05" diaginertia="1e-5 1e-5 1e-5"/>
                       <geom name="finger_l" class="finger" pos="0.03 0.006 0"
                             size="0.03 0.006 0.012"/>
                     </body>
                     <body name="l_finger_r" pos="0.13 -0.045 0" gravcomp="1">
-                      <joint name="l_finger_r_joint" type="slide" axis="0 -1 0" range="-0.045 0"
+                      <joint name="l_finger_r_joint" type="slide" axis="0 -1 0" range="-0.045 0" margin="0"
                              damping="2" armature="0.01"/>
                       <inertial pos="0.02 0 0" mass="0.05" diaginertia="1e-5 1e-5 1e-5"/>
                       <geom name="finger_r" class="finger" pos="0.03 -0.006 0"

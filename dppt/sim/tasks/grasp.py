@@ -41,4 +41,5 @@ class Grasp(Task):
         d_close = np.linalg.norm(tool[:, at_close] - grasp_point[:, at_close], axis=-1)
         out.reward = np.where(out.success, 2.0, self.distance_reward(d_close))
         out.extra["distance_at_close_m"] = d_close
+        out.extra["tool_at_close"] = tool[:, at_close].copy()
         out.extra["object_final"] = sensors[:, end, self.object_sensor].copy()
