@@ -17,7 +17,7 @@ from dppt.sim.worlds import SUBSTEPS
 
 CLOSE_STEP = 14  #: the gripper closes at command 14 (t = 1.4 s) of 20
 LIFT_CLEARANCE = 0.03  #: m the object's base must be above the table at the end
-HOLD_RADIUS = 0.06  #: m between tool frame and object grasp point at the end
+HOLD_RADIUS = 0.035  #: m between tool frame and object grasp point at the end (between the fingers)
 GRASP_HEIGHT = 0.03  #: grasp point above the object's base (middle of its body)
 
 
