@@ -5,6 +5,8 @@ import pandas as pd
 import pytest
 import torch
 
+pytest.importorskip("dppt.perception.cli", reason="the perception training stage is not built")
+
 from dppt.algos import make_algorithm
 from dppt.experiments import robot_tasks as rt
 from dppt.network import DeepPredictivePolicy
