@@ -13,7 +13,8 @@ from collections.abc import Sequence
 
 #: modules that add subcommands (each defines ``register(subparsers)``)
 STAGE_COMMANDS = ("dppt.sim.gallery", "dppt.behavior.cli", "dppt.perception.cli",
-                  "dppt.experiments.cli", "dppt.experiments.robot_tasks")
+                  "dppt.experiments.cli", "dppt.experiments.robot_tasks",
+                  "dppt.experiments.robot_diagnostics")
 
 
 def _bench(args: argparse.Namespace) -> int:
