@@ -33,8 +33,15 @@ def crop_resize(rgb: np.ndarray) -> np.ndarray:
     if rgb.shape != (HEIGHT, WIDTH, 3):
         raise ValueError(f"rgb must be {HEIGHT}x{WIDTH}x3, got {rgb.shape}")
     crop = torch.from_numpy(rgb[CROP_Y0:CROP_Y0 + CROP_H, CROP_X0:CROP_X0 + CROP_W])
-    small = F.interpolate(crop.permute(2, 0, 1)[None], size=(OUT, OUT), mode="bilinear",
-                          align_corners=False)[0].permute(1, 2, 0)
+    threads = torch.get_num_threads()
+    # one thread: torch's idle OpenMP workers would otherwise spin on the cores that the
+    # (multi-threaded, software) renderer needs for the next frame
+    torch.set_num_threads(1)
+    try:
+        small = F.interpolate(crop.permute(2, 0, 1)[None], size=(OUT, OUT), mode="bilinear",
+                              align_corners=False)[0].permute(1, 2, 0)
+    finally:
+        torch.set_num_threads(threads)
     return small.numpy().astype(np.float32) * np.float32(1.0 / 255.0)
 
 
@@ -57,7 +64,7 @@ def pipeline(rgb: np.ndarray, noise_std: float = 0.0, seed: int | None = None) -
     img = crop_resize(rgb)
     if noise_std > 0:
         gen = torch.Generator().manual_seed(0 if seed is None else int(seed))
-        noise = torch.randn(img.shape, generator=gen).numpy()
+        noise = torch.randn(img.shape, generator=gen).numpy()  # single-threaded op
         img = np.clip(img + np.float32(noise_std) * noise, 0.0, 1.0)
     return mean_centre(img)
 
