@@ -18,7 +18,7 @@ from dppt.sim.tasks.base import TABLE_Z, Outcome, Scene, Task
 from dppt.sim.worlds import SUBSTEPS
 
 RELEASE_STEP = 10  #: the gripper releases the ball at command 10 (t = 1.0 s) of 20
-FLIGHT_S = 0.6  #: seconds simulated after the trajectory so the ball can land
+FLIGHT_S = 0.2  #: seconds simulated after the 2 s trajectory (blind throws land by 1.7 s)
 BALL_RADIUS = 0.025
 OBJECT_RADIUS = 0.03  #: the object's horizontal half-width, for hit detection
 OBJECT_HEIGHT = 0.1
