@@ -28,6 +28,7 @@ from dppt.behavior.blind import (
 from dppt.io import atomic_write, cache_dir, config_hash
 from dppt.sim import arm
 from dppt.sim.tasks import make_task
+from dppt.sim.tasks.base import PARK, Scene
 from dppt.sim.worlds import scene_xml_path
 
 BATCH = 500  #: trajectories per executed batch (progress granularity)
@@ -59,11 +60,16 @@ def blind_config(behavior: str) -> GraspBlindConfig | ThrowBlindConfig:
     return GraspBlindConfig() if behavior == "grasp" else ThrowBlindConfig()
 
 
+#: behaviour outcomes are measured on an empty table: the task object is parked out of the way
+#: (a throw's landing point should not depend on hitting it; and no resting contacts to simulate)
+OUTCOME_SCENE = Scene(0, PARK.copy())
+
+
 def outcomes_of(behavior: str, trajectories: np.ndarray, task=None) -> np.ndarray:
-    """Execute trajectories in ``sim`` and return their outcomes ``[N, 3]``."""
+    """Execute trajectories in ``sim`` on the empty table; return their outcomes ``[N, 3]``."""
     own = task is None
     task = task or make_task("reach" if behavior == "grasp" else "throw", "sim")
-    out = task.execute(trajectories, task.make_scene(0))
+    out = task.execute(trajectories, OUTCOME_SCENE)
     if own:
         task.close()
     return out.tool_final if behavior == "grasp" else out.extra["landing"]
@@ -72,7 +78,7 @@ def outcomes_of(behavior: str, trajectories: np.ndarray, task=None) -> np.ndarra
 def dataset_key(behavior: str, n: int, seed: int, config=None) -> str:
     config = config or blind_config(behavior)
     scene = hashlib.sha256(Path(scene_xml_path()).read_bytes()).hexdigest()
-    return config_hash(behavior, n, seed, config, scene, arm.HOME_QPOS)
+    return config_hash(behavior, n, seed, config, scene, arm.HOME_QPOS, "empty-table outcomes")
 
 
 def build_dataset(behavior: str, n: int = 10_000, seed: int = 0, config=None,
