@@ -78,7 +78,9 @@ def outcomes_of(behavior: str, trajectories: np.ndarray, task=None) -> np.ndarra
 def dataset_key(behavior: str, n: int, seed: int, config=None) -> str:
     config = config or blind_config(behavior)
     scene = hashlib.sha256(Path(scene_xml_path()).read_bytes()).hexdigest()
-    return config_hash(behavior, n, seed, config, scene, arm.HOME_QPOS, "empty-table outcomes")
+    # the reach task always parked the object; throw outcomes moved to the empty table later
+    extra = ("empty-table outcomes",) if behavior == "throw" else ()
+    return config_hash(behavior, n, seed, config, scene, arm.HOME_QPOS, *extra)
 
 
 def build_dataset(behavior: str, n: int = 10_000, seed: int = 0, config=None,
