@@ -102,3 +102,18 @@ def machine() -> dict[str, Any]:
     """A short description of this machine for provenance records."""
     return {"platform": platform.platform(), "python": platform.python_version(),
             "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count()}
+
+
+def library_versions() -> dict[str, str]:
+    """Versions of the libraries a result depends on (optional peers only when installed)."""
+    import importlib
+    import importlib.util
+
+    import mujoco
+    import torch
+
+    versions = {"torch": torch.__version__, "mujoco": mujoco.__version__}
+    for name in ("sb3_contrib", "stable_baselines3", "gymnasium"):
+        if importlib.util.find_spec(name) is not None:
+            versions[name] = getattr(importlib.import_module(name), "__version__", "?")
+    return versions

@@ -77,7 +77,7 @@ from tqdm.auto import tqdm
 from dppt.algos import CORRECTED, make_algorithm
 from dppt.behavior.model import load_behavior
 from dppt.behavior.vae import decode
-from dppt.io import atomic_write, git_commit, machine, write_csv, write_json
+from dppt.io import atomic_write, git_commit, library_versions, machine, write_csv, write_json
 from dppt.policy import GaussianMLPPolicy, train_policy
 from dppt.sim import arm
 from dppt.sim.tasks import make_task
@@ -655,7 +655,7 @@ def run_reaching(profile: str = "paper", trials: int | None = None,
         "trial_seconds": seconds,
         "load_average": {"start": load_before, "end": os.getloadavg()},
         "machine": machine(),
-        "versions": _versions(),
+        "versions": library_versions(),
         "paper_table1": PAPER_TABLE1,
         "ceiling_samples": PROFILES[profile].ceiling_samples,
     }
@@ -667,14 +667,6 @@ def run_reaching(profile: str = "paper", trials: int | None = None,
     return result
 
 
-def _versions() -> dict[str, str]:
-    import mujoco
-
-    versions = {"torch": torch.__version__, "mujoco": mujoco.__version__}
-    for name in ("sb3_contrib", "stable_baselines3", "gymnasium"):
-        if importlib.util.find_spec(name) is not None:
-            versions[name] = getattr(importlib.import_module(name), "__version__", "?")
-    return versions
 
 
 def write_outputs(out: str | Path, result: dict[str, Any]) -> list[Path]:

@@ -42,7 +42,15 @@ from typing import Any
 
 import pandas as pd
 
-from dppt.io import atomic_write, config_hash, git_commit, machine, write_csv, write_json
+from dppt.io import (
+    atomic_write,
+    config_hash,
+    git_commit,
+    library_versions,
+    machine,
+    write_csv,
+    write_json,
+)
 from dppt.reproduce.sweep import SweepResult, Trial
 
 PROFILES = ("tiny", "quick", "paper")
@@ -396,7 +404,7 @@ class ReachingStage(Stage):
             **extra,
             "duration_seconds": round(sweep.wall_seconds, 3),
             "trial_seconds": seconds,
-            "versions": _versions(),
+            "versions": library_versions(),
             "paper_table1": reaching.PAPER_TABLE1,
             "ceiling_samples": ref_config.n_samples,
         }
@@ -417,16 +425,6 @@ class ReachingStage(Stage):
         return ["curves.csv", "evaluation.csv", "table1.csv", "table1.md", "provenance.json"]
 
 
-def _versions() -> dict[str, str]:
-    """Versions of the libraries a result depends on."""
-    import mujoco
-    import torch
-
-    versions = {"torch": torch.__version__, "mujoco": mujoco.__version__}
-    for name in ("sb3_contrib", "stable_baselines3", "gymnasium"):
-        if importlib.util.find_spec(name) is not None:
-            versions[name] = getattr(importlib.import_module(name), "__version__", "?")
-    return versions
 
 
 # ------------------------------------------------------------------------------ robot tasks
