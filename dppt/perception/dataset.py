@@ -1,0 +1,602 @@
+"""The perception training set: base renders expanded by displacement and distractors (SPEC §6).
+
+Paper (Sec. III-A): 50 photos of the Pikachu at different places on the table, expanded to 5400
+images by "randomly displacing the Pikachu within few pixels and also overlaying a number of
+distractors at random positions"; the autoencoder reconstructs the *clean* image. Here:
+
+* **Base images.** ``n_base`` object positions rendered by the ``robot`` world's camera (its pose
+  error, dimmed lights and seeded pixel noise), split evenly between the two task regions that
+  share the perception model: ``grasp`` (x 0.40-0.60, y 0.00-0.40 m) and ``throw`` (x 0.8-1.2,
+  y 0.0-0.6 m); positions are a Latin hypercube in each region (even coverage with few images).
+  Grasp-region images show the arm tucked away (the grasp task's home; the raised throwing arm
+  would hide that region). The variants of a throw-region base image *alternate* between the
+  throw task's posture (arm raised, ball in the hand: what the throw policy sees) and the tucked
+  arm. Why (measured at the quick size, read-out error with known distractors): with the raised
+  arm only, the throw region was never learned (15-19 cm, chance level) with any initial
+  temperature (0.03-0.1), smoothness weight (0-0.01) or learning rate (1e-4-1e-3) tried, nor with
+  tucked-arm throw-region images as sequences of their own (17 cm), while the grasp region was
+  (0.6-1.3 cm, in some of those runs): the object-tracking filters lock onto the static,
+  high-contrast arm in throw images, and a static point costs nothing. Alternating postures
+  inside a sequence makes the arm a "distractor" for the smoothness penalty (the object did not
+  move, so a point that jumps to the arm is penalised): grasp 0.4-0.6 cm, throw 0.8-0.9 cm.
+* **Displacement** "within few pixels": every variant *re-renders* the scene with the object moved
+  (exact perspective, lighting and arm occlusion, no pasting). The offsets of a sequence are a
+  random walk in image pixels (Gaussian steps of ``shift_step_px``) kept inside a disc of
+  ``max_shift_px`` around the base, converted to table offsets through the projection's local
+  Jacobian. A walk rather than independent offsets because consecutive variants are the
+  "consecutive frames" of the smoothness penalty: with independent 3-px offsets, tracking the
+  object cost more in that penalty (8 points × 9 px² mean squared jump) than it gained in
+  reconstruction (the object is ~8 of the 3600 target pixels), and training settled on static
+  points.
+* **Distractors**: 1-4 bodies of the ``known`` family (``paper`` variant) at random table
+  positions, by the rule of :meth:`dppt.sim.tasks.base.Task.make_scene` (x 0.3-1.6, y -0.4-0.7 m,
+  ≥ 12 cm from the object, ≥ 10 cm apart), drawn afresh for every variant. The frame with the
+  distractors is rendered with its segmentation; the input is the *composite*
+  ``where(mask, distractor frame, clean frame)`` with ``mask`` the exact pixels whose geom belongs
+  to a distractor body. Because the renderer has no shadows (SPEC §3) every non-distractor pixel
+  of the input is the clean frame's pixel and the composite equals rendering the distractors in
+  the scene; the target is computed from the clean frame alone, so no distractor pixel can reach
+  it (``tests/test_perception_data.py``).
+* **Input** = the camera pipeline (:func:`dppt.sim.camera.pipeline`) of the composite: central
+  crop, 200×200 bilinear resize, the robot world's seeded Gaussian pixel noise, per-image
+  mean-centring. Stored as the uint8 resized composite plus the noise seed (4× smaller than
+  float32); :meth:`PerceptionDataset.inputs` applies noise and centring exactly as the camera does.
+* **Target** = the clean displaced frame, central crop, area-averaged (anti-aliased: the object is
+  ~3 target pixels wide) to 60×60, ITU-R 601 luma in [0, 1], no noise.
+* **Sequences**: the variants of one base image form one sequence (``sequence_ids``) for the
+  smoothness penalty of :mod:`dppt.perception.train`.
+
+``robust`` variant (beyond the paper; its own future work: "more images"). Each distractor slot is
+a ``known`` body with probability ``known_fraction`` and otherwise one of ``n_procedural``
+procedural objects: 1-3 random primitives (box, sphere, cylinder, capsule, ellipsoid; 1-4.5 cm
+half-sizes; stacked or side by side; random yaw), random colours, 30 % with a random two-colour
+checker or gradient cube texture. They are added as extra visual-only mocap bodies
+(``robust_<i>``) to a copy of the scene through ``mujoco.MjSpec`` and compiled into the same
+perturbed ``robot`` world. Disjoint from the ``unknown`` evaluation family by construction: no
+procedural colour (flat or texture) lies within ``COLOUR_EXCLUSION`` (RGB distance) of any
+``unknown`` geom's colour or of the task object's colours, so in particular no yellow or orange
+decoy is ever seen (``unknown_2`` is a yellow cylinder with a ball on top).
+
+Datasets are cached outside git (``dppt.io.cache_dir()/perception``) under a key hashing the
+config, the generator version, the scene XML and the robot world, so changing any of them
+rebuilds; a content hash of the arrays keys the checkpoints trained on them.
+"""
+
+from __future__ import annotations
+
+import colorsys
+import dataclasses
+import hashlib
+import json
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm.auto import tqdm
+
+from dppt.io import atomic_write, cache_dir, config_hash
+from dppt.sim.camera import CROP_H, CROP_W, CROP_X0, CROP_Y0, crop_resize, mean_centre, project
+from dppt.sim.tasks import TASKS, make_task
+from dppt.sim.tasks.base import TABLE_Z, Scene, Task
+from dppt.sim.worlds import WorldConfig, load_model, perturb, scene_xml_path
+
+VARIANTS = ("paper", "robust")
+REGION_TASKS = ("grasp", "throw")  #: the tasks whose object regions the perception model covers
+BOTH = "both"  #: posture of a base group whose variants alternate between the two arm postures
+#: (object region, arm posture) of the base images: the grasp region with the arm tucked away (the
+#: raised throwing arm would hide it); the throw region alternately with the raised arm (as the
+#: throw task sees it) and the tucked arm (module docstring)
+BASE_GROUPS = (("grasp", "grasp"), ("throw", BOTH))
+TARGET_SIZE = 60
+LUMA = (0.299, 0.587, 0.114)  #: ITU-R 601 grayscale weights
+DISTRACTOR_AREA = (0.3, 1.6, -0.4, 0.7)  #: as Task.make_scene: where distractors may stand
+MIN_OBJECT_GAP, MIN_DISTRACTOR_GAP = 0.12, 0.10  #: m, as Task.make_scene
+OBJECT_CENTRE_HEIGHT = 0.045  #: the object's centre above its base (as Task.observe)
+COLOUR_EXCLUSION = 0.2  #: robust colours stay this far (RGB) from unknown/object colours
+TEXTURED_FRACTION = 0.3
+GENERATOR_VERSION = 1  #: bump when a code change alters the generated images
+PRIMITIVES = ("box", "sphere", "cylinder", "capsule", "ellipsoid")
+_GEOM_TYPES = {"box": mujoco.mjtGeom.mjGEOM_BOX, "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
+               "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
+               "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
+               "ellipsoid": mujoco.mjtGeom.mjGEOM_ELLIPSOID}
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """What the perception training set is made of (module docstring); defaults = paper size.
+
+    ``n_base`` base positions (split between grasp and throw regions) × ``n_variants`` variants
+    each = ``n_base * n_variants`` images (50 × 108 = 5400 in the paper).
+    """
+
+    variant: str = "paper"
+    n_base: int = 50
+    n_variants: int = 108
+    max_shift_px: float = 3.0
+    shift_step_px: float = 0.5  #: consecutive variants: the object moves this much (std, px)
+    min_distractors: int = 1
+    max_distractors: int = 4
+    n_procedural: int = 64  #: robust only: size of the procedural distractor pool
+    known_fraction: float = 0.5  #: robust only: probability that a slot holds a known distractor
+    base_groups: tuple[tuple[str, str], ...] = BASE_GROUPS
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        groups = tuple(tuple(g) for g in self.base_groups)
+        object.__setattr__(self, "base_groups", groups)
+        if not groups or any(len(g) != 2 or g[0] not in REGION_TASKS
+                             or g[1] not in (*REGION_TASKS, BOTH) for g in groups):
+            raise ValueError(f"base_groups must be non-empty (region, posture) pairs, region in "
+                             f"{REGION_TASKS}, posture in {(*REGION_TASKS, BOTH)}; "
+                             f"got {self.base_groups}")
+        if self.n_base < len(groups):
+            raise ValueError(f"n_base must be >= {len(groups)} (one per base group), "
+                             f"got {self.n_base}")
+        if self.n_variants < 1:
+            raise ValueError(f"n_variants must be >= 1, got {self.n_variants}")
+        if self.max_shift_px < 0 or self.shift_step_px < 0:
+            raise ValueError(f"max_shift_px and shift_step_px must be >= 0, got "
+                             f"{self.max_shift_px}, {self.shift_step_px}")
+        if not 0 <= self.min_distractors <= self.max_distractors <= 4:
+            raise ValueError("need 0 <= min_distractors <= max_distractors <= 4, got "
+                             f"{self.min_distractors}, {self.max_distractors}")
+        if self.n_procedural < self.max_distractors:
+            raise ValueError(f"n_procedural must be >= max_distractors ({self.max_distractors}), "
+                             f"got {self.n_procedural}")
+        if not 0.0 <= self.known_fraction <= 1.0:
+            raise ValueError(f"known_fraction must be in [0, 1], got {self.known_fraction}")
+
+    @property
+    def n_images(self) -> int:
+        return self.n_base * self.n_variants
+
+    def key(self) -> str:
+        """Cache key: this config, the generator version, the scene XML and the robot world."""
+        scene = hashlib.sha256(Path(scene_xml_path()).read_bytes()).hexdigest()
+        return config_hash(self, GENERATOR_VERSION, scene, WorldConfig("robot"))
+
+
+# ------------------------------------------------------------------------------ image pieces
+def finish_input(small: np.ndarray, noise_std: float, seed: int) -> np.ndarray:
+    """A crop-resized uint8 200×200×3 frame → the network input, as ``camera.pipeline`` does.
+
+    Same noise (torch generator seeded by ``seed``), clipping and per-image mean-centring as
+    :func:`dppt.sim.camera.pipeline` applied to the raw frame (the test suite checks equality).
+    """
+    img = small.astype(np.float32) * np.float32(1.0 / 255.0)
+    if noise_std > 0:
+        gen = torch.Generator().manual_seed(int(seed))
+        noise = torch.randn(img.shape, generator=gen).numpy()
+        img = np.clip(img + np.float32(noise_std) * noise, 0.0, 1.0)
+    return mean_centre(img)
+
+
+def resized_uint8(rgb: np.ndarray) -> np.ndarray:
+    """Raw 480×640 frame → the camera's 200×200 crop-resize, as exact uint8 (``crop_resize``)."""
+    return np.rint(crop_resize(rgb) * 255.0).astype(np.uint8)
+
+
+def target_image(rgb: np.ndarray, size: int = TARGET_SIZE) -> np.ndarray:
+    """Raw 480×640 clean frame → ``size``×``size`` float32 grayscale in [0, 1] (the target).
+
+    Same central crop as the input; area averaging (the object spans ~3 target pixels, plain
+    bilinear sampling would alias it away at some positions), then ITU-R 601 luma.
+    """
+    crop = torch.from_numpy(rgb[CROP_Y0:CROP_Y0 + CROP_H, CROP_X0:CROP_X0 + CROP_W])
+    small = F.interpolate(crop.permute(2, 0, 1)[None].float(), size=(size, size),
+                          mode="area")[0] / 255.0
+    gray = (small * torch.tensor(LUMA).view(3, 1, 1)).sum(0)
+    return gray.clamp(0.0, 1.0).numpy().astype(np.float32)
+
+
+def composite(clean: np.ndarray, distractor_frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Distractor pixels (``mask``) from ``distractor_frame``, every other pixel from ``clean``."""
+    return np.where(mask[..., None], distractor_frame, clean)
+
+
+# ---------------------------------------------------------------- procedural distractors
+def _geom_colour(model: mujoco.MjModel, geom: int) -> np.ndarray:
+    mat = model.geom_matid[geom]
+    return (model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[geom])[:3].astype(np.float64)
+
+
+def excluded_colours(model: mujoco.MjModel | None = None) -> np.ndarray:
+    """RGB colours the robust family must avoid: every ``unknown_*`` geom and the task object."""
+    model = model if model is not None else load_model("robot")
+    body_names = [model.body(model.geom_bodyid[g]).name for g in range(model.ngeom)]
+    keep = [g for g, b in enumerate(body_names) if b.startswith("unknown_") or b == "object"]
+    return np.stack([_geom_colour(model, g) for g in keep])
+
+
+def _random_colour(rng: np.random.Generator, avoid: np.ndarray) -> list[float]:
+    for _ in range(1000):
+        rgb = np.array(colorsys.hsv_to_rgb(rng.uniform(), rng.uniform(0.0, 1.0),
+                                           rng.uniform(0.25, 1.0)))
+        if np.linalg.norm(avoid - rgb, axis=1).min() > COLOUR_EXCLUSION:
+            return [float(c) for c in rgb]
+    raise RuntimeError("could not sample a colour outside the excluded set")
+
+
+def _part(rng: np.random.Generator, kind: str) -> dict[str, Any]:
+    """One primitive: size (MuJoCo convention), quat, half height, footprint radius."""
+    u = rng.uniform
+    quat = [1.0, 0.0, 0.0, 0.0]
+    if kind == "box":
+        size = [u(0.01, 0.045), u(0.01, 0.045), u(0.01, 0.045)]
+        half, foot = size[2], float(np.hypot(size[0], size[1]))
+    elif kind == "sphere":
+        size = [u(0.012, 0.04)]
+        half = foot = size[0]
+    elif kind == "cylinder":
+        size = [u(0.01, 0.035), u(0.01, 0.05)]
+        half, foot = size[1], size[0]
+    elif kind == "capsule":
+        size = [u(0.008, 0.025), u(0.01, 0.04)]
+        if rng.uniform() < 0.5:  # lying down
+            quat = [float(np.sqrt(0.5)), 0.0, float(np.sqrt(0.5)), 0.0]  # 90° about y
+            half, foot = size[0], size[0] + size[1]
+        else:
+            half, foot = size[0] + size[1], size[0]
+    else:  # ellipsoid
+        size = [u(0.01, 0.045), u(0.01, 0.045), u(0.01, 0.045)]
+        half, foot = size[2], max(size[0], size[1])
+    return {"type": kind, "size": [float(s) for s in size], "quat": quat,
+            "half": float(half), "foot": float(foot)}
+
+
+def procedural_objects(n: int, seed: int, avoid: np.ndarray) -> list[dict[str, Any]]:
+    """``n`` random distractor descriptions (JSON-able), deterministic in ``seed``."""
+    rng = np.random.default_rng([int(seed), 0x0B1EC7])
+    objects = []
+    for i in range(n):
+        parts, colour = [], _random_colour(rng, avoid)
+        same_colour = rng.uniform() < 0.6
+        top = 0.0
+        for j in range(int(rng.integers(1, 4))):
+            part = _part(rng, str(rng.choice(PRIMITIVES)))
+            if j == 0 or rng.uniform() < 0.5:  # first part, or beside the previous: on the table
+                if j:
+                    angle = rng.uniform(0, 2 * np.pi)
+                    r = parts[-1]["foot"] + part["foot"]
+                    xy = [parts[-1]["pos"][0] + r * np.cos(angle),
+                          parts[-1]["pos"][1] + r * np.sin(angle)]
+                else:
+                    xy = [0.0, 0.0]
+                z = part["half"]
+            else:  # stacked on top of the previous part
+                xy = [parts[-1]["pos"][0] + rng.uniform(-0.01, 0.01),
+                      parts[-1]["pos"][1] + rng.uniform(-0.01, 0.01)]
+                z = top + part["half"]
+            part["pos"] = [float(xy[0]), float(xy[1]), float(z)]
+            part["rgba"] = [*(colour if same_colour else _random_colour(rng, avoid)), 1.0]
+            if rng.uniform() < TEXTURED_FRACTION:
+                part["texture"] = {"builtin": str(rng.choice(["checker", "gradient"])),
+                                   "rgb2": _random_colour(rng, avoid)}
+            top = max(top, z + part["half"])
+            parts.append(part)
+        objects.append({"name": f"robust_{i}", "yaw": float(rng.uniform(0, 2 * np.pi)),
+                        "parts": parts})
+    return objects
+
+
+def robust_model(n_procedural: int, seed: int) -> mujoco.MjModel:
+    """The ``robot`` world with ``robust_<i>`` procedural mocap bodies added (via MjSpec)."""
+    return _copy(_robust_model(n_procedural, seed))
+
+
+@lru_cache(maxsize=4)
+def _robust_model(n_procedural: int, seed: int) -> mujoco.MjModel:
+    spec = mujoco.MjSpec.from_file(scene_xml_path())
+    world = WorldConfig("robot")
+    base = spec.compile()
+    for obj in procedural_objects(n_procedural, seed, excluded_colours(base)):
+        quat = [np.cos(obj["yaw"] / 2), 0.0, 0.0, np.sin(obj["yaw"] / 2)]
+        body = spec.worldbody.add_body(name=obj["name"], mocap=True, pos=[0.0, 0.0, -1.0],
+                                       quat=quat)
+        for j, part in enumerate(obj["parts"]):
+            size = part["size"] + [0.0] * (3 - len(part["size"]))
+            geom = body.add_geom(type=_GEOM_TYPES[part["type"]], size=size, pos=part["pos"],
+                                 quat=part["quat"], rgba=part["rgba"], contype=0,
+                                 conaffinity=0, group=1)
+            if "texture" in part:
+                name = f"{obj['name']}_{j}"
+                tex = part["texture"]
+                spec.add_texture(name=name, type=mujoco.mjtTexture.mjTEXTURE_CUBE,
+                                 builtin=getattr(mujoco.mjtBuiltin,
+                                                 f"mjBUILTIN_{tex['builtin'].upper()}"),
+                                 rgb1=part["rgba"][:3], rgb2=tex["rgb2"], width=32, height=32)
+                mat = spec.add_material(name=name, rgba=[1.0, 1.0, 1.0, 1.0])
+                mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = name
+                geom.material = name
+    model = spec.compile()
+    perturb(model, world.p)
+    return model
+
+
+def _copy(model: mujoco.MjModel) -> mujoco.MjModel:
+    import copy
+
+    return copy.copy(model)
+
+
+# -------------------------------------------------------------------------------- renderer
+@dataclass
+class Frames:
+    """The raw frames of one variant: clean, with distractors, and the masks."""
+
+    clean: np.ndarray  #: 480×640×3 uint8, object only
+    distractor_frame: np.ndarray  #: 480×640×3 uint8, object and distractors
+    mask: np.ndarray  #: 480×640 bool, pixels whose geom belongs to a distractor body
+
+    @property
+    def composite(self) -> np.ndarray:
+        return composite(self.clean, self.distractor_frame, self.mask)
+
+
+class VariantRenderer:
+    """Renders the frames of dataset variants for both task regions; one per process, closed.
+
+    ``variant='robust'`` swaps each task's model for :func:`robust_model` (the original bodies,
+    geoms and joints keep their ids: the procedural bodies are appended), so the task's
+    placement code positions the ``robust_<i>`` bodies like any other distractor.
+    """
+
+    def __init__(self, config: DatasetConfig) -> None:
+        self.config = config
+        self.tasks: dict[str, Task] = {}
+        for name in REGION_TASKS:
+            task = make_task(name, "robot")
+            if config.variant == "robust":
+                task.model = robust_model(config.n_procedural, config.seed)
+                task._data = mujoco.MjData(task.model)
+            self.tasks[name] = task
+        model = self.tasks[REGION_TASKS[0]].model
+        self.known = [f"known_{i}" for i in range(4)]
+        self.procedural = [f"robust_{i}" for i in range(config.n_procedural)
+                           if config.variant == "robust"]
+        prefixes = ("known_", "unknown_", "robust_")
+        self.distractor_geoms = np.array([g for g in range(model.ngeom) if model.body(
+            model.geom_bodyid[g]).name.startswith(prefixes)])
+        p = self.tasks[REGION_TASKS[0]].world.p
+        self.noise_std = float(p.image_noise_std) if p is not None else 0.0
+
+    def frames(self, task: str, object_pos: np.ndarray,
+               distractors: tuple[tuple[str, tuple[float, float]], ...]) -> Frames:
+        t = self.tasks[task]
+        clean = t.render(Scene(0, np.asarray(object_pos, float)))
+        if not distractors:
+            return Frames(clean, clean, np.zeros(clean.shape[:2], bool))
+        scene = Scene(0, np.asarray(object_pos, float), distractors, "known")
+        frame = t.render(scene)
+        mask = np.isin(t.render(scene, segmentation=True), self.distractor_geoms)
+        return Frames(clean, frame, mask)
+
+    def pixel_jacobian(self, task: str, object_pos: np.ndarray) -> np.ndarray:
+        """d(column, row) / d(x, y) of the object's centre in the 200×200 image, 2×2."""
+        t = self.tasks[task]
+        t.place(t._data, Scene(0, np.asarray(object_pos, float)))
+        centre = np.asarray(object_pos, float) + [0.0, 0.0, OBJECT_CENTRE_HEIGHT]
+        eps = 1e-3
+        cols = [(project(t.model, t._data, centre + d) - project(t.model, t._data, centre - d))
+                / (2 * eps) for d in (np.array([eps, 0, 0]), np.array([0, eps, 0]))]
+        return np.stack(cols, axis=1)
+
+    def object_pixel(self, task: str, object_pos: np.ndarray) -> np.ndarray:
+        t = self.tasks[task]
+        t.place(t._data, Scene(0, np.asarray(object_pos, float)))
+        return project(t.model, t._data,
+                       np.asarray(object_pos, float) + [0.0, 0.0, OBJECT_CENTRE_HEIGHT])
+
+    def close(self) -> None:
+        for task in self.tasks.values():
+            task.close()
+
+    def __enter__(self) -> VariantRenderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# ------------------------------------------------------------------------------ sampling
+def base_positions(config: DatasetConfig) -> list[tuple[str, str, np.ndarray]]:
+    """``(region, posture, object position)`` of each base image.
+
+    ``n_base`` is split as evenly as possible over ``config.base_groups`` (earlier groups get
+    the remainder); within a group the positions are a Latin hypercube of the region.
+    """
+    rng = np.random.default_rng([config.seed, 0xBA5E])
+    out: list[tuple[str, str, np.ndarray]] = []
+    n_groups = len(config.base_groups)
+    counts = [config.n_base // n_groups + (g < config.n_base % n_groups)
+              for g in range(n_groups)]
+    for (region, posture), k in zip(config.base_groups, counts, strict=True):
+        x0, x1, y0, y1 = TASKS[region].region
+        fx = (rng.permutation(k) + rng.uniform(size=k)) / k
+        fy = (rng.permutation(k) + rng.uniform(size=k)) / k
+        for a, b in zip(fx, fy, strict=True):
+            out.append((region, posture,
+                        np.array([x0 + a * (x1 - x0), y0 + b * (y1 - y0), TABLE_Z])))
+    return out
+
+
+def sample_distractors(rng: np.random.Generator, object_xy: np.ndarray, names: list[str],
+                       count: int) -> tuple[tuple[str, tuple[float, float]], ...]:
+    """``count`` of ``names`` at random table positions, by ``Task.make_scene``'s rule."""
+    x0, x1, y0, y1 = DISTRACTOR_AREA
+    placed: list[tuple[str, tuple[float, float]]] = []
+    for name in names[:count]:
+        for _ in range(100):
+            xy = (float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1)))
+            if np.hypot(*np.subtract(xy, object_xy)) > MIN_OBJECT_GAP and all(
+                    np.hypot(*np.subtract(xy, p)) > MIN_DISTRACTOR_GAP for _, p in placed):
+                placed.append((name, xy))
+                break
+    return tuple(placed)
+
+
+def displacement_path(rng: np.random.Generator, n: int, max_px: float,
+                      step_px: float) -> np.ndarray:
+    """``n`` pixel offsets ``[n, 2]``: a random walk (Gaussian steps of ``step_px``) kept inside
+    the disc of radius ``max_px``, starting at a uniform point of the disc."""
+    radius, angle = max_px * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
+    point = radius * np.array([np.cos(angle), np.sin(angle)])
+    path = np.empty((n, 2))
+    for i in range(n):
+        path[i] = point
+        point = point + rng.normal(0.0, step_px, 2)
+        norm = np.linalg.norm(point)
+        if norm > max_px:  # reflect back into the disc
+            point *= (2 * max_px - norm) / norm if norm < 2 * max_px else 0.0
+    return path
+
+
+def _variant_rngs(config: DatasetConfig, base: int, variant: int) -> list[np.random.Generator]:
+    """Independent streams for distractors and noise: the robust variant shares the paper
+    variant's displacements and noise seeds, only the distractors differ."""
+    return [np.random.default_rng([config.seed, base, variant, stream]) for stream in (1, 2)]
+
+
+def _choose_names(config: DatasetConfig, renderer: VariantRenderer,
+                  rng: np.random.Generator, count: int) -> list[str]:
+    if config.variant == "paper":
+        return [str(n) for n in rng.permutation(renderer.known)[:count]]
+    known = list(rng.permutation(renderer.known))
+    procedural = list(rng.permutation(renderer.procedural))
+    return [str(known.pop() if rng.uniform() < config.known_fraction else procedural.pop())
+            for _ in range(count)]
+
+
+# -------------------------------------------------------------------------------- dataset
+@dataclass
+class PerceptionDataset:
+    """The training set: stored compactly; :meth:`inputs` gives the network's input tensor."""
+
+    config: DatasetConfig
+    images: np.ndarray  #: [N, 200, 200, 3] uint8, crop-resized composites (before noise)
+    noise_seeds: np.ndarray  #: [N] int64, the camera-noise seed of each image
+    targets: np.ndarray  #: [N, 60, 60] float32, clean grayscale in [0, 1]
+    sequence_ids: np.ndarray  #: [N] base-image index (one sequence per base image)
+    task_ids: np.ndarray  #: [N] object region: index into REGION_TASKS
+    posture_ids: np.ndarray  #: [N] arm posture (whose task's home): index into REGION_TASKS
+    object_pos: np.ndarray  #: [N, 3] displaced object position (m)
+    object_pixel: np.ndarray  #: [N, 2] its (column, row) in the 200×200 image
+    n_distractors: np.ndarray  #: [N]
+    noise_std: float
+    seconds: float  #: time it took to build (also when loaded from the cache)
+    content_hash: str
+    cached: bool = False
+    load_seconds: float = 0.0
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def inputs(self, progress: bool = False) -> torch.Tensor:
+        """Float32 ``[N, 3, 200, 200]`` mean-centred inputs with the camera noise."""
+        out = torch.empty((len(self), 3, *self.images.shape[1:3]), dtype=torch.float32)
+        for i in tqdm(range(len(self)), desc="perception inputs", unit="img",
+                      disable=not progress, leave=False):
+            img = finish_input(self.images[i], self.noise_std, int(self.noise_seeds[i]))
+            out[i] = torch.from_numpy(img).permute(2, 0, 1)
+        return out
+
+    def target_tensor(self) -> torch.Tensor:
+        return torch.from_numpy(np.ascontiguousarray(self.targets, dtype=np.float32))
+
+
+_ARRAYS = ("images", "noise_seeds", "targets", "sequence_ids", "task_ids", "posture_ids",
+           "object_pos", "object_pixel", "n_distractors")
+
+
+def _content_hash(arrays: dict[str, np.ndarray]) -> str:
+    return config_hash(*(arrays[k] for k in _ARRAYS))
+
+
+def dataset_path(config: DatasetConfig) -> Path:
+    return cache_dir() / "perception" / f"dataset-{config.variant}-{config.key()}.npz"
+
+
+def render_dataset(config: DatasetConfig, progress: bool = True) -> PerceptionDataset:
+    """Render the dataset (no cache); deterministic in ``config``."""
+    start = time.perf_counter()
+    n = config.n_images
+    arrays = {"images": np.empty((n, 200, 200, 3), np.uint8),
+              "noise_seeds": np.empty(n, np.int64),
+              "targets": np.empty((n, TARGET_SIZE, TARGET_SIZE), np.float32),
+              "sequence_ids": np.repeat(np.arange(config.n_base), config.n_variants),
+              "task_ids": np.empty(n, np.int64), "posture_ids": np.empty(n, np.int64),
+              "object_pos": np.empty((n, 3)), "object_pixel": np.empty((n, 2)),
+              "n_distractors": np.empty(n, np.int64)}
+    bar = tqdm(total=n, desc=f"perception dataset ({config.variant})", unit="img",
+               disable=not progress)
+    with VariantRenderer(config) as renderer:
+        for b, (region, posture, base) in enumerate(base_positions(config)):
+            inverse = np.linalg.inv(renderer.pixel_jacobian(region, base))
+            path = displacement_path(np.random.default_rng([config.seed, b, 0xD15]),
+                                     config.n_variants, config.max_shift_px, config.shift_step_px)
+            for v in range(config.n_variants):
+                i = b * config.n_variants + v
+                distractor_rng, noise_rng = _variant_rngs(config, b, v)
+                pos = base + np.r_[inverse @ path[v], 0.0]
+                task = posture if posture != BOTH else REGION_TASKS[
+                    (REGION_TASKS.index(region) + v) % len(REGION_TASKS)]
+                count = int(distractor_rng.integers(config.min_distractors,
+                                                    config.max_distractors + 1))
+                names = _choose_names(config, renderer, distractor_rng, count)
+                placed = sample_distractors(distractor_rng, pos[:2], names, count)
+                frames = renderer.frames(task, pos, placed)
+                arrays["images"][i] = resized_uint8(frames.composite)
+                arrays["targets"][i] = target_image(frames.clean)
+                arrays["noise_seeds"][i] = int(noise_rng.integers(2**31 - 1))
+                arrays["task_ids"][i] = REGION_TASKS.index(region)
+                arrays["posture_ids"][i] = REGION_TASKS.index(task)
+                arrays["object_pos"][i] = pos
+                arrays["object_pixel"][i] = renderer.object_pixel(task, pos)
+                arrays["n_distractors"][i] = len(placed)
+                bar.update()
+        noise_std = renderer.noise_std
+    bar.close()
+    return PerceptionDataset(config=config, noise_std=noise_std,
+                             seconds=time.perf_counter() - start,
+                             content_hash=_content_hash(arrays), **arrays)
+
+
+def build_dataset(config: DatasetConfig | None = None, progress: bool = True,
+                  use_cache: bool = True) -> PerceptionDataset:
+    """The dataset of ``config``: loaded from the cache if built before, else rendered + cached."""
+    config = config or DatasetConfig()
+    path = dataset_path(config)
+    if use_cache and path.exists():
+        start = time.perf_counter()
+        with np.load(path) as npz:
+            arrays = {k: npz[k] for k in _ARRAYS}
+            meta = json.loads(str(npz["meta"]))
+        if meta.get("config") != json.loads(json.dumps(dataclasses.asdict(config))):
+            raise ValueError(f"cached dataset {path} has config {meta.get('config')}, "
+                             f"expected {dataclasses.asdict(config)}; delete the file")
+        return PerceptionDataset(config=config, noise_std=meta["noise_std"],
+                                 seconds=meta["seconds"], content_hash=meta["content_hash"],
+                                 cached=True, load_seconds=time.perf_counter() - start, **arrays)
+    data = render_dataset(config, progress)
+    if use_cache:
+        meta = {"config": dataclasses.asdict(config), "noise_std": data.noise_std,
+                "seconds": data.seconds, "content_hash": data.content_hash,
+                "generator_version": GENERATOR_VERSION}
+        arrays = {k: getattr(data, k) for k in _ARRAYS}
+        atomic_write(path, lambda p: np.savez(p, meta=np.array(json.dumps(meta)), **arrays))
+    return data
+
+
+__all__ = ["DatasetConfig", "Frames", "PerceptionDataset", "REGION_TASKS", "VARIANTS",
+           "VariantRenderer", "base_positions", "build_dataset", "composite", "dataset_path",
+           "excluded_colours", "finish_input", "procedural_objects", "render_dataset",
+           "resized_uint8", "robust_model", "sample_distractors", "target_image"]

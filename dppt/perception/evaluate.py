@@ -1,0 +1,226 @@
+"""Evaluating ``f_p`` on real renders of the ``robot`` world (issue 6 item 4, SPEC §6, Fig. 7).
+
+Not composites: every evaluation image is a render of a scene built by
+:meth:`dppt.sim.tasks.base.Task.make_scene` with the object at a fresh random position in the
+task's region (seeds disjoint from anything the training set used; the training set's base
+positions come from another generator) and, for ``known`` and ``unknown``, 1-4 distractors of that
+family placed physically on the table (≥ 12 cm from the object). Both task regions are covered
+(``grasp`` with the arm tucked away, ``throw`` with the arm raised holding the ball), equally.
+
+Read-out. For each task region, a linear map with a bias from the 16 features to the object's
+table position (x, y) is fit on ``n_fit`` ``none`` images and evaluated on ``n_eval`` held-out
+images of each condition; errors of the two regions are pooled for the medians. One read-out per
+region, not one for the whole table, because the camera's perspective is not affine over the
+0.4-1.2 m depth of both regions: even the *true* projected object centre, read out by one affine
+map over both regions, is off by ~1.8 cm median (by ~0.2 cm / ~0.5 cm within the grasp / throw
+region alone). A task's policy only ever sees its own region. The single-read-out figures and
+this geometric reference (``pixel_readout_cm``) are reported too.
+
+The held-out scenes of the three conditions share their seeds, so they have the same object
+positions (and ``known``/``unknown`` the same distractor positions): paired comparisons.
+Reconstruction loss is the MSE of the decoder's 60×60 output against the clean target of the
+same scene (rendered without distractors), per condition.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from dppt.io import atomic_write
+from dppt.perception.dataset import REGION_TASKS, target_image
+from dppt.perception.readout import feature_points_figure, fit_readout
+from dppt.perception.spatial_autoencoder import SpatialAutoencoder, encode_images
+from dppt.sim.camera import crop_resize
+from dppt.sim.tasks import DISTRACTOR_FAMILIES, make_task
+
+CONDITIONS = DISTRACTOR_FAMILIES  #: ("none", "known", "unknown")
+FIT_SEED0 = 500_000  #: scene seeds of the read-out fit images (+ 10 000 × eval seed)
+HELD_SEED0 = 700_000  #: scene seeds of the held-out images
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Sizes of the evaluation: images per task region (both regions are evaluated)."""
+
+    n_fit: int = 150  #: ``none`` images per region to fit the read-out
+    n_eval: int = 100  #: held-out images per region and condition
+    n_figure: int = 2  #: images per region and distractor condition in the Fig. 7 figure
+    ridge: float = 1e-4
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.n_fit < 3:
+            raise ValueError(f"n_fit must be >= 3 (a 2-D linear read-out), got {self.n_fit}")
+        if self.n_eval < 1:
+            raise ValueError(f"n_eval must be >= 1, got {self.n_eval}")
+        if not 0 <= self.n_figure <= self.n_eval:
+            raise ValueError(f"n_figure must be in [0, n_eval={self.n_eval}], "
+                             f"got {self.n_figure}")
+
+
+@dataclass
+class EvalImages:
+    """Images of one (region, condition) set: inputs, truth and (held-out only) clean targets."""
+
+    inputs: torch.Tensor  #: [n, 3, 200, 200] mean-centred, as Task.observe gives them
+    positions: np.ndarray  #: [n, 2] object table position (m)
+    pixels: np.ndarray  #: [n, 2] projected object centre (column, row)
+    targets: torch.Tensor | None = None  #: [n, 60, 60] clean grayscale of the same scene
+    display: list[np.ndarray] = field(default_factory=list)  #: first frames, for figures
+
+
+@dataclass
+class EvalSet:
+    config: EvalConfig
+    fit: dict[str, EvalImages]  #: per task
+    held: dict[tuple[str, str], EvalImages]  #: per (task, condition)
+    seconds: float
+
+
+def _render(task, seeds: range, condition: str, with_targets: bool, n_display: int,
+            bar) -> EvalImages:
+    inputs, positions, pixels, targets, display = [], [], [], [], []
+    for k, seed in enumerate(seeds):
+        scene = task.make_scene(seed, condition)
+        obs = task.observe(scene)
+        inputs.append(torch.from_numpy(obs.image).permute(2, 0, 1))
+        positions.append(obs.object_pos[:2])
+        pixels.append(obs.object_pixel)
+        if k < n_display:
+            display.append(crop_resize(task.render(scene)))
+        if with_targets:
+            clean = task.make_scene(seed, "none")
+            targets.append(torch.from_numpy(target_image(task.render(clean))))
+        bar.update()
+    return EvalImages(torch.stack(inputs), np.array(positions), np.array(pixels),
+                      torch.stack(targets) if with_targets else None, display)
+
+
+def render_eval_set(config: EvalConfig | None = None, progress: bool = True) -> EvalSet:
+    """Render the evaluation images (independent of any model, so shareable by variants)."""
+    config = config or EvalConfig()
+    start = time.perf_counter()
+    fit, held = {}, {}
+    total = len(REGION_TASKS) * (config.n_fit + len(CONDITIONS) * config.n_eval)
+    bar = tqdm(total=total, desc="perception eval renders", unit="img", disable=not progress)
+    fit0 = FIT_SEED0 + 10_000 * config.seed
+    held0 = HELD_SEED0 + 10_000 * config.seed
+    for name in REGION_TASKS:
+        task = make_task(name, "robot")
+        try:
+            fit[name] = _render(task, range(fit0, fit0 + config.n_fit), "none", False, 0, bar)
+            for cond in CONDITIONS:
+                held[name, cond] = _render(task, range(held0, held0 + config.n_eval), cond,
+                                           True, config.n_figure if cond != "none" else 0, bar)
+        finally:
+            task.close()
+    bar.close()
+    return EvalSet(config, fit, held, time.perf_counter() - start)
+
+
+def _summary(errors: dict[str, np.ndarray], q: float) -> dict[str, float]:
+    return {c: float(np.percentile(e, q)) for c, e in errors.items()}
+
+
+@torch.no_grad()
+def evaluate(model: SpatialAutoencoder, eval_set: EvalSet) -> dict[str, Any]:
+    """Read-out errors (cm) and reconstruction losses of ``model`` on ``eval_set``.
+
+    Returns a JSON-able dict: ``position_error_cm`` (median per condition, both regions pooled,
+    one read-out per region), ``position_error_p90_cm``, ``position_error_mean_cm``,
+    ``position_error_cm_by_task``, ``position_error_cm_single_readout`` (one read-out for both
+    regions), ``pixel_readout_cm`` (the per-region read-out applied to the true object pixel:
+    the perspective's share of the error), ``recon_loss`` (per condition) and image counts.
+    """
+    ridge = eval_set.config.ridge
+    feats = {name: encode_images(model, eval_set.fit[name].inputs).numpy()
+             for name in REGION_TASKS}
+    held_feats = {key: encode_images(model, images.inputs).numpy()
+                  for key, images in eval_set.held.items()}
+    per_task: dict[str, dict[str, np.ndarray]] = {}
+    pixel_ref: dict[str, float] = {}
+    for name in REGION_TASKS:
+        fit = eval_set.fit[name]
+        readout = fit_readout(feats[name], fit.positions, ridge)
+        per_task[name] = {c: readout.errors_cm(held_feats[name, c],
+                                               eval_set.held[name, c].positions)
+                          for c in CONDITIONS}
+        pixel_fit = fit_readout(fit.pixels, fit.positions, 0.0)
+        none = eval_set.held[name, "none"]
+        pixel_ref[name] = float(np.median(pixel_fit.errors_cm(none.pixels, none.positions)))
+    pooled = {c: np.concatenate([per_task[n][c] for n in REGION_TASKS]) for c in CONDITIONS}
+
+    single = fit_readout(np.concatenate([feats[n] for n in REGION_TASKS]),
+                         np.concatenate([eval_set.fit[n].positions for n in REGION_TASKS]), ridge)
+    single_err = {c: np.concatenate([single.errors_cm(held_feats[n, c],
+                                                      eval_set.held[n, c].positions)
+                                     for n in REGION_TASKS]) for c in CONDITIONS}
+    recon = {}
+    model.eval()
+    for c in CONDITIONS:
+        sq, count = 0.0, 0
+        for n in REGION_TASKS:
+            images = eval_set.held[n, c]
+            for i in range(0, len(images.inputs), 128):
+                out = model(images.inputs[i:i + 128])[1]
+                sq += float(((out - images.targets[i:i + 128]) ** 2).sum())
+                count += out.numel()
+        recon[c] = sq / count
+    return {
+        "position_error_cm": _summary(pooled, 50),
+        "position_error_p90_cm": _summary(pooled, 90),
+        "position_error_mean_cm": {c: float(e.mean()) for c, e in pooled.items()},
+        "position_error_cm_by_task": {n: _summary(per_task[n], 50) for n in REGION_TASKS},
+        "position_error_cm_single_readout": _summary(single_err, 50),
+        "pixel_readout_cm": pixel_ref,
+        "recon_loss": recon,
+        "n_eval_images": {"fit_per_task": eval_set.config.n_fit,
+                          "held_out_per_task_and_condition": eval_set.config.n_eval,
+                          "tasks": list(REGION_TASKS)},
+        "errors_cm": {c: e.tolist() for c, e in pooled.items()},
+    }
+
+
+def feature_figure(model: SpatialAutoencoder, eval_set: EvalSet, path: str | Path,
+                   title: str = "") -> Path:
+    """Fig. 7: feature points on held-out renders with known (top) and unknown (bottom)
+    distractors, both task regions; each panel's title gives its read-out error."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n_fig = eval_set.config.n_figure
+    images, features, titles = [], [], []
+    for cond in ("known", "unknown"):
+        for name in REGION_TASKS:
+            fit = eval_set.fit[name]
+            readout = fit_readout(encode_images(model, fit.inputs).numpy(), fit.positions,
+                                  eval_set.config.ridge)
+            held = eval_set.held[name, cond]
+            f = encode_images(model, held.inputs[:n_fig]).numpy()
+            err = readout.errors_cm(f, held.positions[:n_fig])
+            for k in range(n_fig):
+                images.append(held.display[k])
+                features.append(f[k])
+                titles.append(f"{cond}, {name}: {err[k]:.1f} cm")
+    fig = feature_points_figure(images, features, model.config.pixel_extent, titles,
+                                ncols=max(1, len(images) // 2))
+    if title:
+        fig.suptitle(title, fontsize=10)
+        fig.tight_layout()
+    path = Path(path)
+    atomic_write(path, lambda p: fig.savefig(p, dpi=72, format="png"))
+    plt.close(fig)
+    return path
+
+
+__all__ = ["CONDITIONS", "EvalConfig", "EvalImages", "EvalSet", "evaluate", "feature_figure",
+           "render_eval_set"]
