@@ -283,6 +283,20 @@ t2 = stage.tables["table2"]
 display(t2.pivot_table(index=["task", "perception_variant", "trained_in"],
                        columns="distractors", values="success_rate", sort=False).round(2))""",
              "success"),
+        markdown("""
+## Which layer limits Table II?
+
+Measured without the perception layer (`dppt.experiments.robot_diagnostics`): the *behaviour
+ceiling* (the best of many decoded prior samples per scene: what a perfect policy over the frozen
+decoder could get) and *oracle-state TRPO* (the paper's protocol with the true object position as
+the state, at the paper's budget and at four times it). Perception's own error is in the
+perception report.
+"""),
+        code("""\
+from dppt.experiments.robot_diagnostics import summary
+
+display(HTML(summary(stage.tables["diagnosis"]).round(2).to_html(index=False)))""",
+             "diagnosis"),
     ]
     outro = """
 **What to look at.** Both tasks should reach mean rewards above 1 without distractors (the paper:

@@ -49,19 +49,26 @@ def test_faithful_cem_keeps_a_single_elite_and_its_std_collapses():
         assert info["elite_reward"] == rewards.max()
 
 
-def test_corrected_cem_keeps_min_elites_and_a_spread():
+def test_corrected_cem_keeps_min_elites_and_searches_only_log_std_and_output_layer():
     bandit, policy = LinearBandit(2, seed=0), GaussianMLPPolicy(2, seed=0)
+    theta0 = policy.get_flat()
     cem = CEM(policy, **CORRECTED["cem"])
+    searched = cem.scale > 0
+    n_out = 32 * 5 + 5
+    assert searched[:5].all() and searched[-n_out:].all() and searched.sum() == 5 + n_out
+    assert np.allclose(cem.scale[-n_out:], 1 / np.sqrt(32))
     for _, samples, rewards, info in run_iterations(cem, bandit, np.random.default_rng(0)):
-        best = np.argsort(-rewards)[:5]
-        assert info["n_elites"] == 5
-        assert np.allclose(policy.get_flat(), samples[best].mean(axis=0))
-        assert np.allclose(cem.std, samples[best].std(axis=0)) and info["elite_std"] > 0.1
+        best = np.argsort(-rewards)[:10]
+        assert info["n_elites"] == 10
+        assert np.allclose(policy.get_flat()[searched], samples[best].mean(axis=0)[searched])
+        assert np.array_equal(policy.get_flat()[~searched], theta0[~searched])  # hidden fixed
+        assert np.allclose(cem.std, samples[best].std(axis=0))
+        assert np.all(cem.std[~searched] == 0) and cem.std[:5].min() > 0.1  # a real spread
 
 
 @pytest.mark.parametrize("state_dim", [2, 16])
-def test_corrected_cem_beats_faithful_but_both_stay_below_the_initial_policy(state_dim):
-    """The documented behaviour of rllab's unit parameter noise (see cem.py)."""
+def test_corrected_cem_improves_the_bandit_in_every_seed_and_faithful_does_not(state_dim):
+    """25 episodes x 15 iterations (the train_policy defaults); see cem.py for the numbers."""
     eval_states = np.random.default_rng(99).normal(size=(2000, state_dim))
     for seed in SEEDS:
         bandit = LinearBandit(state_dim, seed=100 + seed)
@@ -70,10 +77,11 @@ def test_corrected_cem_beats_faithful_but_both_stay_below_the_initial_policy(sta
         for variant, kwargs in (("faithful", {}), ("corrected", CORRECTED["cem"])):
             cem = CEM(GaussianMLPPolicy(state_dim, seed=seed), **kwargs)
             record, policy = train_policy(bandit, cem, seed=seed)
+            assert len(record) == 15
             final[variant] = bandit.expected_reward(policy, eval_states)
-            assert (record.n_elites == (1 if variant == "faithful" else 5)).all()
-        assert final["corrected"] > final["faithful"]
-        assert final["faithful"] < final["corrected"] < initial
+            assert (record.n_elites == (1 if variant == "faithful" else 10)).all()
+        assert final["faithful"] < initial - 100  # rllab's unit noise on every parameter
+        assert final["corrected"] > initial + 1.0
 
 
 def test_update_needs_the_batch_from_act():
@@ -82,3 +90,5 @@ def test_update_needs_the_batch_from_act():
         cem.update(np.zeros((25, 2)), np.zeros((25, 5)), np.zeros(25))
     with pytest.raises(ValueError, match="min_elites"):
         CEM(GaussianMLPPolicy(2), min_elites=0)
+    with pytest.raises(ValueError, match=r"search must be one of \('all', 'output'\)"):
+        CEM(GaussianMLPPolicy(2), search="hidden")

@@ -175,6 +175,18 @@ def test_train_perception_tiny_writes_the_documented_json(tmp_path, cache):
     again = train_perception("paper", "tiny", out, progress=False)
     assert again["dataset_cached"] and again["train_cached"]
     assert again["position_error_cm"] == record["position_error_cm"]  # same checkpoint
+    # the robot tasks load the model this command evaluated (its cache file), not another one
+    from dppt.perception.cli import checkpoint_stem, configs, load_trained
+    from dppt.perception.dataset import build_dataset
+
+    data_config, train_config = configs("paper", "tiny")
+    stem = checkpoint_stem(build_dataset(data_config, progress=False), train_config)
+    before = stem.with_suffix(".pt").stat().st_mtime_ns
+    model = load_trained("paper", "tiny")
+    assert stem.with_suffix(".pt").stat().st_mtime_ns == before  # loaded, not retrained
+    assert model.config == train_config.model
+    assert train_config.model.initial_temperature == record["train_config"]["model"][
+        "initial_temperature"]
     args = build_parser().parse_args(["train-perception", "--profile", "tiny", "--variant",
                                       "robust", "--out", str(out)])
     assert (args.profile, args.variant) == ("tiny", "robust")

@@ -327,7 +327,8 @@ EXPECTED_OUTPUTS = {
     "perception": {"perception_summary": "text/html", "fig7": "image/png",
                    "dataset": "image/png"},
     "reaching": {"table1": "text/html", "fig5": "image/png", "distance": "text/html"},
-    "robot_tasks": {"table2": "text/html", "fig6": "image/png", "success": "text/html"},
+    "robot_tasks": {"table2": "text/html", "fig6": "image/png", "success": "text/html",
+                    "diagnosis": "text/html"},
 }
 #: small tiny-profile runs of each stage (one behaviour, one perception variant)
 TINY_OPTIONS = {"behavior": {"behaviors": ["grasp"]}, "perception": {"variants": ["paper"]},
@@ -384,4 +385,8 @@ def test_tiny_reproduction_writes_notebooks_reports_and_index(cache, tmp_path):
     assert json.loads((reports / "provenance.json").read_text())["stages"].keys() == set(ran)
     if STAGES["robot_tasks"].missing():
         assert "table2.csv not available" in index
+    else:  # the diagnosis beside Table II, as a table
+        part = index[index.index("Which layer limits Table II"):]
+        assert "oracle" not in part[:50] and "TRPO on the true object position" in part
+        assert part.index("<table") < part.index("Fig. 5")
 

@@ -97,3 +97,41 @@ def test_bad_arguments_fail_before_work():
         rt.plan("tiny", seeds=0)
     with pytest.raises(ValueError, match="trained_in must be among"):
         rt.plan("tiny", trained_in=["gazebo"])
+
+
+def test_diagnosis_plan_rows_and_reproducibility(cache):
+    from dataclasses import replace
+
+    from dppt.experiments import robot_diagnostics as rd
+
+    configs = rd.plan("tiny", seeds=1, tasks=("throw",))
+    assert [c.measure for c in configs] == ["behaviour_ceiling", "oracle_trpo", "oracle_trpo"]
+    assert [c.n_iterations for c in configs[1:]] == [2, 2 * rd.BUDGET_FACTOR]
+    frames = [rd.diagnose(c) for c in configs]
+    assert frames[0].detail.str.contains("chosen by robot").tolist() == [True, False]
+    assert all(set(f.columns) >= {"task", "measure", "seed", "layer", "mean_reward",
+                                  "success_rate"} for f in frames)
+    pd.testing.assert_frame_equal(rd.diagnose(configs[1]), frames[1])  # same seed, same row
+    assert len(rd.summary(pd.concat(frames))) == 4
+    with pytest.raises(ValueError, match="measure must be one of"):
+        rd.diagnose(replace(configs[0], measure="guess"))
+    with pytest.raises(ValueError, match="profile must be one of"):
+        rd.plan("huge")
+
+
+def test_behaviour_ceiling_choice_aims_at_the_object(cache):
+    """Chosen from sim executions, the chosen throws land nearer the object than unchosen ones."""
+    from dppt.behavior.model import load_behavior
+    from dppt.behavior.vae import decode
+    from dppt.experiments import robot_diagnostics as rd
+
+    sim = make_task("throw", "sim")
+    vae, _ = load_behavior("throw", "tiny", progress=False)
+    u = decode(vae, np.random.default_rng(0).standard_normal((40, 5)))
+    scenes = sim.make_scenes(range(6))
+    acted, aims = rd._acted_points(sim, u), rd._aim_points(sim, scenes)
+    best = np.linalg.norm(acted[None] - aims[:, None], axis=2).argmin(axis=1)
+    chosen = sim.execute(u[best], scenes).extra["landing_distance_m"]
+    unchosen = sim.execute(u[:6], scenes).extra["landing_distance_m"]
+    sim.close()
+    assert np.median(chosen) < 0.5 * np.median(unchosen)

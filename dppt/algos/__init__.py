@@ -20,7 +20,10 @@ from dppt.policy.gaussian_mlp import GaussianMLPPolicy
 ALGORITHMS: dict[str, type[Algorithm]] = {"trpo": TRPO, "vpg": VPG, "reps": REPS, "cem": CEM}
 
 #: Keyword arguments of the corrected variants (the defaults are the faithful ones).
-CORRECTED: dict[str, dict[str, Any]] = {"reps": {"dual": "contextual"}, "cem": {"min_elites": 5}}
+CORRECTED: dict[str, dict[str, Any]] = {
+    "reps": {"dual": "contextual", "ridge": 1.0, "kl_penalty": 1.0},
+    "cem": {"min_elites": 10, "search": "output", "extra_std": 0.5},
+}
 
 
 def make_algorithm(name: str, policy: GaussianMLPPolicy, **kwargs: Any) -> Algorithm:

@@ -9,9 +9,12 @@ Each update has two steps, both solved with scipy's L-BFGS-B (50 iterations):
        rllab:      g(η, v) = η ε + η log mean_i exp(δᵢ / η)
        contextual: g(η, v) = η ε + η log mean_i exp(δᵢ / η) + v·mean_i φ(sᵢ)
 
-   ε = 0.5, η₀ = 15, v₀ ~ U[0, 1), warm-started from the previous iteration.
+   plus ``(ridge/2)‖v‖²`` when ``ridge > 0``. ε = 0.5, η₀ = 15, v₀ ~ U[0, 1), warm-started from
+   the previous iteration.
 2. **Policy.** Weighted maximum likelihood: minimise ``-mean_i wᵢ log π(aᵢ|sᵢ)`` over all policy
-   parameters, ``wᵢ = exp(δᵢ/η - max_j δⱼ/η)``, starting from the current parameters.
+   parameters, ``wᵢ = exp(δᵢ/η - max_j δⱼ/η)``, starting from the current parameters. With
+   ``kl_penalty = α > 0`` the loss is ``-Σ_i qᵢ log π(aᵢ|sᵢ) + α mean_i KL(π_old(·|sᵢ)‖π(·|sᵢ))``
+   with the normalised weights ``q = w / Σw``.
 
 Variants (``dual=``):
 
@@ -20,14 +23,30 @@ Variants (``dual=``):
   ``g(η, v + t·e_const) = g(η, v) - t`` for every t (rllab issue 184). L-BFGS-B just walks down that
   direction and along the other features, so the weights end up set by ``v·φ(s)`` rather than by
   the rewards: REPS then does not learn (paper Table I: REPS ≈ 0).
-- ``"contextual"`` (*corrected*): adds ``v·mean φ(s)``, the contextual-REPS dual (Kupcsik et al.
-  2013; Deisenroth et al. 2013): the weights then solve
-  ``max E_q[r]`` s.t. ``KL(q‖p) ≤ ε`` with the state-feature mean of q matched to the samples', and
-  at the dual optimum ``KL(q‖uniform) = ε``. The constant feature is invariant under this dual.
-  It needs more episodes than features: with ``n ≤ 2·state_dim + 1`` (e.g. 25 episodes of 16-D
-  states, 33 features) the feature-matching constraint only admits uniform weights, the dual has
-  no finite minimiser, 50 L-BFGS-B iterations stop anywhere (``weights_kl`` then misses ε), and
-  REPS cannot learn. With the 2-D reaching targets (5 features) it can.
+- ``"contextual"``: adds ``v·mean φ(s)``, the contextual-REPS dual (Kupcsik et al. 2013;
+  Deisenroth et al. 2013): the weights then solve ``max E_q[r]`` s.t. ``KL(q‖p) ≤ ε`` with the
+  state-feature mean of q matched to the samples', and at the dual optimum ``KL(q‖uniform) = ε``.
+  The constant feature is invariant under this dual. Alone it is not enough: with
+  ``n ≤ 2·state_dim + 1`` (25 episodes of 16-D states, 33 features) feature matching only admits
+  uniform weights, the dual has no finite minimiser and ``weights_kl`` misses ε; and the
+  unregularised M-step fits the 1.3k–1.8k MLP parameters to 25 weighted samples (on 16-D states
+  the policy's KL to the old one is ≈ 2e3 after the first update, σ falls to ≈ 0.1), so μ(s)
+  overfits: the bandit's expected reward falls, in 12 of 12 seeds.
+
+``CORRECTED["reps"]`` in :mod:`dppt.algos` (*corrected*) is ``dual="contextual", ridge=1,
+kl_penalty=1``:
+
+- ``ridge``: ``(ridge/2)‖v‖²`` is the convex conjugate of a quadratic penalty
+  ``‖E_q φ - mean φ‖² / (2·ridge)`` on the feature mismatch, i.e. the dual of REPS with the
+  matching constraint relaxed, so the dual stays well-posed (strictly convex in v) with more
+  features than episodes; ∂g/∂η is unchanged, so ``KL(q‖uniform) = ε`` still holds at the optimum.
+- ``kl_penalty``: the M-step as a KL-regularised projection of the reweighted samples onto the
+  policy class, as in MPO's M-step (Abdolmaleki et al. 2018): 25 weighted samples do not
+  determine an MLP, so the new policy also stays close to the old one on the batch states.
+
+On the bandit (tests/test_reps.py, 12 seeds) it improves the initial policy's expected reward in
+every seed, by 3.6 (worst 1.8) for 2-D and 4.3 (worst 3.3) for 16-D states, with
+``KL(q‖uniform) = ε`` to 1e-4 in every update.
 
 On the synthetic bandit (tests/test_reps.py) the rllab dual falls to -1e14…-1e53 within the first
 update, with η and v of the same magnitude, and reweighting with shuffled rewards gives the same
@@ -41,7 +60,8 @@ measured on a busy 2-core machine.
 
 Diagnostics: ``eta``, ``dual_before``, ``dual_after``, ``v_norm``, ``weight_entropy`` (nats of the
 normalised weights; ``log n`` is uniform), ``weights_kl`` (``KL(q‖uniform) = log n - entropy``),
-``loss_before``, ``loss_after`` (weighted negative log-likelihood), plus ``kl`` and ``policy_std``.
+``loss_before``, ``loss_after`` (weighted negative log-likelihood, plus the KL term with
+``kl_penalty``), plus ``kl`` and ``policy_std``.
 """
 
 from __future__ import annotations
@@ -51,7 +71,7 @@ import scipy.optimize
 import torch
 from torch import nn
 
-from dppt.algos.base import Algorithm, single_threaded_scipy_blas
+from dppt.algos.base import Algorithm, gaussian_kl, single_threaded_scipy_blas
 from dppt.policy.baseline import linear_features
 from dppt.policy.gaussian_mlp import GaussianMLPPolicy
 
@@ -59,7 +79,12 @@ DUALS = ("rllab", "contextual")
 
 
 def reps_dual(
-    x: np.ndarray, rewards: np.ndarray, features: np.ndarray, epsilon: float, contextual: bool
+    x: np.ndarray,
+    rewards: np.ndarray,
+    features: np.ndarray,
+    epsilon: float,
+    contextual: bool,
+    ridge: float = 0.0,
 ) -> tuple[float, np.ndarray]:
     """The dual ``g(η, v)`` at ``x = [η, v...]`` and its analytic gradient (module docstring)."""
     eta, v = x[0], x[1:]
@@ -76,6 +101,9 @@ def reps_dual(
         phi_mean = features.mean(axis=0)
         value += v @ phi_mean
         grad_v = grad_v + phi_mean
+    if ridge:
+        value += 0.5 * ridge * (v @ v)
+        grad_v = grad_v + ridge * v
     return float(value), np.concatenate([[grad_eta], grad_v])
 
 
@@ -88,7 +116,7 @@ def reps_weights(
 
 
 class REPS(Algorithm):
-    """REPS with the dual chosen by ``dual`` (``"rllab"`` faithful, ``"contextual"`` corrected)."""
+    """REPS with the ``dual``, a ``ridge`` on v and a ``kl_penalty`` M-step (defaults: rllab)."""
 
     name = "reps"
 
@@ -100,13 +128,20 @@ class REPS(Algorithm):
         eta0: float = 15.0,
         max_opt_itr: int = 50,
         seed: int = 0,
+        ridge: float = 0.0,
+        kl_penalty: float = 0.0,
     ) -> None:
         super().__init__(policy)
         if dual not in DUALS:
             raise ValueError(f"dual must be one of {DUALS}, got {dual!r}")
+        for name, value in (("ridge", ridge), ("kl_penalty", kl_penalty)):
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            if not (number and np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if not epsilon > 0 or not eta0 > 0:
             raise ValueError(f"epsilon and eta0 must be > 0, got {epsilon!r}, {eta0!r}")
         self.epsilon, self.dual, self.max_opt_itr = epsilon, dual, max_opt_itr
+        self.ridge, self.kl_penalty = float(ridge), float(kl_penalty)
         self.eta = float(eta0)
         # rllab: np.random.rand(2·obs_dim + 4); its three time features are 0 here (one step).
         self.v = np.random.default_rng(seed).random(2 * policy.state_dim + 1)
@@ -115,7 +150,8 @@ class REPS(Algorithm):
         self, x: np.ndarray, rewards: np.ndarray, features: np.ndarray
     ) -> tuple[float, np.ndarray]:
         """This REPS' dual and gradient at ``x = [η, v...]`` (:func:`reps_dual`)."""
-        return reps_dual(x, rewards, features, self.epsilon, self.dual == "contextual")
+        contextual = self.dual == "contextual"
+        return reps_dual(x, rewards, features, self.epsilon, contextual, self.ridge)
 
     def _update(self, states: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> dict:
         with single_threaded_scipy_blas():
@@ -144,10 +180,18 @@ class REPS(Algorithm):
         # 2. weighted maximum likelihood over all policy parameters
         s, a, w = (self.policy.as_tensor(x) for x in (states, actions, weights))
         params = list(self.policy.parameters())
+        if self.kl_penalty:
+            with torch.no_grad():
+                old_mean, old_log_std = self.policy(s)
+            q_t = self.policy.as_tensor(q)
 
         def loss_and_grad(flat: np.ndarray) -> tuple[float, np.ndarray]:
             self.policy.set_flat(flat)
-            loss = -(self.policy.log_prob(s, a) * w).mean()
+            if self.kl_penalty:
+                kl = gaussian_kl(old_mean, old_log_std, *self.policy(s)).mean()
+                loss = -(self.policy.log_prob(s, a) * q_t).sum() + self.kl_penalty * kl
+            else:
+                loss = -(self.policy.log_prob(s, a) * w).mean()
             grad = nn.utils.parameters_to_vector(torch.autograd.grad(loss, params))
             return loss.item(), grad.numpy().astype(np.float64)
 

@@ -26,6 +26,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from sb3_contrib import TRPO
+from stable_baselines3.common.logger import Logger
 
 from dppt.experiments.reaching import ReachEpisodes
 
@@ -69,6 +70,8 @@ def train_sb3_trpo(episodes: ReachEpisodes, n_iterations: int, n_episodes: int, 
     env = OneStepReachEnv(episodes, seed=seed)
     model = TRPO("MlpPolicy", env, n_steps=n_episodes, batch_size=n_episodes, seed=seed,
                  device="cpu", verbose=0)
+    # A logger with no outputs: sb3's default one creates an empty /tmp/SB3-<date> folder per run.
+    model.set_logger(Logger(folder=None, output_formats=[]))
     model.learn(total_timesteps=n_iterations * n_episodes)
 
     def act(states: np.ndarray) -> np.ndarray:

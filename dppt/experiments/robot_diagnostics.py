@@ -1,51 +1,117 @@
-"""Which layer limits the robot tasks? Two measurements that need no perception model.
+"""Which layer limits the robot tasks? Measurements that need no perception model (issue 7).
 
-- ``behaviour_ceiling``: for fresh grasp scenes, the best of N decoded prior samples, chosen by
-  where the tool frame is at closing time (executed without the object), then executed with
-  the object. Chosen from ``robot`` paths: what a perfect policy over this decoder could get;
-  chosen from ``sim`` paths: the same without any adaptation to the robot.
-- ``oracle_state_trpo``: the paper's protocol (faithful TRPO, 15 x 12 attempts) with the
-  perception layer replaced by the object's true table position (normalised to [-1, 1] over
-  the task region): what policy search achieves with perfect perception.
+Table II can fall short of the paper for three reasons, one per super-layer. Perception is
+measured by its own stage (the read-out error of ``results/perception``). The other two:
 
-``dppt robot-diagnostics`` prints both (issue 7 asks for a measured diagnosis when Table II
-falls short of the paper).
+- ``behaviour_ceiling``: for fresh scenes, the best of ``n_prior`` decoded prior samples,
+  chosen by where it would act (grasp: the tool frame at closing time; throw: where the ball
+  first lands), found by executing every sample once on the empty table, then executed with
+  the object. Chosen from ``robot`` executions it is what a perfect policy over this decoder
+  could get; chosen from ``sim`` executions, the same without any adaptation to the robot.
+- ``oracle_trpo``: the paper's protocol (faithful TRPO, ``n_iterations`` x 12 attempts) with
+  the perception layer replaced by the object's true table position (normalised to [-1, 1]
+  over the task region): what policy search achieves with perfect perception; run at the
+  paper's budget and at four times it, to tell a budget limit from a search that stalls.
+
+``dppt robot-diagnostics`` prints the table; ``dppt reproduce`` writes it as
+``results/robot_tasks/diagnosis.csv`` beside Table II.
 """
 
 from __future__ import annotations
 
 import argparse
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
-import torch
+import pandas as pd
 
 from dppt.algos import make_algorithm
 from dppt.behavior.model import load_behavior
 from dppt.behavior.vae import decode
+from dppt.experiments.reaching import torch_threads
 from dppt.policy import GaussianMLPPolicy, train_policy
 from dppt.sim.tasks import make_task
-from dppt.sim.tasks.base import PARK, Scene
+from dppt.sim.tasks.base import PARK, Scene, Task
 from dppt.sim.tasks.grasp import GRASP_HEIGHT
 
+MEASURES = ("behaviour_ceiling", "oracle_trpo")
+#: the oracle's extra budget, as a multiple of the paper's 15 iterations
+BUDGET_FACTOR = 4
+SCENE_SEED = 500  #: diagnosis scenes are seeded apart from training and Table II scenes
 
-def behaviour_ceiling(profile: str = "paper", n_prior: int = 3000, n_scenes: int = 36,
-                      seed: int = 0) -> dict[str, float]:
-    vae, _ = load_behavior("grasp", profile, progress=False)
-    u = decode(vae, np.random.default_rng(seed).standard_normal((n_prior, 5)))
-    robot, sim = make_task("grasp", "robot"), make_task("grasp", "sim")
-    scenes = robot.make_scenes(range(500, 500 + n_scenes))
-    grasp_points = np.stack([s.object_pos + [0, 0, GRASP_HEIGHT] for s in scenes])
-    out = {}
+
+@dataclass(frozen=True)
+class DiagnosisConfig:
+    """One diagnosis measurement; :func:`diagnose` is a pure function of it."""
+
+    task: str
+    measure: str
+    seed: int = 0
+    n_iterations: int = 15  #: oracle_trpo only
+    n_attempts: int = 12  #: per iteration (oracle_trpo)
+    n_eval: int = 36  #: fresh scenes the result is measured on
+    n_prior: int = 3000  #: behaviour_ceiling only
+    behavior_profile: str = "paper"
+
+
+#: sizes per profile: (n_eval, n_prior, n_iterations, n_attempts)
+PROFILE_SIZES = {"tiny": (4, 50, 2, 4), "quick": (36, 1000, 15, 12),
+                 "paper": (36, 3000, 15, 12)}
+
+
+def plan(profile: str = "paper", seeds: int = 3, tasks: tuple[str, ...] = ("grasp", "throw")
+         ) -> list[DiagnosisConfig]:
+    """Per task: one behaviour ceiling, and per seed an oracle at 1x and 4x the budget."""
+    if profile not in PROFILE_SIZES:
+        raise ValueError(f"profile must be one of {tuple(PROFILE_SIZES)}, got {profile!r}")
+    n_eval, n_prior, n_iterations, n_attempts = PROFILE_SIZES[profile]
+    configs = []
+    for task in tasks:
+        configs.append(DiagnosisConfig(task, "behaviour_ceiling", 0, n_eval=n_eval,
+                                       n_prior=n_prior, behavior_profile=profile))
+        for factor in (1, BUDGET_FACTOR):
+            configs += [DiagnosisConfig(task, "oracle_trpo", seed, factor * n_iterations,
+                                        n_attempts, n_eval, behavior_profile=profile)
+                        for seed in range(seeds)]
+    return configs
+
+
+def _aim_points(task: Task, scenes: list[Scene]) -> np.ndarray:
+    """Where an ideal trajectory acts for each scene: the grasp point, or the object (throw)."""
+    points = np.stack([s.object_pos for s in scenes])
+    return points + [0, 0, GRASP_HEIGHT] if task.name == "grasp" else points[:, :2]
+
+
+def _acted_points(task: Task, u: np.ndarray) -> np.ndarray:
+    """Where each trajectory acts on the empty table (tool at closing / first landing)."""
+    out = task.execute(u, Scene(0, PARK.copy()))
+    return out.extra["tool_at_close"] if task.name == "grasp" else out.extra["landing"][:, :2]
+
+
+def behaviour_ceiling(config: DiagnosisConfig) -> list[dict]:
+    """The best prior sample per scene, chosen from robot and from sim executions."""
+    c = config
+    robot, sim = make_task(c.task, "robot"), make_task(c.task, "sim")
+    vae, _ = load_behavior(robot.behaviour, c.behavior_profile, progress=False)
+    with torch_threads(1):
+        u = decode(vae, np.random.default_rng(c.seed).standard_normal((c.n_prior,
+                                                                        vae.config.latent_dim)))
+    scenes = robot.make_scenes(range(SCENE_SEED, SCENE_SEED + c.n_eval))
+    aims = _aim_points(robot, scenes)
+    rows = []
     for chooser in (robot, sim):
-        path = chooser.execute(u, Scene(0, PARK.copy())).extra["tool_at_close"]
-        best = np.linalg.norm(path[None] - grasp_points[:, None], axis=2).argmin(axis=1)
+        acted = _acted_points(chooser, u)
+        best = np.linalg.norm(acted[None] - aims[:, None], axis=2).argmin(axis=1)
         res = robot.execute(u[best], scenes)
-        name = f"chosen_by_{chooser.world.name}"
-        out[f"{name}_mean_reward"] = float(res.reward.mean())
-        out[f"{name}_success"] = float(res.success.mean())
+        rows.append({"layer": "behaviour", "detail": f"best of {c.n_prior} prior samples, "
+                     f"chosen by {chooser.world.name} executions",
+                     "mean_reward": float(res.reward.mean()),
+                     "success_rate": float(res.success.mean())})
     robot.close()
     sim.close()
-    return out
+    return rows
 
 
 class OracleEpisodes:
@@ -53,46 +119,84 @@ class OracleEpisodes:
 
     state_dim = 2
 
-    def __init__(self, task, vae) -> None:
+    def __init__(self, task: Task, vae) -> None:
         self.task, self.vae = task, vae
 
-    def reset(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        self.scenes = self.task.make_scenes(rng.integers(0, 2**31 - 1, n))
+    def states(self, scenes: list[Scene]) -> np.ndarray:
+        self.scenes = scenes
         x0, x1, y0, y1 = self.task.region
-        p = np.stack([s.object_pos[:2] for s in self.scenes])
+        p = np.stack([s.object_pos[:2] for s in scenes])
         return np.column_stack([(p[:, 0] - x0) / (x1 - x0), (p[:, 1] - y0) / (y1 - y0)]) * 2 - 1
 
+    def reset(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        return self.states(self.task.make_scenes(rng.integers(0, 2**31 - 1, n)))
+
     def step(self, actions: np.ndarray) -> np.ndarray:
-        return self.task.execute(decode(self.vae, actions), self.scenes).reward
+        out = self.task.execute(decode(self.vae, actions), self.scenes)
+        self.success = out.success
+        return out.reward
 
 
-def oracle_state_trpo(task_name: str, profile: str = "paper", seeds: int = 2,
-                      n_iterations: int = 15, n_attempts: int = 12,
-                      n_eval: int = 36) -> dict[str, float]:
-    task = make_task(task_name, "robot")
-    vae, _ = load_behavior(task.behaviour, profile, progress=False)
-    first, last, det = [], [], []
-    torch.set_num_threads(1)
-    for seed in range(seeds):
+def oracle_trpo(config: DiagnosisConfig) -> list[dict]:
+    """Faithful TRPO on the true object position; the deterministic policy on fresh scenes."""
+    c = config
+    task = make_task(c.task, "robot")
+    vae, _ = load_behavior(task.behaviour, c.behavior_profile, progress=False)
+    seed = zlib.crc32(f"oracle/{c.task}/{c.seed}".encode()) % 2**31
+    with torch_threads(1):
         episodes = OracleEpisodes(task, vae)
-        record, policy = train_policy(episodes, make_algorithm(
-            "trpo", GaussianMLPPolicy(2, 5, seed=seed)), n_iterations, n_attempts, seed=seed)
-        first.append(record.mean_reward.iloc[:3].mean())
-        last.append(record.mean_reward.iloc[-3:].mean())
-        states = episodes.reset(n_eval, np.random.default_rng(10_000 + seed))
-        det.append(episodes.step(policy.mean_action(states)).mean())
+        policy = GaussianMLPPolicy(2, vae.config.latent_dim, seed=seed)
+        record, policy = train_policy(episodes, make_algorithm("trpo", policy), c.n_iterations,
+                                      c.n_attempts, seed=seed)
+        states = episodes.states(task.make_scenes(range(SCENE_SEED, SCENE_SEED + c.n_eval)))
+        reward = episodes.step(policy.mean_action(states))
     task.close()
-    return {"first_3_iterations": float(np.mean(first)), "last_3_iterations": float(np.mean(last)),
-            "deterministic": float(np.mean(det)), "seeds": seeds}
+    return [{"layer": "policy search",
+             "detail": f"TRPO on the true object position, {c.n_iterations} x {c.n_attempts} "
+                       "attempts, deterministic policy",
+             "mean_reward": float(reward.mean()), "success_rate": float(episodes.success.mean()),
+             "last_iteration_reward": float(record.mean_reward.iloc[-1])}]
+
+
+def diagnose(config: DiagnosisConfig) -> pd.DataFrame:
+    """Run one measurement; one row per result, with the config's keys."""
+    if config.measure not in MEASURES:
+        raise ValueError(f"measure must be one of {MEASURES}, got {config.measure!r}")
+    fn = behaviour_ceiling if config.measure == "behaviour_ceiling" else oracle_trpo
+    key = {"task": config.task, "measure": config.measure, "seed": config.seed,
+           "n_iterations": config.n_iterations if config.measure == "oracle_trpo" else 0,
+           "n_eval": config.n_eval}
+    return pd.DataFrame([{**key, **row} for row in fn(config)])
+
+
+def summary(diagnosis: pd.DataFrame) -> pd.DataFrame:
+    """Mean and spread over seeds of each (task, measure, budget, detail)."""
+    keys = ["task", "layer", "measure", "n_iterations", "detail"]
+    return (diagnosis.groupby(keys, sort=False)
+            .agg(mean_reward=("mean_reward", "mean"), seed_min=("mean_reward", "min"),
+                 seed_max=("mean_reward", "max"), success_rate=("success_rate", "mean"),
+                 n_seeds=("seed", "nunique"))
+            .reset_index())
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """``dppt robot-diagnostics [--profile ...] [--seeds N] [--out CSV]``."""
+
     def main(args: argparse.Namespace) -> int:
-        print("behaviour ceiling (grasp, robot):", behaviour_ceiling(args.profile))
-        for task in ("grasp", "throw"):
-            print(f"oracle-state TRPO ({task}, robot):", oracle_state_trpo(task, args.profile))
+        from tqdm.auto import tqdm
+
+        from dppt.io import write_csv
+
+        configs = plan(args.profile, args.seeds)
+        frame = pd.concat([diagnose(c) for c in tqdm(configs, desc="diagnosis")],
+                          ignore_index=True)
+        if args.out:
+            write_csv(Path(args.out), frame)
+        print(summary(frame).to_string(index=False, float_format="%.2f"))
         return 0
 
     cmd = sub.add_parser("robot-diagnostics", help="which layer limits the robot tasks")
-    cmd.add_argument("--profile", choices=("tiny", "quick", "paper"), default="paper")
+    cmd.add_argument("--profile", choices=tuple(PROFILE_SIZES), default="paper")
+    cmd.add_argument("--seeds", type=int, default=3)
+    cmd.add_argument("--out", help="also write the per-seed rows to this CSV")
     cmd.set_defaults(func=main)

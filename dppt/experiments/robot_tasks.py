@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import time
 import zlib
 from collections.abc import Sequence
@@ -128,32 +127,11 @@ class RobotEpisodes:
 def load_perception(variant: str, profile: str, seed: int = 0):
     """The trained (frozen) spatial autoencoder of a dataset variant (``paper``/``robust``).
 
-    Trains it first if it is not cached (``dppt train-perception`` does the same and also
-    evaluates it). A cached model is found from the dataset file's metadata alone, without
-    loading its 5400 images.
+    The model ``dppt train-perception`` trains and evaluates (trained first if not cached).
     """
-    from types import SimpleNamespace
+    from dppt.perception.cli import load_trained
 
-    from dppt.perception.checkpoints import load_spatial_autoencoder
-    from dppt.perception.cli import checkpoint_stem, train_or_load
-    from dppt.perception.dataset import DatasetConfig, build_dataset, dataset_path
-    from dppt.perception.profiles import get_profile
-    from dppt.perception.train import PerceptionTrainConfig
-
-    prof = get_profile(profile)
-    data_config = DatasetConfig(variant=variant, n_base=prof.n_base, n_variants=prof.n_variants,
-                                seed=seed)
-    train_config = PerceptionTrainConfig(epochs=prof.epochs, seed=seed)
-    path = dataset_path(data_config)
-    if path.exists():
-        with np.load(path) as npz:
-            content_hash = json.loads(str(npz["meta"]))["content_hash"]
-        stem = checkpoint_stem(SimpleNamespace(config=data_config, content_hash=content_hash),
-                               train_config)
-        if stem.with_suffix(".pt").exists():
-            return load_spatial_autoencoder(stem, train_config.model, content_hash)
-    model, _, _ = train_or_load(build_dataset(data_config), train_config)
-    return model
+    return load_trained(variant, profile, seed)
 
 
 @dataclass

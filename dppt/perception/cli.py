@@ -21,9 +21,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import time
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -31,7 +33,13 @@ import numpy as np
 from dppt.checkpoint import read_metadata
 from dppt.io import atomic_write, cache_dir, config_hash, git_commit, machine, write_json
 from dppt.perception.checkpoints import load_spatial_autoencoder, save_spatial_autoencoder
-from dppt.perception.dataset import VARIANTS, DatasetConfig, PerceptionDataset, build_dataset
+from dppt.perception.dataset import (
+    VARIANTS,
+    DatasetConfig,
+    PerceptionDataset,
+    build_dataset,
+    dataset_path,
+)
 from dppt.perception.evaluate import EvalConfig, EvalSet, evaluate, feature_figure, render_eval_set
 from dppt.perception.profiles import PROFILES, get_profile
 from dppt.perception.spatial_autoencoder import SpatialAutoencoder, SpatialAutoencoderConfig
@@ -53,6 +61,41 @@ def checkpoint_stem(data: PerceptionDataset, config: PerceptionTrainConfig) -> P
     """Cache location of the model trained with ``config`` on ``data`` (config + data hash)."""
     key = config_hash(config, data.content_hash)
     return cache_dir() / "perception" / f"sae-{data.config.variant}-{key}"
+
+
+def configs(variant: str, profile: str, seed: int = 0
+            ) -> tuple[DatasetConfig, PerceptionTrainConfig]:
+    """The training set's and the training's configs of a variant at a profile.
+
+    The one place they are made, so ``dppt train-perception``, the robot tasks and the
+    reproduction's cache keys always name the same model.
+    """
+    if variant not in VARIANTS:
+        raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+    prof = get_profile(profile)
+    return (DatasetConfig(variant=variant, n_base=prof.n_base, n_variants=prof.n_variants,
+                          seed=seed),
+            PerceptionTrainConfig(model=MODEL, epochs=prof.epochs, seed=seed))
+
+
+def load_trained(variant: str, profile: str, seed: int = 0,
+                 progress: bool = False) -> SpatialAutoencoder:
+    """The trained spatial autoencoder of a variant (``f_p``, eval mode, frozen use).
+
+    A cached model is found from the dataset file's metadata alone, without loading its
+    images; otherwise the dataset is built (or loaded) and the model trained and cached.
+    """
+    data_config, train_config = configs(variant, profile, seed)
+    path = dataset_path(data_config)
+    if path.exists():
+        with np.load(path) as npz:
+            content_hash = json.loads(str(npz["meta"]))["content_hash"]
+        stem = checkpoint_stem(SimpleNamespace(config=data_config, content_hash=content_hash),
+                               train_config)
+        if stem.with_suffix(".pt").exists():
+            return load_spatial_autoencoder(stem, train_config.model, content_hash)
+    model, _, _ = train_or_load(build_dataset(data_config, progress), train_config, progress)
+    return model
 
 
 def train_or_load(data: PerceptionDataset, config: PerceptionTrainConfig,
@@ -116,18 +159,14 @@ def train_perception(variant: str = "paper", profile: str = "quick",
     ``eval_set`` lets several variants share one set of evaluation renders (it must have been
     rendered with this profile's sizes and seed). Returns the JSON record.
     """
-    if variant not in VARIANTS:
-        raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+    data_config, train_config = configs(variant, profile, seed)
     prof = get_profile(profile)
     out = Path(out)
     load_start = os.getloadavg()
-    data_config = DatasetConfig(variant=variant, n_base=prof.n_base, n_variants=prof.n_variants,
-                                seed=seed)
     eval_config = EvalConfig(n_fit=prof.n_fit, n_eval=prof.n_eval, seed=seed)
     if eval_set is not None and eval_set.config != eval_config:
         raise ValueError(f"eval_set was rendered with {eval_set.config}, profile {profile!r} "
                          f"needs {eval_config}")
-    train_config = PerceptionTrainConfig(model=MODEL, epochs=prof.epochs, seed=seed)
     data = build_dataset(data_config, progress, use_cache)
     model, history, train_cached = train_or_load(data, train_config, progress, use_cache)
     load_after_train = os.getloadavg()

@@ -270,6 +270,13 @@ def write_index(results_dir: Path, reports_dir: Path, run: Mapping[str, Any] | N
                "Mean reward over attempts (and seeds) with no, known and unknown distractors "
                "[bootstrap 95 % interval over seeds], or ± std over the attempts of one seed.",
                skipped),
+        "<h3>Which layer limits Table II?</h3>",
+        _table(results_dir / "robot_tasks" / "diagnosis.csv", tables.diagnosis_summary,
+               "Measured without perception: the behaviour ceiling (the best decoded prior "
+               "sample per scene: what a perfect policy over g_b could get) and TRPO on the true "
+               "object position (the paper's budget and four times it); mean over seeds "
+               "[seed range]. Perception's own error is in the perception table below.",
+               skipped),
         "<h2>Fig. 5 and Fig. 6: learning curves</h2>",
         figures("reaching", "fig5.png", "Fig. 5: average reward of the stochastic policy per "
                 "iteration, simulated reaching (faithful rllab defaults, as the paper)"),

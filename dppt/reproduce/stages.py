@@ -246,15 +246,10 @@ def perception_trial(unit: PerceptionUnit) -> dict[str, Any]:
 def perception_dependency(variant: str, profile: str, seed: int = 0) -> dict[str, str]:
     """Cache keys of a perception model's training set and training config (as ``dppt
     train-perception`` builds them), without rendering or training anything."""
-    from dppt.perception.dataset import DatasetConfig
-    from dppt.perception.profiles import get_profile
-    from dppt.perception.train import PerceptionTrainConfig
+    from dppt.perception.cli import configs
 
-    prof = get_profile(profile)
-    data = DatasetConfig(variant=variant, n_base=prof.n_base, n_variants=prof.n_variants,
-                         seed=seed)
-    return {"dataset": data.key(),
-            "train": config_hash(PerceptionTrainConfig(epochs=prof.epochs, seed=seed))}
+    data, train = configs(variant, profile, seed)
+    return {"dataset": data.key(), "train": config_hash(train)}
 
 
 class PerceptionStage(Stage):
@@ -435,13 +430,16 @@ class RobotTasksStage(Stage):
     options = ("seeds", "tasks", "perception_variants", "trained_in")
 
     def plan(self, profile: str, **options: Any) -> list[Trial]:
-        from dppt.experiments import robot_tasks
+        from dppt.experiments import robot_diagnostics, robot_tasks
 
         for name in ("tasks", "perception_variants", "trained_in"):
             if isinstance(options.get(name), str):
                 options[name] = [options[name]]
         runs = robot_tasks.plan(_check_profile(profile), **options)
-        return [Trial(self.name, robot_tasks.run, c) for c in runs]
+        tasks = tuple(t for t in robot_tasks.TASKS if any(c.task == t for c in runs))
+        diagnosis = robot_diagnostics.plan(profile, max(c.seed for c in runs) + 1, tasks)
+        return ([Trial(self.name, robot_tasks.run, c) for c in runs] +
+                [Trial(self.name, robot_diagnostics.diagnose, c) for c in diagnosis])
 
     def prepare(self, trials, options):
         from dppt.behavior.model import load_behavior
@@ -456,44 +454,49 @@ class RobotTasksStage(Stage):
                 _, info = load_behavior(behavior, c.behavior_profile,
                                         progress=LIBRARY_PROGRESS["enabled"])
                 checkpoints[behavior] = Path(info["checkpoint"]).name
-            if c.perception_variant not in perception:
+            if isinstance(c, robot_tasks.RunConfig) and c.perception_variant not in perception:
                 robot_tasks.load_perception(c.perception_variant, c.perception_profile)
                 perception[c.perception_variant] = perception_dependency(
                     c.perception_variant, c.perception_profile)
-        trials = [replace(t, deps={"vae": checkpoints[TASKS[t.config.task].behaviour],
-                                   "perception": perception[t.config.perception_variant]})
-                  for t in trials]
+        trials = [replace(t, deps={"vae": checkpoints[TASKS[t.config.task].behaviour]} | (
+            {"perception": perception[t.config.perception_variant]}
+            if isinstance(t.config, robot_tasks.RunConfig) else {})) for t in trials]
         return trials, {"behavior_checkpoints": checkpoints, "perception": perception}
 
     def assemble(self, sweep, profile, options, extra) -> StageOutput:
         from dppt.experiments import robot_tasks
 
-        curves = pd.concat([r.curves for r in sweep.results], ignore_index=True)
-        evaluation = pd.concat([r.evaluation for r in sweep.results], ignore_index=True)
+        runs = [r for r in sweep.results if isinstance(r, robot_tasks.RunResult)]
+        seconds = [s for r, s in zip(sweep.results, sweep.seconds, strict=True)
+                   if isinstance(r, robot_tasks.RunResult)]
+        diagnoses = [r for r in sweep.results if isinstance(r, pd.DataFrame)]
+        curves = pd.concat([r.curves for r in runs], ignore_index=True)
+        evaluation = pd.concat([r.evaluation for r in runs], ignore_index=True)
         table = robot_tasks.table2(evaluation)
-        configs = [t.config for t in sweep.trials]
+        configs = [r.config for r in runs]
         provenance = {
             "experiment": "robot tasks (paper Sec. IV-C, Fig. 6, Table II)",
             **base_provenance(self, profile, options, sweep), **extra,
             "seeds": sorted({c.seed for c in configs}), "runs": [asdict(c) for c in configs],
-            "run_seconds": [round(s, 3) for s in sweep.seconds],
+            "run_seconds": [round(s, 3) for s in seconds],
             "duration_seconds": round(sweep.wall_seconds, 3),
             "paper_table2": robot_tasks.PAPER_TABLE2,
         }
-        return StageOutput(self.name, {"table2": table, "curves": curves,
-                                       "evaluation": evaluation}, provenance, payload=curves)
+        tables = {"table2": table, "curves": curves, "evaluation": evaluation}
+        if diagnoses:  # which layer limits Table II (dppt.experiments.robot_diagnostics)
+            tables["diagnosis"] = pd.concat(diagnoses, ignore_index=True)
+        return StageOutput(self.name, tables, provenance, payload=curves)
 
     def write(self, output: StageOutput, out: Path) -> list[Path]:
         from dppt.experiments.robot_tasks import fig6
 
-        paths = [write_csv(out / f"{n}.csv", output.tables[n])
-                 for n in ("curves", "evaluation", "table2")]
+        paths = [write_csv(out / f"{n}.csv", table) for n, table in output.tables.items()]
         paths.append(fig6(output.payload, out / "fig6.png"))
         paths.append(write_json(out / "provenance.json", output.provenance))
         return paths
 
     def expected_files(self, output: StageOutput) -> list[str]:
-        return ["curves.csv", "evaluation.csv", "table2.csv", "fig6.png", "provenance.json"]
+        return [*(f"{n}.csv" for n in output.tables), "fig6.png", "provenance.json"]
 
 
 #: every stage, in dependency order

@@ -96,6 +96,21 @@ def table2_beside_paper(table2: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, index=pd.Index(index, name="task"), columns=columns)
 
 
+def diagnosis_summary(diagnosis: pd.DataFrame) -> pd.DataFrame:
+    """Which layer limits Table II: behaviour ceiling and oracle-state TRPO, mean [seed range]."""
+    from dppt.experiments.robot_diagnostics import summary
+
+    frame = summary(diagnosis)
+    cell = [f"{m:.2f}" + (f" [{lo:.2f}, {hi:.2f}]" if n > 1 else "")
+            for m, lo, hi, n in frame[["mean_reward", "seed_min", "seed_max", "n_seeds"]]
+            .itertuples(index=False)]
+    return pd.DataFrame({"task": frame.task.map(lambda t: TASK_NAMES.get(t, t)),
+                         "layer": frame.layer, "measurement": frame.detail,
+                         "mean reward": cell,
+                         "success rate": frame.success_rate.map(lambda v: f"{v:.2f}")}
+                        ).set_index(["task", "layer"])
+
+
 def behavior_summary(summary: pd.DataFrame) -> pd.DataFrame:
     """Behaviour VAE quality: reconstruction, validity and coverage of decoded prior samples."""
     names = {"recon_tool_error_cm_median": "reconstruction tool error, median (cm)",
