@@ -299,9 +299,12 @@ display(HTML(summary(stage.tables["diagnosis"]).round(2).to_html(index=False)))"
              "diagnosis"),
     ]
     outro = """
-**What to look at.** Both tasks should reach mean rewards above 1 without distractors (the paper:
-1.58 throwing, 1.13 grasping), stay close with known distractors and drop with unknown ones; the
-`sim`-trained rows show the gap between the worlds that training on the robot closes.
+**What to look at.** The paper's policies average above 1 without distractors (1.58 throwing,
+1.13 grasping), stay close with known distractors and drop with unknown ones. Where ours fall
+short, the diagnosis says which layer limits them: a behaviour ceiling well above 1 with an
+oracle-state TRPO that stays low at the paper's budget and climbs with four times it points at
+the policy-search budget, not at the decoder or the features. The `sim`-trained rows show the gap
+between the worlds that training on the robot closes.
 """
     return notebook("robot_tasks", "robot_tasks", intro, params, body, outro)
 
