@@ -1,5 +1,7 @@
 # make test       -- bootstrap .venv on first use, then run the test suite
 # make reproduce  -- bootstrap .venv on first use, then regenerate every result and report
+# The bootstrap installs the optional extras too: the sb3-contrib peer rows of Table I (peers)
+# and the Ray backend, which the tests compare with the local one (ray).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -10,7 +12,7 @@ export MUJOCO_GL ?= egl
 $(BIN)/dppt: pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,peers,ray]'
 	touch $(BIN)/dppt
 
 test: $(BIN)/dppt
