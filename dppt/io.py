@@ -87,11 +87,16 @@ def write_csv(path: str | Path, frame: Any) -> Path:
 
 
 def git_commit() -> str:
-    """The current git commit (with ``+dirty`` if the tree has changes), or ``unknown``."""
+    """The current git commit (with ``+dirty`` if tracked code has changes), or ``unknown``.
+
+    Changes under ``results/`` and ``reports/`` do not count: a reproduction rewrites them itself,
+    and its last records would otherwise call their own commit dirty.
+    """
     try:
         sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True,
                              text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
+                                ".", ":(exclude)results", ":(exclude)reports"],
                                cwd=REPO_ROOT, capture_output=True, text=True).stdout.strip()
         return sha + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):

@@ -17,5 +17,5 @@ profile=$(mktemp -d)
 trap 'rm -rf "$profile"' EXIT
 "$browser" --headless --no-sandbox --disable-gpu --disable-background-networking \
   --disable-component-update --disable-sync --no-first-run --user-data-dir="$profile" \
-  --hide-scrollbars --screenshot="$png" --window-size=1280,4000 "file://$page" 2>/dev/null
+  --hide-scrollbars --screenshot="$png" --window-size=1280,5600 "file://$page" 2>/dev/null
 echo "wrote $png"
