@@ -28,6 +28,7 @@ from torch import nn
 from tqdm.auto import trange
 
 from dppt.sim import arm
+from dppt.threads import torch_threads
 
 N_IN = arm.T * arm.N_JOINTS  # 140
 
@@ -116,27 +117,23 @@ def train_vae(trajectories: np.ndarray, config: VAEConfig | None = None,
     history: dict[str, list] = {"loss": [], "recon": [], "kl": []}
     t0 = time.perf_counter()
     model.train()
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # deterministic, and no oversubscription on a busy 2-core machine
-    try:
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(c.seed + 1)  # the reparameterisation noise
-            for _ in trange(c.epochs, desc="trajectory VAE", disable=not progress, unit="epoch"):
-                order = torch.randperm(len(u), generator=gen)
-                sums = torch.zeros(3)
-                for b in range(steps_per_epoch):
-                    batch = u[order[b * c.batch_size:(b + 1) * c.batch_size]]
-                    loss, rec, kl = model.loss(batch)
-                    opt.zero_grad(set_to_none=True)
-                    loss.backward()
-                    opt.step()
-                    sched.step()
-                    sums += torch.stack([loss.detach(), rec.detach(), kl.detach()])
-                for key, v in zip(("loss", "recon", "kl"), (sums / steps_per_epoch).tolist(),
-                                  strict=True):
-                    history[key].append(v)
-    finally:
-        torch.set_num_threads(threads)
+    # one thread: deterministic, and no oversubscription on a busy 2-core machine
+    with torch_threads(1), torch.random.fork_rng(devices=[]):
+        torch.manual_seed(c.seed + 1)  # the reparameterisation noise
+        for _ in trange(c.epochs, desc="trajectory VAE", disable=not progress, unit="epoch"):
+            order = torch.randperm(len(u), generator=gen)
+            sums = torch.zeros(3)
+            for b in range(steps_per_epoch):
+                batch = u[order[b * c.batch_size:(b + 1) * c.batch_size]]
+                loss, rec, kl = model.loss(batch)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                sched.step()
+                sums += torch.stack([loss.detach(), rec.detach(), kl.detach()])
+            for key, v in zip(("loss", "recon", "kl"), (sums / steps_per_epoch).tolist(),
+                              strict=True):
+                history[key].append(v)
     history["train_seconds"] = time.perf_counter() - t0
     history["samples_per_second"] = c.epochs * steps_per_epoch * c.batch_size / max(
         history["train_seconds"], 1e-9)

@@ -63,15 +63,13 @@ import os
 import time
 import warnings
 import zlib
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
-import torch
 from tqdm.auto import tqdm
 
 from dppt.algos import CORRECTED, make_algorithm
@@ -83,6 +81,7 @@ from dppt.sim import arm
 from dppt.sim.tasks import make_task
 from dppt.sim.tasks.base import TABLE_Z, Outcome, Scene, Task
 from dppt.sim.tasks.reach import REWARD_TYPES, Reach, discretise
+from dppt.threads import torch_threads
 
 ALGORITHMS = ("trpo", "vpg", "reps", "cem")
 VARIANTS = ("faithful", "corrected", "sb3_contrib", "no_behavior")
@@ -350,17 +349,6 @@ def trajectory_map(config: TrialConfig) -> Callable[[np.ndarray], np.ndarray]:
         scale = vae.scale.double().numpy()
         return lambda a: np.asarray(a).reshape(-1, arm.T, arm.N_JOINTS) * scale
     return lambda a: decode(vae, a)
-
-
-@contextmanager
-def torch_threads(n: int) -> Iterator[None]:
-    """torch on ``n`` threads inside the block: the policy nets are tiny (see module notes)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 @dataclass

@@ -30,11 +30,11 @@ import pandas as pd
 from dppt.algos import make_algorithm
 from dppt.behavior.model import load_behavior
 from dppt.behavior.vae import decode
-from dppt.experiments.reaching import torch_threads
 from dppt.policy import GaussianMLPPolicy, train_policy
 from dppt.sim.tasks import make_task
 from dppt.sim.tasks.base import PARK, Scene, Task
 from dppt.sim.tasks.grasp import GRASP_HEIGHT
+from dppt.threads import torch_threads
 
 MEASURES = ("behaviour_ceiling", "oracle_trpo")
 #: the oracle's extra budget, as a multiple of the paper's 15 iterations

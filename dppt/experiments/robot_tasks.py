@@ -41,12 +41,13 @@ from tqdm.auto import tqdm
 
 from dppt.algos import make_algorithm
 from dppt.behavior.model import load_behavior
-from dppt.experiments.reaching import bootstrap_ci, torch_threads
+from dppt.experiments.reaching import bootstrap_ci
 from dppt.io import git_commit, machine, write_csv, write_json
 from dppt.network import DeepPredictivePolicy
 from dppt.policy import GaussianMLPPolicy, train_policy
 from dppt.sim.tasks import DISTRACTOR_FAMILIES, make_task
 from dppt.sim.tasks.base import Scene, Task
+from dppt.threads import torch_threads
 
 TASKS = ("grasp", "throw")
 PERCEPTION_VARIANTS = ("paper", "robust")

@@ -13,27 +13,16 @@ small, thread start-up costs more than it saves.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 
 import numpy as np
-import torch
 
 from dppt.algos.trpo import TRPO
 from dppt.policy.bandit import LinearBandit
 from dppt.policy.gaussian_mlp import GaussianMLPPolicy
+from dppt.threads import torch_threads
 
 STATE_DIM, ACTION_DIM, N_EPISODES = 16, 5, 25
-
-
-@contextmanager
-def _single_thread() -> Iterator[None]:
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(threads)
 
 
 def _batch(seed: int) -> tuple[GaussianMLPPolicy, np.ndarray, np.ndarray, np.ndarray]:
@@ -68,7 +57,7 @@ def trpo_update_ms(repeats: int = 20, seed: int = 0) -> float:
         policy.set_flat(theta0)  # every repeat does the same work
         trpo.update(states, actions, rewards)
 
-    with _single_thread():
+    with torch_threads(1):
         return _median_ms(update, repeats)
 
 
@@ -81,5 +70,5 @@ def policy_forward_backward_ms(repeats: int = 20, seed: int = 0) -> float:
         policy.zero_grad()
         policy.log_prob(s, a).mean().backward()
 
-    with _single_thread():
+    with torch_threads(1):
         return _median_ms(forward_backward, repeats)

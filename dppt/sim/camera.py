@@ -16,6 +16,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from dppt.threads import torch_threads
+
 WIDTH, HEIGHT = 640, 480  #: raw render
 CROP_W, CROP_H = 550, 350  #: central crop
 OUT = 200  #: output side (200x200)
@@ -33,15 +35,11 @@ def crop_resize(rgb: np.ndarray) -> np.ndarray:
     if rgb.shape != (HEIGHT, WIDTH, 3):
         raise ValueError(f"rgb must be {HEIGHT}x{WIDTH}x3, got {rgb.shape}")
     crop = torch.from_numpy(rgb[CROP_Y0:CROP_Y0 + CROP_H, CROP_X0:CROP_X0 + CROP_W])
-    threads = torch.get_num_threads()
     # one thread: torch's idle OpenMP workers would otherwise spin on the cores that the
     # (multi-threaded, software) renderer needs for the next frame
-    torch.set_num_threads(1)
-    try:
+    with torch_threads(1):
         small = F.interpolate(crop.permute(2, 0, 1)[None], size=(OUT, OUT), mode="bilinear",
                               align_corners=False)[0].permute(1, 2, 0)
-    finally:
-        torch.set_num_threads(threads)
     return small.numpy().astype(np.float32) * np.float32(1.0 / 255.0)
 
 
