@@ -1,5 +1,7 @@
 # make test       -- bootstrap .venv on first use, then run the test suite
 # make reproduce  -- bootstrap .venv on first use, then regenerate every result and report
+# make clean-notebooks -- strip outputs from notebooks/*.ipynb (the nbstripout git filter that
+#                         the bootstrap registers does the same on git add)
 # The bootstrap installs the optional extras too: the sb3-contrib peer rows of Table I (peers)
 # and the Ray backend, which the tests compare with the local one (ray).
 PYTHON ?= python3
@@ -7,13 +9,31 @@ VENV := .venv
 BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 
-.PHONY: test reproduce lint bench clean-venv
+# nbstripout keeps notebooks/*.ipynb in git without outputs (.gitattributes: filter=nbstripout).
+# Besides its defaults (outputs, execution counts, metadata.widgets, cell execution/collapsed/
+# scrolled metadata) it strips these, so a notebook saved by Jupyter equals the committed form.
+NB_EXTRA_KEYS := metadata.language_info.codemirror_mode metadata.language_info.file_extension \
+	metadata.language_info.mimetype metadata.language_info.nbconvert_exporter \
+	metadata.language_info.pygments_lexer metadata.language_info.version
+
+.PHONY: test reproduce lint bench clean-venv clean-notebooks nbstripout-filter
 
 $(BIN)/dppt: pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev,peers,ray]'
+	$(MAKE) --no-print-directory nbstripout-filter
 	touch $(BIN)/dppt
+
+# register the nbstripout git filter in this clone (idempotent; nothing outside a git checkout)
+nbstripout-filter:
+	if [ "$$(git rev-parse --show-toplevel 2>/dev/null)" = "$$(pwd -P)" ]; then \
+	  $(BIN)/nbstripout --install --attributes .gitattributes && \
+	  git config filter.nbstripout.extrakeys '$(NB_EXTRA_KEYS)'; fi
+
+# strip outputs and Jupyter's metadata from the notebooks in place (what the filter commits)
+clean-notebooks: $(BIN)/dppt
+	$(BIN)/nbstripout --extra-keys '$(NB_EXTRA_KEYS)' notebooks/*.ipynb
 
 test: $(BIN)/dppt
 	$(BIN)/ruff check dppt tests

@@ -1,5 +1,5 @@
 """``dppt bench``: speed and fidelity figures, each a ratio against a bare baseline measured in
-the same run (SPEC §10), never a timed unit test.
+the same run (docs/design.md §10), never a timed unit test.
 
 - ``rollout_ratio``: episodes/s of a task's batched ``execute`` (safety layer, control schedule,
   initial states, scoring) over episodes/s of one bare ``mujoco.rollout`` call on the same model,
@@ -22,11 +22,11 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from dppt.algos.benchmarks import policy_forward_backward_ms, trpo_update_ms
 from dppt.io import git_commit, machine
 from dppt.perception.train import measure_train_ratio
-from dppt.policy.benchmarks import policy_forward_backward_ms, trpo_update_ms
 from dppt.sim import arm
-from dppt.sim.execution import CONTROL_SPEC, Executor
+from dppt.sim.execution import CONTROL_FIELDS, Executor
 from dppt.sim.kinematics import Kinematics
 from dppt.sim.scripted import blindish_reaches
 from dppt.sim.tasks import make_task
@@ -62,7 +62,7 @@ def bench_rollout(n: int, repeats: int = 3, seed: int = 0) -> dict[str, float]:
     init = task.initial_states(scenes)
 
     def run_bare() -> None:
-        bare._pool.rollout(bare.model, bare.datas, init, ctrl, control_spec=CONTROL_SPEC)
+        bare._pool.rollout(bare.model, bare.datas, init, ctrl, control_spec=CONTROL_FIELDS)
 
     t_task, t_bare = _best_pair(lambda: task.execute(u, scenes), run_bare, repeats)
     bare.close()

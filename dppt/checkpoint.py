@@ -1,4 +1,4 @@
-"""Checkpoints that carry their config and are validated on load (SPEC §10).
+"""Checkpoints that carry their config and are validated on load (docs/design.md §10).
 
 A checkpoint is a pair of files: ``<stem>.pt`` (the ``state_dict``) and ``<stem>.json`` (metadata:
 kind, config, data hash, package version, parameter shapes). ``load_checkpoint`` refuses a file
@@ -14,11 +14,19 @@ from typing import Any
 import torch
 
 from dppt import __version__
-from dppt.io import _jsonable, atomic_write, write_json
+from dppt.io import CORRUPT_FILE_ERRORS, _jsonable, atomic_write, write_json
 
 
 class CheckpointError(ValueError):
     """A checkpoint does not match what the caller expects."""
+
+
+class CorruptCheckpoint(CheckpointError):
+    """A checkpoint file that cannot be read (truncated, corrupt): rebuild it."""
+
+    def __init__(self, path: Path, error: BaseException) -> None:
+        super().__init__(f"cannot read checkpoint file {path}: {type(error).__name__}: {error}")
+        self.path = path
 
 
 def save_checkpoint(stem: str | Path, module: torch.nn.Module, *, kind: str,
@@ -39,7 +47,10 @@ def read_metadata(stem: str | Path) -> dict:
     path = Path(stem).with_suffix(".json")
     if not path.exists():
         raise CheckpointError(f"checkpoint metadata {path} does not exist")
-    return json.loads(path.read_text())
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise CorruptCheckpoint(path, err) from err
 
 
 def load_checkpoint(stem: str | Path, module: torch.nn.Module, *, kind: str,
@@ -62,7 +73,11 @@ def load_checkpoint(stem: str | Path, module: torch.nn.Module, *, kind: str,
     if data_hash is not None and meta.get("data_hash") != data_hash:
         raise CheckpointError(f"checkpoint {stem} was trained on data {meta.get('data_hash')!r}, "
                               f"expected {data_hash!r}")
-    state = torch.load(stem.with_suffix(".pt"), map_location="cpu", weights_only=True)
+    pt = stem.with_suffix(".pt")
+    try:
+        state = torch.load(pt, map_location="cpu", weights_only=True)
+    except CORRUPT_FILE_ERRORS as err:  # a truncated file: torch names no file in its error
+        raise CorruptCheckpoint(pt, err) from err
     expected = {k: list(v.shape) for k, v in module.state_dict().items()}
     got_shapes = {k: list(v.shape) for k, v in state.items()}
     if expected != got_shapes:

@@ -1,20 +1,165 @@
-"""The ``dppt`` command line.
+"""The ``dppt`` command line: thin wrappers over the library, nothing else.
 
-Each stage module registers its own subcommand through a ``register(subparsers)`` function
-(listed in ``STAGE_COMMANDS``), so a stage's options live beside its code.
+Every experiment command runs its stage through :func:`dppt.reproduce.run_stage` (the one path
+from a protocol to its tables); its flags are derived from the stage's protocol dataclass
+(:mod:`dppt.protocols`): one ``--knob-name`` per field, None meaning the profile's value, and
+argparse rejects an unknown flag or a value of the wrong type before any work.
+
+    dppt train-behavior   [--profile P] [--behaviors ...] [--epochs N] ...   (behaviour VAEs)
+    dppt train-perception [--profile P] [--variants ...] [--epochs N] ...    (f_p)
+    dppt reaching         [--profile P] [--max-kl X] [--algorithms ...] ...  (Fig. 5, Table I)
+    dppt robot-tasks      [--profile P] [--seeds N] ...                      (Fig. 6, Table II)
+    dppt robot-diagnostics [--profile P] ...        (which layer limits Table II)
+    dppt reproduce        [--profile P] [--only STAGE ...] [--jobs N]        (everything)
+    dppt runs                                        (the ablation runs on this machine)
+    dppt bench [--quick] [--out FILE]                (speed and sim-to-robot gap)
+    dppt render-scenes [--out DIR]                   (the README's scene pictures)
+
+The paper profile with default knobs writes the committed ``results/<stage>/``; anything else
+writes to ``runs/<stage>/<hash>/`` (or ``--out``).
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
+import dataclasses
+import os
+import shlex
 import sys
-from collections.abc import Sequence
+import typing
+from collections.abc import Callable, Sequence
+from typing import Any
 
-#: modules that add subcommands (each defines ``register(subparsers)``)
-STAGE_COMMANDS = ("dppt.sim.gallery", "dppt.behavior.cli", "dppt.perception.cli",
-                  "dppt.experiments.cli", "dppt.experiments.robot_tasks",
-                  "dppt.experiments.robot_diagnostics")
+from dppt.protocols import PROFILE_NAMES, knob_types, protocol_class
+
+#: experiment commands: (stage, help, fixed knobs)
+STAGE_COMMANDS: dict[str, tuple[str, str, dict[str, Any]]] = {
+    "train-behavior": ("behavior", "train and evaluate the behaviour VAEs", {}),
+    "train-perception": ("perception", "build the perception datasets, train and evaluate the "
+                                       "spatial autoencoders", {}),
+    "reaching": ("reaching", "simulated reaching: Fig. 5 and Table I", {}),
+    "robot-tasks": ("robot_tasks", "grasping and throwing: Fig. 6, Table II and the diagnosis",
+                    {}),
+    "robot-diagnostics": ("robot_tasks", "which layer limits the robot tasks (the diagnosis "
+                                         "part of robot-tasks)", {"parts": ("diagnosis",)}),
+}
+STAGE_NAMES = ("behavior", "perception", "reaching", "robot_tasks")
+BACKENDS = ("loky", "ray")
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return value
+
+
+def add_knobs(parser: argparse.ArgumentParser, stage: str, fixed: Sequence[str] = ()) -> None:
+    """One flag per field of the stage's protocol (except ``profile`` and ``fixed``)."""
+    cls = protocol_class(stage)
+    types = knob_types(cls)
+    group = parser.add_argument_group(f"{cls.__name__} knobs (default: the profile's value)")
+    for f in dataclasses.fields(cls):
+        if f.name == "profile" or f.name in fixed:
+            continue
+        annotation, choices = types[f.name], f.metadata.get("choices")
+        default = f.default
+        shown = " ".join(default) if isinstance(default, tuple) else default
+        kwargs: dict[str, Any] = {"default": None, "dest": f.name,
+                                  "help": f"{f.metadata.get('help', '')} [default: {shown}]"}
+        if typing.get_origin(annotation) is tuple:
+            kwargs.update(nargs="+", metavar=f.name.upper())
+            if choices:
+                kwargs["choices"] = choices
+        else:
+            kwargs["type"] = annotation
+            if choices:
+                kwargs["choices"] = choices
+        group.add_argument("--" + f.name.replace("_", "-"), **kwargs)
+
+
+def _knobs(args: argparse.Namespace, stage: str) -> dict[str, Any]:
+    names = [f.name for f in dataclasses.fields(protocol_class(stage)) if f.name != "profile"]
+    return {n: getattr(args, n) for n in names if getattr(args, n, None) is not None}
+
+
+def _print_stage(stage: str, output: Any) -> None:
+    """What each stage prints after it ran: its main table."""
+    if stage == "behavior":
+        from dppt.behavior.results import summary_line
+
+        for row in output.tables["summary"].to_dict("records"):
+            print(summary_line(row) if "coverage_cm_median" in row else row)
+    elif stage == "perception":
+        print(output.tables["summary"].to_string(index=False, float_format="%.2f"))
+    elif stage == "reaching":
+        from dppt.experiments.reaching import table1_markdown
+
+        print(table1_markdown(output.tables["table1"], output.tables["references"]))
+    else:
+        from dppt.experiments.robot_diagnostics import summary
+
+        if "table2" in output.tables:
+            print(output.tables["table2"].to_string(index=False, float_format="%.2f"))
+        if "diagnosis" in output.tables:
+            print(summary(output.tables["diagnosis"]).to_string(index=False,
+                                                                  float_format="%.2f"))
+
+
+def _stage_command(stage: str, fixed: dict[str, Any]) -> Callable[[argparse.Namespace], int]:
+    def run(args: argparse.Namespace) -> int:
+        from dppt.reproduce import run_stage
+
+        try:
+            output = run_stage(stage, args.profile, args.out, args.jobs, args.backend,
+                               not args.no_progress, **_knobs(args, stage), **fixed)
+        except ValueError as err:  # invalid parameters: raised before any work
+            print(f"dppt: error: {err}", file=sys.stderr)
+            return 2
+        _print_stage(stage, output)
+        sweep = output.sweep
+        print(f"wrote {output.out} ({len(sweep.trials)} trials, {sweep.cached} cached, "
+              f"{sweep.wall_seconds:.0f} s)")
+        return 0
+
+    return run
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from dppt.reproduce.runner import reproduce
+
+    command = ["dppt", "reproduce", "--profile", args.profile, "--jobs", str(args.jobs),
+               "--backend", args.backend]
+    command += ["--only", *args.only] if args.only else []
+    command += ["--out", args.out] if args.out else []
+    command += ["--no-reports"] if args.no_reports else []
+    try:
+        record = reproduce(args.profile, args.only, args.jobs, args.backend, args.out,
+                           reports=not args.no_reports, ray_address=args.ray_address,
+                           command=shlex.join(command))
+    except ValueError as err:  # invalid parameters: raised before any work
+        print(f"dppt reproduce: error: {err}", file=sys.stderr)
+        return 2
+    for name, stage in record["stages"].items():
+        print(f"{name}: {stage['trials']} trials ({stage['cached']} cached) in "
+              f"{stage['seconds']:.0f} s -> {stage['out']}")
+    for name, reason in record["skipped"].items():
+        print(f"{name}: skipped ({reason})")
+    print(f"done in {record['duration_seconds']:.0f} s"
+          + (f"; open {os.path.join(record['reports_dir'], 'index.html')}"
+             if "reports_dir" in record else ""))
+    return 0
+
+
+def _runs(args: argparse.Namespace) -> int:
+    from dppt.reproduce.runs import list_runs
+
+    frame = list_runs()
+    print(frame.to_string(index=False) if len(frame) else "no runs under runs/ yet")
+    return 0
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -34,24 +179,57 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _render_scenes(args: argparse.Namespace) -> int:
+    from dppt.sim.gallery import render_scenes
+
+    for path in render_scenes(args.out):
+        print(f"wrote {path}")
+    return 0
+
+
+def _execution(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--profile", choices=PROFILE_NAMES, default="paper",
+                        help="sizes: tiny (tests), quick (minutes), paper (default)")
+    parser.add_argument("--jobs", type=_positive, default=1,
+                        help="trials run in parallel (default 1)")
+    parser.add_argument("--backend", choices=BACKENDS, default="loky",
+                        help="loky: local processes (joblib); ray: a Ray cluster")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dppt", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
+    for command, (stage, help_text, fixed) in STAGE_COMMANDS.items():
+        cmd = sub.add_parser(command, help=help_text, description=help_text)
+        _execution(cmd)
+        cmd.add_argument("--out", help="output folder (default: results/<stage> for the paper "
+                                       "profile with default knobs, else runs/<stage>/<hash>)")
+        cmd.add_argument("--no-progress", action="store_true", help="no progress bars")
+        add_knobs(cmd, stage, fixed)
+        cmd.set_defaults(func=_stage_command(stage, fixed))
+
+    rep = sub.add_parser("reproduce", help="regenerate every result and report")
+    _execution(rep)
+    rep.add_argument("--only", nargs="+", choices=STAGE_NAMES, metavar="STAGE",
+                     help=f"run only these stages, of {', '.join(STAGE_NAMES)}")
+    rep.add_argument("--ray-address", default=os.environ.get("DPPT_RAY_ADDRESS"),
+                     help="Ray cluster to join (default $DPPT_RAY_ADDRESS, $RAY_ADDRESS, or a "
+                          "local instance with --jobs CPUs)")
+    rep.add_argument("--out", help="write results/ and reports/ under this folder (default: "
+                                   "the repository for the paper profile, else runs/)")
+    rep.add_argument("--no-reports", action="store_true",
+                     help="run the stages only: no notebooks, HTML or index")
+    rep.set_defaults(func=_reproduce)
+
+    sub.add_parser("runs", help="list the runs under runs/ (ablations, other profiles)") \
+        .set_defaults(func=_runs)
     bench = sub.add_parser("bench", help="speed and sim-to-robot gap benchmarks")
     bench.add_argument("--quick", action="store_true", help="smaller batches")
     bench.add_argument("--out", help="write the figures to this JSON file")
     bench.set_defaults(func=_bench)
-    from dppt.reproduce.cli import register as register_reproduce
-
-    register_reproduce(sub)
-    for name in STAGE_COMMANDS:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as err:  # a stage still being built
-            if err.name != name:
-                raise
-            continue
-        module.register(sub)
+    scenes = sub.add_parser("render-scenes", help="PNG pictures of the three task scenes")
+    scenes.add_argument("--out", default="docs/img")
+    scenes.set_defaults(func=_render_scenes)
     return parser
 
 

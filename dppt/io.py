@@ -1,8 +1,8 @@
 """Small I/O helpers shared by every stage: atomic writes, config hashing, cache and provenance.
 
 Every result file is written atomically (temp file + ``os.replace``) so an interrupted run never
-leaves a half-written table (SPEC §10). Trained artefacts live in a cache outside git, keyed by a
-hash of their config and data (SPEC §9).
+leaves a half-written table (design.md §10). Trained artefacts live in a cache outside git, keyed
+by a hash of their config, data and code (docs/design.md §9).
 """
 
 from __future__ import annotations
@@ -11,9 +11,12 @@ import dataclasses
 import hashlib
 import json
 import os
+import pickle
 import platform
 import subprocess
 import tempfile
+import warnings
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -21,6 +24,20 @@ from typing import Any
 import numpy as np
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+#: what reading a truncated or corrupt cache file (npz, torch, pickle, json) raises
+CORRUPT_FILE_ERRORS = (OSError, EOFError, ValueError, KeyError, RuntimeError, zipfile.BadZipFile,
+                       pickle.UnpicklingError, json.JSONDecodeError)
+
+
+def discard_corrupt(path: str | Path, error: BaseException, *others: str | Path) -> None:
+    """Warn that a cache file is unreadable (naming it) and delete it (and ``others``) so the
+    caller rebuilds it, as a truncated trial file is re-run."""
+    warnings.warn(f"corrupt or truncated cache file {path} ({type(error).__name__}: {error}); "
+                  "deleting it and rebuilding", RuntimeWarning, stacklevel=3)
+    for p in (path, *others):
+        Path(p).unlink(missing_ok=True)
 
 
 def cache_dir() -> Path:
@@ -89,14 +106,16 @@ def write_csv(path: str | Path, frame: Any) -> Path:
 def git_commit() -> str:
     """The current git commit (with ``+dirty`` if tracked code has changes), or ``unknown``.
 
-    Changes under ``results/`` and ``reports/`` do not count: a reproduction rewrites them itself,
-    and its last records would otherwise call their own commit dirty.
+    Changes under ``results/`` and ``reports/`` and to the README's tables do not count: a
+    reproduction rewrites them itself, and its last records would otherwise call their own
+    commit dirty.
     """
     try:
         sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True,
                              text=True, check=True).stdout.strip()
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
-                                ".", ":(exclude)results", ":(exclude)reports"],
+                                ".", ":(exclude)results", ":(exclude)reports",
+                                ":(exclude)README.md"],
                                cwd=REPO_ROOT, capture_output=True, text=True).stdout.strip()
         return sha + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
@@ -122,3 +141,28 @@ def library_versions() -> dict[str, str]:
         if importlib.util.find_spec(name) is not None:
             versions[name] = getattr(importlib.import_module(name), "__version__", "?")
     return versions
+
+
+#: library progress bars inside trials: on only for in-process runs (``dppt.reproduce`` sets it)
+_PROGRESS = {"enabled": False}
+
+
+def progress_enabled() -> bool:
+    """Whether code running inside a trial should show its own progress bars."""
+    return _PROGRESS["enabled"]
+
+
+def set_progress(enabled: bool) -> None:
+    _PROGRESS["enabled"] = bool(enabled)
+
+
+def bundle_files(fn: Callable[..., Any], **kwargs: Any) -> dict[str, Any]:
+    """Run ``fn(**kwargs, out=tmp)``; return its record and the bytes of every file it wrote.
+
+    A trial that draws figures returns them this way, so a finished trial holds its whole
+    output and only the stage's assembly writes into the results folder.
+    """
+    with tempfile.TemporaryDirectory(prefix="dppt-trial-") as tmp:
+        record = fn(**kwargs, out=Path(tmp))
+        files = {p.name: p.read_bytes() for p in sorted(Path(tmp).iterdir()) if p.is_file()}
+    return {"record": record, "files": files}

@@ -9,12 +9,16 @@ deterministic policy, Tables I and II).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
+
 import numpy as np
 import torch
 from torch import nn
 
 from dppt.behavior.vae import TrajectoryVAE, decode
 from dppt.policy.gaussian_mlp import GaussianMLPPolicy
+from dppt.sim.tasks.base import Outcome
 
 
 def freeze(module: nn.Module) -> nn.Module:
@@ -59,3 +63,26 @@ class DeepPredictivePolicy:
                  rng: np.random.Generator | None = None) -> np.ndarray:
         """Images -> trajectories, the whole network."""
         return self.trajectories(self.actions(self.states(images), deterministic, rng))
+
+
+class Evaluable(Protocol):
+    """An episode source that can be set to given scenes: what :func:`evaluate` needs."""
+
+    def observe(self, scenes: Sequence[Any]) -> np.ndarray:
+        """Set up one episode per scene; return their states."""
+        ...
+
+    def execute(self, actions: np.ndarray) -> Outcome:
+        """Run the set-up episodes with latent actions; return the whole outcome."""
+        ...
+
+
+def evaluate(act: Callable[[np.ndarray], np.ndarray], episodes: Evaluable,
+             scenes: Sequence[Any]) -> Outcome:
+    """The deterministic policy ``act`` (e.g. ``μ(s)``) once on each scene (Tables I and II).
+
+    The one evaluation every experiment uses: reaching on its fixed targets, the robot tasks
+    through the full network on seeded scenes with each distractor condition, and the
+    oracle-state diagnosis.
+    """
+    return episodes.execute(act(episodes.observe(scenes)))

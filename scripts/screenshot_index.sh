@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Screenshot a report page in headless Chromium: the check that reports/index.html shows both
-# tables and every figure in a real browser (issue 8).
+# tables and every figure in a real browser.
 #
 #   scripts/screenshot_index.sh [PAGE] [PNG]    # defaults: reports/index.html, index.png
 #

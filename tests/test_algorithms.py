@@ -1,4 +1,5 @@
-"""The shared algorithm interface (SPEC §7, §10): registry, input validation, non-finite restore."""
+"""The common algorithm interface (docs/design.md §7, §10): registry, input validation and the
+restore of non-finite updates."""
 
 import copy
 

@@ -1,4 +1,5 @@
-"""The arm model equals SPEC §3; commands are tracked; joints never leave their ranges."""
+"""The arm model equals the table of docs/design.md §3; commands are tracked; joints never leave
+their ranges."""
 
 import copy
 
@@ -10,7 +11,7 @@ from dppt.sim import arm
 from dppt.sim.execution import Executor
 from dppt.sim.worlds import arm_ids, load_model
 
-SPEC_TABLE = {  # joint: (axis, origin, (lower, upper), vmax, effort)
+DESIGN_TABLE = {  # joint: (axis, origin, (lower, upper), vmax, effort)
     "shoulder_pan": ("z", (0, 0.188, 0), (-0.7146, 2.2854), 2.088, 30),
     "shoulder_lift": ("y", (0.1, 0, 0), (-0.5236, 1.3963), 2.082, 30),
     "upper_arm_roll": ("x", (0, 0, 0), (-0.8, 3.9), 3.27, 30),
@@ -27,9 +28,9 @@ def model():
     return load_model("sim")
 
 
-@pytest.mark.parametrize("joint", list(SPEC_TABLE))
+@pytest.mark.parametrize("joint", list(DESIGN_TABLE))
 def test_joint_matches_spec(model, joint):
-    axis, origin, limits, vmax, effort = SPEC_TABLE[joint]
+    axis, origin, limits, vmax, effort = DESIGN_TABLE[joint]
     j = model.joint(f"l_{joint}_joint")
     np.testing.assert_allclose(j.axis, AXES[axis])
     np.testing.assert_allclose(model.body_pos[j.bodyid[0]], origin, atol=1e-12)

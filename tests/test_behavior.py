@@ -1,6 +1,8 @@
-"""Behaviour super-layer: blind controllers, datasets, the trajectory VAE (issue 3)."""
+"""Behaviour super-layer (paper Sec. III-B; docs/design.md §5): blind controllers, datasets, the
+trajectory VAE, the cached behaviour models and ``dppt train-behavior``."""
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -9,8 +11,10 @@ import torch
 from dppt.behavior.blind import GraspBlindConfig, grasp_trajectories, throw_trajectories
 from dppt.behavior.dataset import build_dataset
 from dppt.behavior.evaluate import within_limits
+from dppt.behavior.model import behavior_model, checkpoint_stem, load_behavior, model_key
 from dppt.behavior.vae import TrajectoryVAE, VAEConfig, decode, reconstruct, train_vae
 from dppt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from dppt.protocols import make_protocol
 from dppt.sim import arm
 from dppt.sim.tasks.throw import THROW_HOME
 
@@ -121,3 +125,61 @@ def test_bad_inputs():
         build_dataset("grasp", 0)
     with pytest.raises(ValueError, match=r"trajectories must have shape \[N >= 2, 20, 7\]"):
         train_vae(np.zeros((10, 20, 6)))
+
+
+def test_behavior_model_spec_key_and_cached_load(cache):
+    protocol = make_protocol("behavior", "tiny", n_trajectories=60, epochs=2)
+    spec = behavior_model("grasp", protocol)
+    assert (spec.behavior, spec.n_trajectories, spec.seed) == ("grasp", 60, 0)
+    assert (spec.vae.epochs, spec.vae.latent_dim, spec.vae.kl_weight) == (2, 5, 0.05)
+    tiny = make_protocol("behavior", "tiny")
+    assert behavior_model("throw", "tiny") == behavior_model("throw", tiny)
+    assert behavior_model("throw", "tiny").n_trajectories == tiny.n_trajectories
+    # the cache key is known before training and changes with the data and the VAE config
+    key = model_key(spec)
+    assert key == model_key(behavior_model("grasp", protocol))
+    assert model_key(dataclasses.replace(spec, n_trajectories=61)) != key
+    assert model_key(dataclasses.replace(spec, vae=dataclasses.replace(spec.vae,
+                                                                       kl_weight=0.1))) != key
+    stem = checkpoint_stem(spec)
+    assert stem.name == f"vae-grasp-{key}" and not stem.with_suffix(".pt").exists()
+    model, info = load_behavior(spec, progress=False)
+    assert info["trained"] and info["key"] == stem.name and stem.with_suffix(".pt").exists()
+    again, info = load_behavior(spec, progress=False)  # loaded, the same weights, frozen
+    assert not info["trained"] and info["key"] == stem.name and not again.training
+    assert not any(p.requires_grad for p in again.parameters())
+    for p1, p2 in zip(model.state_dict().values(), again.state_dict().values(), strict=True):
+        assert torch.equal(p1, p2)
+    # a corrupt checkpoint is reported with its path and retrained
+    stem.with_suffix(".pt").write_bytes(b"not a checkpoint")
+    with pytest.warns(RuntimeWarning, match=f"corrupt or truncated cache file .*{stem.name}"):
+        _, info = load_behavior(spec, progress=False)
+    assert info["trained"]
+    with pytest.raises(ValueError, match="behavior must be one of"):
+        behavior_model("juggle", "tiny")
+    with pytest.raises(ValueError, match="epochs must be .*, got 0"):
+        make_protocol("behavior", "tiny", epochs=0)
+    with pytest.raises(ValueError, match=r"behaviors must be among \('grasp', 'throw'\)"):
+        make_protocol("behavior", "tiny", behaviors=["juggle"])
+
+
+def test_train_behavior_command_writes_the_report(cache, tmp_path, capsys):
+    from dppt.cli import main
+
+    out = tmp_path / "behavior"
+    assert main(["train-behavior", "--profile", "tiny", "--behaviors", "grasp",
+                 "--n-trajectories", "60", "--epochs", "2", "--out", str(out),
+                 "--no-progress"]) == 0
+    assert f"wrote {out}" in capsys.readouterr().out
+    assert {"grasp.json", "grasp_reconstructions.png", "grasp_traversal.png", "summary.csv",
+            "config.json", "provenance.json"} <= {p.name for p in out.iterdir()}
+    spec = behavior_model("grasp", make_protocol("behavior", "tiny", n_trajectories=60,
+                                                 epochs=2))
+    report = json.loads((out / "grasp.json").read_text())
+    assert report["checkpoint"] == checkpoint_stem(spec).name
+    assert (report["behavior"], report["n_trajectories"], report["epochs"]) == ("grasp", 60, 2)
+    assert 0 <= report["prior_valid_fraction"] <= 1 and report["coverage_cm_median"] > 0
+    provenance = json.loads((out / "provenance.json").read_text())
+    assert provenance["checkpoints"] == {"grasp": checkpoint_stem(spec).name}
+    config = json.loads((out / "config.json").read_text())
+    assert config["changed"]["n_trajectories"] == 60 and config["protocol"]["epochs"] == 2

@@ -1,10 +1,11 @@
-"""CEM (SPEC §7): parameter-space sampling, the faithful single elite, the corrected variant."""
+"""CEM (docs/design.md §7): parameter-space sampling, the faithful single elite, the corrected
+variant."""
 
 import numpy as np
 import pytest
 
-from dppt.algos import CEM, CORRECTED
-from dppt.policy import GaussianMLPPolicy, LinearBandit, train_policy
+from dppt.algos import CEM, CORRECTED, train_policy
+from dppt.policy import GaussianMLPPolicy, LinearBandit
 
 SEEDS = range(5)
 

@@ -1,4 +1,5 @@
-"""Perception dataset, evaluation and ``dppt train-perception`` (issue 6, SPEC §6, §10).
+"""Perception dataset, evaluation and ``dppt train-perception`` (paper Sec. II-A, III-A;
+docs/design.md §6, §10).
 
 Everything renders the real ``robot`` world at tiny sizes; the caches go to a temporary folder.
 """
@@ -22,7 +23,8 @@ from dppt.perception.dataset import (
     resized_uint8,
     target_image,
 )
-from dppt.perception.profiles import get_profile
+from dppt.perception.model import perception_model
+from dppt.protocols import make_protocol
 from dppt.sim.tasks.base import Scene
 
 TINY = DatasetConfig(n_base=3, n_variants=3)
@@ -150,15 +152,26 @@ def test_bad_config_names_the_parameter():
     with pytest.raises(ValueError, match="base_groups"):
         DatasetConfig(base_groups=(("grasp", "reach"),))
     with pytest.raises(ValueError, match="profile must be one of"):
-        get_profile("huge")
+        make_protocol("perception", "huge")
+    with pytest.raises(ValueError, match="variant must be one of"):
+        perception_model("fancy", "tiny")
+    with pytest.raises(ValueError, match=r"variants must be among \('paper', 'robust'\)"):
+        make_protocol("perception", "tiny", variants=["fancy"])
+    with pytest.raises(ValueError, match="n_base must be .*, got 0"):
+        make_protocol("perception", "tiny", n_base=0)
+    with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['n_images'\]"):
+        make_protocol("perception", "tiny", n_images=16)
 
 
-def test_train_perception_tiny_writes_the_documented_json(tmp_path, cache):
-    from dppt.cli import build_parser
-    from dppt.perception.cli import train_perception
+def test_train_perception_tiny_writes_the_documented_json(tmp_path, cache, capsys):
+    from dppt.cli import build_parser, main
+    from dppt.perception.dataset import build_dataset
+    from dppt.perception.model import checkpoint_stem, load_perception
+    from dppt.perception.results import train_perception
 
+    protocol = make_protocol("perception", "tiny")
     out = tmp_path / "results"
-    record = train_perception("paper", "tiny", out, progress=False)
+    record = train_perception("paper", protocol, out, progress=False)
     saved = json.loads((out / "paper.json").read_text())
     for key in ("position_error_cm", "recon_loss", "dataset_seconds", "train_seconds",
                 "variant", "profile", "git_commit", "position_error_p90_cm", "temperature"):
@@ -166,29 +179,42 @@ def test_train_perception_tiny_writes_the_documented_json(tmp_path, cache):
     assert set(saved["position_error_cm"]) == {"none", "known", "unknown"}
     assert all(np.isfinite(v) and v >= 0 for v in saved["position_error_cm"].values())
     assert saved["variant"] == "paper" and saved["profile"] == "tiny"
-    assert saved["n_train_images"] == get_profile("tiny").n_images
+    assert saved["n_train_images"] == protocol.n_base * protocol.n_variants
+    assert saved["eval_config"]["n_fit"] == protocol.n_fit
     assert saved["recon_loss"]["none"] > 0
     assert (out / "paper_features.png").stat().st_size > 1000
     assert (out / "paper_dataset.png").stat().st_size > 1000
     assert not list(out.glob("*.pt")) and not list(out.glob("*.npz"))  # caches stay in cache
     assert not (record["dataset_cached"] or record["train_cached"])
-    again = train_perception("paper", "tiny", out, progress=False)
+    again = train_perception("paper", protocol, out, progress=False)
     assert again["dataset_cached"] and again["train_cached"]
     assert again["position_error_cm"] == record["position_error_cm"]  # same checkpoint
     # the robot tasks load the model this command evaluated (its cache file), not another one
-    from dppt.perception.cli import checkpoint_stem, configs, load_trained
-    from dppt.perception.dataset import build_dataset
-
-    data_config, train_config = configs("paper", "tiny")
-    stem = checkpoint_stem(build_dataset(data_config, progress=False), train_config)
+    data_config, train_config = perception_model("paper", "tiny")
+    assert data_config.n_images == protocol.n_base * protocol.n_variants
+    stem = checkpoint_stem("paper", train_config,
+                           build_dataset(data_config, progress=False).content_hash)
     before = stem.with_suffix(".pt").stat().st_mtime_ns
-    model = load_trained("paper", "tiny")
+    model = load_perception("paper", "tiny")
     assert stem.with_suffix(".pt").stat().st_mtime_ns == before  # loaded, not retrained
     assert model.config == train_config.model
     assert train_config.model.initial_temperature == record["train_config"]["model"][
-        "initial_temperature"]
-    args = build_parser().parse_args(["train-perception", "--profile", "tiny", "--variant",
-                                      "robust", "--out", str(out)])
-    assert (args.profile, args.variant) == ("tiny", "robust")
+        "initial_temperature"] == protocol.initial_temperature
+    # the command runs the stage: the same model and evaluation, the stage's tables beside it
+    stage_out = tmp_path / "stage"
+    assert main(["train-perception", "--profile", "tiny", "--variants", "paper", "--out",
+                 str(stage_out), "--no-progress"]) == 0
+    assert f"wrote {stage_out}" in capsys.readouterr().out
+    staged = json.loads((stage_out / "paper.json").read_text())
+    assert staged["position_error_cm"] == record["position_error_cm"] and staged["train_cached"]
+    assert {"paper_features.png", "paper_dataset.png", "summary.csv", "config.json",
+            "provenance.json"} <= {p.name for p in stage_out.iterdir()}
+    config = json.loads((stage_out / "config.json").read_text())
+    assert config["stage"] == "perception" and config["changed"]["variants"] == ["paper"]
+    args = build_parser().parse_args(["train-perception", "--profile", "tiny", "--variants",
+                                      "robust", "--epochs", "3", "--out", str(out)])
+    assert (args.profile, args.variants, args.epochs) == ("tiny", ["robust"], 3)
     with pytest.raises(SystemExit):
         build_parser().parse_args(["train-perception", "--profile", "huge"])
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["train-perception", "--variants", "fancy"])

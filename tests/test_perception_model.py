@@ -1,4 +1,5 @@
-"""Spatial autoencoder, its training loop, checkpoints and read-out (issue 6, SPEC §6, §10).
+"""Spatial autoencoder, its training loop, checkpoints and read-out (paper Sec. II-A, III-A;
+docs/design.md §6, §10).
 
 The tracking test uses its own numpy-rendered scene, no MuJoCo: a yellow disc moving over a
 noisy table with random coloured distractor squares, 200×200, target = the clean image.

@@ -1,4 +1,5 @@
-"""GaussianMLPPolicy, LinearFeatureBaseline and the synthetic bandit (issue 4, SPEC §7)."""
+"""GaussianMLPPolicy, LinearFeatureBaseline and the synthetic bandit (paper Sec. III-C;
+docs/design.md §7)."""
 
 import numpy as np
 import pytest

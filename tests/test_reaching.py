@@ -1,42 +1,64 @@
-"""The simulated reaching protocol (issue 5) at tiny scale: outputs, evaluation, seeds, errors."""
+"""The simulated reaching protocol (paper Sec. IV-B; docs/design.md §8) at tiny scale, run through
+the stage runner: outputs, evaluation, seeds, caching and errors."""
 
 import json
+import shutil
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from dppt.behavior.model import behavior_model
 from dppt.cli import main
 from dppt.experiments import reaching
 from dppt.experiments.reaching import (
     NOVEL_MIN_DISTANCE,
     ReachEpisodes,
     TrialConfig,
-    bootstrap_ci,
     normalise,
     plan,
-    run_reaching,
     run_trial,
     trial_targets,
 )
 from dppt.policy import GaussianMLPPolicy
+from dppt.protocols import make_protocol, protocol_hash
+from dppt.reproduce import run_stage
 from dppt.sim.tasks import Reach
+from dppt.stats import bootstrap_ci, cell_rng
 
-TINY = {"profile": "tiny", "trials": 2, "progress": False}
-RUN = {**TINY, "algorithms": ["trpo", "cem"], "variants": ["faithful", "no_behavior"]}
+#: the tiny profile's reaching sizes: 2 trials x 2 iterations x 4 episodes, 4 targets
+RUN = {"algorithms": ["trpo", "cem"], "variants": ["faithful", "no_behavior"]}
+TINY_GRASP = behavior_model("grasp", "tiny")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def cache(tmp_path_factory):
+    """Every model and trial of this module is cached under a temporary folder."""
+    path = tmp_path_factory.mktemp("cache")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DPPT_CACHE", str(path))
+        reaching._behavior.cache_clear()
+        yield path
+        reaching._behavior.cache_clear()
+
+
+def reach(out, **knobs):
+    return run_stage("reaching", "tiny", out, progress=False, **{**RUN, **knobs})
 
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("reaching")
-    return out, run_reaching(**RUN, out=out)
+    return out, reach(out)
 
 
 def test_protocol_writes_the_documented_columns(tiny_run):
     out, result = tiny_run
     names = {"curves.csv", "evaluation.csv", "table1.csv", "table1.md", "provenance.json",
-             "references.csv", "targets.csv", "fig5.png", "fig5_extended.png"}
+             "references.csv", "targets.csv", "fig5.png", "fig5_extended.png", "config.json"}
     assert names <= {p.name for p in out.iterdir()}
+    assert result.out == out
+    assert set(result.tables) == {"table1", "curves", "evaluation", "references"}
     curves = pd.read_csv(out / "curves.csv")
     assert {"algorithm", "variant", "reward_type", "trial", "iteration", "mean_reward",
             "episodes", "velocity_clipped", "position_clipped"} <= set(curves.columns)
@@ -63,13 +85,25 @@ def test_protocol_writes_the_documented_columns(tiny_run):
     assert trpo.loc[("training", "continuous"), "paper"] == 0.57
     assert trpo.loc[("novel", "discrete"), "paper"] == 0.50
     assert table[table.variant == "no_behavior"].paper.isna().all()
+    np.testing.assert_allclose(result.tables["table1"].mean_reward, table.mean_reward, atol=1e-5)
 
     prov = json.loads((out / "provenance.json").read_text())
     assert {"git_commit", "profile", "seed", "trial_seeds", "duration_seconds", "machine",
-            "behavior"} <= set(prov)
+            "behavior", "protocol", "protocol_hash"} <= set(prov)
     assert prov["profile"] == "tiny" and prov["sizes"]["trials"] == 2
     assert prov["behavior"]["checkpoint"].startswith("vae-grasp-")
+    assert prov["protocol"]["algorithms"] == ["trpo", "cem"]
     assert "| trpo | paper | 0.57 | 0.50 | 0.55 | 0.50 |" in (out / "table1.md").read_text()
+
+    # config.json: the protocol that ran, its hash and what differs from the paper's
+    config = json.loads((out / "config.json").read_text())
+    protocol = make_protocol("reaching", "tiny", **RUN)
+    assert config["stage"] == "reaching" and config["reference"] is False
+    assert config["hash"] == prov["protocol_hash"] == protocol_hash(protocol)
+    assert config["protocol"]["profile"] == "tiny"  # "changed": relative to the profile's
+    assert config["changed"]["variants"] == ["faithful", "no_behavior"]
+    assert "trials" not in config["changed"] and "max_kl" not in config["changed"]
+    assert config["protocol"] == prov["protocol"]
 
     refs = pd.read_csv(out / "references.csv")
     assert set(refs.reference) == {"initial_policy", "decoder_ceiling"}
@@ -80,17 +114,23 @@ def test_protocol_writes_the_documented_columns(tiny_run):
     assert len(targets) == 2 * 2 * 4 and set(targets.targets) == {"training", "novel"}
 
 
-def test_same_seed_gives_an_identical_table1(tiny_run, tmp_path):
-    out, _ = tiny_run
-    run_reaching(**RUN, out=tmp_path / "again")
+def test_same_seed_gives_an_identical_table1(tiny_run, cache, tmp_path):
+    out, first_run = tiny_run
+    # a repeated protocol loads its finished trials...
+    loaded = reach(tmp_path / "loaded")
+    assert loaded.sweep.ran == 0 and loaded.sweep.cached == len(first_run.sweep.trials)
+    assert (tmp_path / "loaded" / "table1.csv").read_bytes() == (out / "table1.csv").read_bytes()
+    # ...and recomputed from scratch it gives the same bytes
+    shutil.rmtree(cache / "trials")
+    again = reach(tmp_path / "again")
+    assert again.sweep.cached == 0 and again.sweep.ran == len(first_run.sweep.trials)
     assert (tmp_path / "again" / "table1.csv").read_bytes() == (out / "table1.csv").read_bytes()
     assert ((tmp_path / "again" / "curves.csv").read_bytes()
             == (out / "curves.csv").read_bytes())
-    other = run_reaching(**{**RUN, "variants": ["faithful"], "algorithms": ["trpo"]}, seed=1,
-                         out=None)
+    other = reach(tmp_path / "other", variants=["faithful"], algorithms=["trpo"], seed=1)
     first = pd.read_csv(out / "table1.csv")
     first = first[(first.algorithm == "trpo") & (first.variant == "faithful")]
-    assert not np.allclose(first.mean_reward, other["table1"].mean_reward)
+    assert not np.allclose(first.mean_reward, other.tables["table1"].mean_reward)
 
 
 def test_targets_are_seeded_in_the_region_and_novel_ones_are_disjoint():
@@ -116,7 +156,7 @@ def test_every_iteration_runs_each_training_target_once():
 
 def test_deterministic_evaluation_uses_the_mean_action_on_the_stated_targets(monkeypatch):
     config = TrialConfig("trpo", "faithful", "continuous", trial=1, n_iterations=1,
-                         n_episodes=4, n_targets=4, behavior="tiny")
+                         n_episodes=4, n_targets=4, behavior=TINY_GRASP)
     calls = []
     real_evaluate = reaching.evaluate
 
@@ -151,11 +191,25 @@ def test_deterministic_evaluation_uses_the_mean_action_on_the_stated_targets(mon
 
 
 def test_the_ablation_acts_in_the_scaled_140d_trajectory_space():
-    config = TrialConfig("trpo", "no_behavior", "continuous", 0, behavior="tiny")
-    vae, _ = reaching._behavior("tiny")
+    config = TrialConfig("trpo", "no_behavior", "continuous", 0, behavior=TINY_GRASP)
+    vae, key = reaching._behavior(TINY_GRASP)
+    assert key.startswith("vae-grasp-")
     u = reaching.trajectory_map(config)(np.ones((3, 140)))
     assert u.shape == (3, 20, 7)
     np.testing.assert_allclose(u[0, 5], vae.scale.double().numpy())
+
+
+def test_plan_passes_the_protocol_knobs_to_the_trials():
+    configs = plan(make_protocol("reaching", "tiny", algorithms=["trpo", "vpg", "reps"],
+                                 variants=["faithful", "corrected"], max_kl=0.02,
+                                 baseline="none", init_std=0.5, reps_ridge=2.0))
+    kwargs = {(c.algorithm, c.variant): dict(c.algo_kwargs) for c in configs}
+    assert kwargs[("trpo", "faithful")] == {"max_kl": 0.02, "baseline": "none"}
+    assert kwargs[("vpg", "faithful")] == {"learning_rate": 1e-3, "baseline": "none"}
+    assert kwargs[("reps", "faithful")] == {}
+    assert kwargs[("reps", "corrected")]["ridge"] == 2.0
+    assert all(c.init_std == 0.5 and c.behavior == TINY_GRASP for c in configs)
+    assert {(c.n_iterations, c.n_episodes, c.n_targets) for c in configs} == {(2, 4, 4)}
 
 
 def test_bootstrap_interval():
@@ -163,52 +217,74 @@ def test_bootstrap_interval():
     assert bootstrap_ci(np.full(3, 0.2), rng) == pytest.approx((0.2, 0.2))
     low, high = bootstrap_ci(np.array([0.0, 1.0, 2.0, 3.0]), rng)
     assert 0.0 <= low < 1.5 < high <= 3.0
+    # a table cell's interval is seeded by its names: the same cell, the same interval
+    values = np.array([0.1, 0.5, 0.2])
+    cell = ("trpo", "faithful", "continuous")
+    assert (bootstrap_ci(values, cell_rng(0, cell), 500)
+            == bootstrap_ci(values, cell_rng(0, cell), 500))
+    other = ("cem", *cell[1:])
+    assert cell_rng(0, cell).integers(1 << 30) != cell_rng(0, other).integers(1 << 30)
 
 
-def test_bad_arguments_raise_before_any_work(tmp_path):
-    with pytest.raises(ValueError, match=r"profile must be one of \('tiny', 'quick', 'paper'\)"):
-        plan("huge")
+def test_bad_arguments_raise_before_any_work(tmp_path, capsys):
+    with pytest.raises(ValueError, match=r"profile must be one of \('paper', 'quick', 'tiny'\)"):
+        make_protocol("reaching", "huge")
     with pytest.raises(ValueError, match=r"algorithms must be among \('trpo', 'vpg', 'reps'"):
-        plan("tiny", algorithms=["ppo"])
+        make_protocol("reaching", "tiny", algorithms=["ppo"])
     with pytest.raises(ValueError, match=r"variants must be among \('faithful', 'corrected'"):
-        plan("tiny", variants="fancy")
+        make_protocol("reaching", "tiny", variants="fancy")
     with pytest.raises(ValueError, match="reward_types must be among"):
-        plan("tiny", reward_types=["sparse"])
-    with pytest.raises(ValueError, match="trials must be a positive integer, got 0"):
-        plan("tiny", trials=0)
-    with pytest.raises(ValueError, match="n_episodes must be a positive integer, got -3"):
-        plan("tiny", n_episodes=-3)
+        make_protocol("reaching", "tiny", reward_types=["sparse"])
+    with pytest.raises(ValueError, match="trials must be .*, got 0"):
+        make_protocol("reaching", "tiny", trials=0)
+    with pytest.raises(ValueError, match="n_episodes must be .*, got -3"):
+        make_protocol("reaching", "tiny", n_episodes=-3)
+    with pytest.raises(ValueError, match="seed must be .*, got -1"):
+        make_protocol("reaching", "tiny", seed=-1)
+    with pytest.raises(ValueError, match="max_kl must be .*float.*, got 'big'"):
+        make_protocol("reaching", "tiny", max_kl="big")
+    with pytest.raises(ValueError, match=r"baseline must be .*\('linear', 'none'\), got 'mean'"):
+        make_protocol("reaching", "tiny", baseline="mean")
+    with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['max_kll'\].*max_kl"):
+        make_protocol("reaching", "tiny", max_kll=0.1)
     with pytest.raises(ValueError, match="no .algorithm, variant. pair"):
-        plan("tiny", algorithms=["vpg"], variants=["corrected"])
-    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
-        plan("tiny", seed=-1)
-    with pytest.raises(ValueError, match="trials must be a positive integer"):
-        main(["reaching", "--profile", "tiny", "--trials", "-1", "--out", str(tmp_path / "o")])
+        plan(make_protocol("reaching", "tiny", algorithms=["vpg"], variants=["corrected"]))
+    # through the stage runner and the command line: an error, and nothing written
+    assert main(["reaching", "--profile", "tiny", "--trials", "-1", "--out",
+                 str(tmp_path / "o")]) == 2
+    assert "trials must be" in capsys.readouterr().err
     with pytest.raises(ValueError, match="algorithms must be among"):
-        run_reaching("tiny", algorithms="trpo,sac", out=tmp_path / "x")
-    assert not (tmp_path / "o").exists() and not (tmp_path / "x").exists()
-    configs = plan("tiny", algorithms="trpo,reps", variants=["corrected", "faithful"])
+        run_stage("reaching", "tiny", tmp_path / "x", algorithms="trpo,sac")
+    with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['max_kll'\]"):
+        run_stage("reaching", "tiny", tmp_path / "y", max_kll=0.1)
+    with pytest.raises(ValueError, match="no .algorithm, variant. pair"):
+        run_stage("reaching", "tiny", tmp_path / "z", algorithms=["vpg"], variants=["corrected"])
+    assert not any((tmp_path / d).exists() for d in "oxyz")
+    configs = plan(make_protocol("reaching", "tiny", algorithms="trpo,reps",
+                                 variants=["corrected", "faithful"]))
     assert {(c.algorithm, c.variant) for c in configs} == {
         ("trpo", "faithful"), ("reps", "faithful"), ("reps", "corrected")}
     assert len(configs) == 3 * 2 * 2
 
 
-def test_peer_rows_are_skipped_with_a_message_when_not_installed(monkeypatch):
+def test_peer_rows_are_skipped_with_a_message_when_not_installed(monkeypatch, tmp_path):
     monkeypatch.setattr(reaching, "peers_missing", lambda: "sb3_contrib not installed")
     with pytest.warns(RuntimeWarning, match="skipping the sb3_contrib peer rows"):
-        result = run_reaching(**{**TINY, "trials": 1}, algorithms="trpo",
-                              variants=["faithful", "sb3_contrib"], reward_types="continuous",
-                              out=None)
-    assert set(result["table1"].variant) == {"faithful"}
-    assert result["provenance"]["skipped"] == {"sb3_contrib": "sb3_contrib not installed"}
-    with pytest.raises(ValueError, match="nothing to run"), pytest.warns(RuntimeWarning):
-        run_reaching(**TINY, variants="sb3_contrib", out=None)
+        result = run_stage("reaching", "tiny", tmp_path / "run", progress=False, trials=1,
+                           algorithms="trpo", variants=["faithful", "sb3_contrib"],
+                           reward_types="continuous")
+    assert set(result.tables["table1"].variant) == {"faithful"}
+    assert result.provenance["skipped"] == {"sb3_contrib": "sb3_contrib not installed"}
+    with pytest.raises(ValueError, match="nothing to run.*sb3_contrib not installed"):
+        run_stage("reaching", "tiny", tmp_path / "none", progress=False,
+                  variants="sb3_contrib")
+    assert not (tmp_path / "none").exists()
 
 
 @pytest.mark.skipif(reaching.peers_missing() is not None, reason="peers extra not installed")
 def test_sb3_peer_has_the_same_budget_and_targets():
     config = TrialConfig("trpo", "sb3_contrib", "discrete", 0, n_iterations=2, n_episodes=4,
-                         n_targets=4, behavior="tiny")
+                         n_targets=4, behavior=TINY_GRASP)
     result = run_trial(config)
     assert result.curves.episodes.tolist() == [4, 8]
     # trained on the discrete reward: each iteration's mean is a mean of 4 levels in ±{0.5, 1}
@@ -220,9 +296,12 @@ def test_sb3_peer_has_the_same_budget_and_targets():
 def test_cli_runs_the_protocol(tmp_path, capsys):
     out = tmp_path / "reaching"
     assert main(["reaching", "--profile", "tiny", "--trials", "1", "--algorithms", "trpo",
-                 "--variants", "faithful", "--reward-types", "continuous", "--out", str(out),
-                 "--no-progress"]) == 0
+                 "--variants", "faithful", "--reward-types", "continuous", "--max-kl", "0.02",
+                 "--out", str(out), "--no-progress"]) == 0
     table = pd.read_csv(out / "table1.csv")
     assert set(table.algorithm) == {"trpo"} and set(table.reward_type) == {"continuous"}
     assert (out / "fig5.png").exists() and not (out / "fig5_extended.png").exists()
-    assert "| trpo | faithful |" in capsys.readouterr().out
+    config = json.loads((out / "config.json").read_text())
+    assert config["protocol"]["max_kl"] == 0.02 and config["changed"]["max_kl"] == 0.02
+    printed = capsys.readouterr().out
+    assert "| trpo | faithful |" in printed and f"wrote {out}" in printed

@@ -1,4 +1,4 @@
-"""``dppt reproduce``: resumable sweeps, fail-fast validation, Ray, notebooks, reports (issue 8).
+"""``dppt reproduce``: resumable sweeps, fail-fast validation, Ray, notebooks, reports, runs.
 
 Every test uses the ``tiny`` profile, its own ``DPPT_CACHE`` and an output folder under the
 test's temporary directory: the repository's ``results/`` and ``reports/`` are never touched.
@@ -23,6 +23,7 @@ from pathlib import Path
 import pytest
 
 from dppt.io import REPO_ROOT
+from dppt.protocols import make_protocol
 from dppt.reproduce import STAGES, run_stage
 from dppt.reproduce.stages import ReachingStage
 
@@ -155,7 +156,8 @@ def test_killed_reproduction_resumes_to_identical_tables(model_cache, tmp_path, 
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the run and its loky workers
         proc.wait()
-    finished, total = len(list(trials.glob("*.pkl"))), len(ReachingStage().plan("tiny"))
+    finished = len(list(trials.glob("*.pkl")))
+    total = len(ReachingStage().plan(make_protocol("reaching", "tiny")))
     assert 3 <= finished < total
     assert not (out / "results" / "reaching" / "provenance.json").exists()
     resumed = run_dppt(cache, *args)  # killed with 2 loky workers, resumed with 1
@@ -172,13 +174,47 @@ def test_killed_reproduction_resumes_to_identical_tables(model_cache, tmp_path, 
 
 
 @needs_reaching
-@pytest.mark.filterwarnings("ignore:skipping the sb3_contrib peer:RuntimeWarning")
-def test_assembled_tables_equal_the_experiments_own_run(cache, tmp_path, clean_tables):
-    """Trials cached one by one and assembled here give exactly ``run_reaching``'s tables."""
-    from dppt.experiments.reaching import run_reaching
+def test_the_stage_command_is_the_same_path_as_reproduce(model_cache, tmp_path, clean_tables):
+    """``dppt reaching`` runs the stage runner: exactly the tables of ``dppt reproduce``."""
+    cache, out = fresh_cache(model_cache, tmp_path / "cache"), tmp_path / "direct"
+    done = subprocess.run([sys.executable, "-m", "dppt.cli", "reaching", "--profile", "tiny",
+                           "--no-progress", "--out", str(out)], env=run_env(cache),
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "| trpo | faithful |" in done.stdout and f"wrote {out}" in done.stdout
+    assert {n: (out / n).read_bytes() for n in REACHING_TABLES} == clean_tables
+    config = json.loads((out / "config.json").read_text())
+    assert config["protocol"]["profile"] == "tiny" and config["changed"] == {}
+    assert not config["reference"]
 
-    run_reaching("tiny", out=tmp_path / "direct", progress=False)
-    assert {n: (tmp_path / "direct" / n).read_bytes() for n in REACHING_TABLES} == clean_tables
+
+@needs_reaching
+def test_runs_never_overwrite_results_and_leave_git_clean(cache, tmp_path):
+    """Without ``--out``, a tiny run goes to ``runs/<stage>/<hash>/`` (git-ignored)."""
+    from dppt.reproduce import default_out, list_runs
+
+    def status() -> str:
+        return subprocess.run(["git", "status", "--porcelain", "--untracked-files=all"],
+                              cwd=REPO_ROOT, capture_output=True, text=True).stdout
+
+    if subprocess.run(["git", "rev-parse"], cwd=REPO_ROOT, capture_output=True).returncode:
+        pytest.skip("not a git checkout")
+    assert default_out("reaching", make_protocol("reaching")) == REPO_ROOT / "results" / \
+        "reaching"
+    protocol = make_protocol("reaching", "tiny", algorithms=["trpo"], variants=["faithful"],
+                             trials=1, max_kl=0.02)
+    out = default_out("reaching", protocol)
+    assert out.parent == REPO_ROOT / "runs" / "reaching"
+    before = status()
+    try:
+        output = run_stage("reaching", "tiny", progress=False, algorithms=["trpo"],
+                           variants=["faithful"], trials=1, max_kl=0.02)
+        assert output.out == out and (out / "table1.csv").exists()
+        assert json.loads((out / "config.json").read_text())["changed"]["max_kl"] == 0.02
+        assert status() == before
+        assert out.name in set(list_runs().run)
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
 
 
 @needs_reaching
@@ -216,9 +252,9 @@ def test_bad_arguments_fail_before_any_work(args, message, tmp_path, monkeypatch
 @needs_reaching
 @pytest.mark.parametrize(("options", "message"), [
     ({"reaching": {"algorithms": ["ppo"]}}, r"algorithms must be among \('trpo', 'vpg'"),
-    ({"reaching": {"trials": 0}}, r"trials must be a positive integer, got 0"),
-    ({"reaching": {"trials": "3"}}, r"trials must be a positive integer, got '3'"),
-    ({"reaching": {"trails": 3}}, r"unknown option\(s\) \['trails'\].*allowed \('trials'"),
+    ({"reaching": {"trials": 0}}, r"trials must be > 0, got 0"),
+    ({"reaching": {"trials": "3"}}, r"trials must be an int, got '3'"),
+    ({"reaching": {"trails": 3}}, r"unknown parameter\(s\) \['trails'\].*allowed \[.*'trials'"),
     ({"reachin": {}}, r"stage must be one of \('behavior', 'perception', 'reaching'"),
 ])
 def test_bad_stage_options_fail_before_any_work(options, message, tmp_path, monkeypatch):
@@ -226,7 +262,7 @@ def test_bad_stage_options_fail_before_any_work(options, message, tmp_path, monk
 
     monkeypatch.setenv("DPPT_CACHE", str(tmp_path / "cache"))
     with pytest.raises(ValueError, match=message):
-        reproduce("tiny", only=["reaching"], out=tmp_path / "out", stage_options=options,
+        reproduce("tiny", only=["reaching"], out=tmp_path / "out", stage_knobs=options,
                   progress=False)
     assert list(tmp_path.iterdir()) == []
 
@@ -235,11 +271,9 @@ def test_bad_notebook_parameters_fail_before_the_kernel_starts(tmp_path):
     from dppt.reproduce.report import execute_notebook
 
     reports = tmp_path / "reports"
-    with pytest.raises(ValueError, match=r"parameter 'trials' of reaching.ipynb must be "
-                                         r"Optional\[int\], got 'three' \(str\)"):
+    with pytest.raises(ValueError, match=r"reaching.ipynb: trials must be an int, got 'three'"):
         execute_notebook("reaching", {"profile": "tiny", "trials": "three"}, reports)
-    with pytest.raises(ValueError, match=r"parameter 'algorithms' .* must be "
-                                         r"Optional\[list\[str\]\], got \[1\]"):
+    with pytest.raises(ValueError, match=r"reaching.ipynb: algorithms must be a str, got 1"):
         execute_notebook("reaching", {"algorithms": [1]}, reports)
     with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['trial'\] .*'trials'"):
         execute_notebook("reaching", {"trial": 3}, reports)
@@ -248,41 +282,12 @@ def test_bad_notebook_parameters_fail_before_the_kernel_starts(tmp_path):
     assert not reports.exists()
 
 
-def test_notebook_checks_its_own_parameters(tmp_path, monkeypatch):
-    """Run by hand with papermill, a notebook stops in its first cell on a wrongly typed value."""
-    import papermill
-
-    from dppt.reproduce.report import kernel_name
-
-    monkeypatch.setenv("DPPT_CACHE", str(tmp_path / "cache"))
-    with pytest.raises(papermill.PapermillExecutionError, match="parameter 'trials'"):
-        papermill.execute_notebook(REPO_ROOT / "notebooks" / "reaching.ipynb",
-                                   tmp_path / "out.ipynb", parameters={"trials": "three"},
-                                   kernel_name=kernel_name(), progress_bar=False)
-    assert not (tmp_path / "cache" / "trials").exists()
-
-
-def test_notebooks_are_stored_without_outputs_and_in_sync():
-    import nbformat
-
-    names = sorted(p.stem for p in (REPO_ROOT / "notebooks").glob("*.ipynb"))
-    assert names == sorted(s.notebook for s in STAGES.values())
-    for name in names:
-        nb = nbformat.read(REPO_ROOT / "notebooks" / f"{name}.ipynb", as_version=4)
-        nbformat.validate(nb)
-        code = [c for c in nb.cells if c.cell_type == "code"]
-        assert all(not c.outputs and c.execution_count is None for c in code), name
-        assert "parameters" in code[0].metadata.get("tags", []), name
-    done = subprocess.run([sys.executable, str(REPO_ROOT / "scripts" / "make_notebooks.py"),
-                           "--check"], capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
-
-
 def test_cli_names_match_the_library():
-    from dppt.reproduce import cli, stages, sweep
+    from dppt import cli, protocols
+    from dppt.reproduce import sweep
 
-    assert cli.STAGE_NAMES == tuple(STAGES)
-    assert cli.PROFILES == stages.PROFILES
+    assert cli.STAGE_NAMES == tuple(STAGES) == tuple(protocols.PROTOCOLS)
+    assert set(cli.PROFILE_NAMES) == set(protocols.PROFILES)
     assert cli.BACKENDS == sweep.BACKENDS
 
 
@@ -294,8 +299,9 @@ def test_robot_tasks_assembly_and_table2_beside_the_paper(tmp_path):
     from dppt.reproduce.stages import RobotTasksStage
     from dppt.reproduce.sweep import SweepResult, Trial
 
-    stage, runs = RobotTasksStage(), robot_tasks.plan("tiny", seeds=2, trained_in=["robot"],
-                                                      perception_variants=["paper"])
+    protocol = make_protocol("robot_tasks", "tiny", seeds=2, trained_in=["robot"],
+                             perception_variants=["paper"], parts=["table2"])
+    stage, runs = RobotTasksStage(), robot_tasks.plan(protocol)
     results = []
     for i, c in enumerate(runs):
         key = pd.DataFrame([c.key])
@@ -307,8 +313,8 @@ def test_robot_tasks_assembly_and_table2_beside_the_paper(tmp_path):
         evaluation = key.merge(pd.DataFrame(rows), how="cross")
         results.append(robot_tasks.RunResult(c, curves, evaluation, 1.0))
     trials = [Trial(stage.name, robot_tasks.run, c) for c in runs]
-    output = stage.assemble(SweepResult(trials, results, [1.0] * len(runs), 0, 2.0), "tiny",
-                            {}, {})
+    output = stage.assemble(SweepResult(trials, results, [1.0] * len(runs), 0, 2.0), protocol,
+                            {})
     out = tmp_path / "results" / "robot_tasks"
     stage.write(output, out)
     assert sorted(p.name for p in out.iterdir()) == sorted(stage.expected_files(output))
@@ -351,7 +357,7 @@ def test_tiny_reproduction_writes_notebooks_reports_and_index(cache, tmp_path):
     out = tmp_path / "out"
     skipping = any(s.missing() for s in STAGES.values())
     with pytest.warns(RuntimeWarning, match="skipping stage") if skipping else nullcontext():
-        record = reproduce("tiny", out=out, progress=False, stage_options=TINY_OPTIONS)
+        record = reproduce("tiny", out=out, progress=False, stage_knobs=TINY_OPTIONS)
     ran = [name for name in STAGES if name in record["stages"]]
     assert ran == [n for n in STAGES if not STAGES[n].missing()]
     assert set(record["skipped"]) == {n for n in STAGES if STAGES[n].missing()}
@@ -368,7 +374,7 @@ def test_tiny_reproduction_writes_notebooks_reports_and_index(cache, tmp_path):
                 assert "<table" in shown[0]["data"][mime]
         page = (reports / f"{notebook}.html").read_text()
         assert "data:image/png;base64," in page  # figures embedded
-        assert "run_stage(" not in page  # code hidden
+        assert "notebook_stage(" not in page  # code hidden
     reaching_nb = nbformat.read(reports / "reaching.ipynb", as_version=4)
     table1 = tagged_outputs(reaching_nb, "table1")[0]["data"]["text/html"]
     assert "paper" in table1 and "0.57" in table1 and "-1.12" in table1  # beside the paper's

@@ -1,11 +1,12 @@
-"""REPS (SPEC §7): dual gradient, KL bound of the contextual weights, the faithful dual's flaw."""
+"""REPS (docs/design.md §7): dual gradient, KL bound of the contextual weights, the faithful
+dual's flaw."""
 
 import numpy as np
 import pytest
 
-from dppt.algos import CORRECTED, REPS
+from dppt.algos import CORRECTED, REPS, train_policy
 from dppt.algos.reps import reps_dual, reps_weights
-from dppt.policy import GaussianMLPPolicy, LinearBandit, linear_features, train_policy
+from dppt.policy import GaussianMLPPolicy, LinearBandit, linear_features
 
 SEEDS = range(5)
 KL_TOL = 1e-3  # L-BFGS-B stops at |∂g/∂η| = |ε - KL| ≤ 1e-5 when it converges; we allow 1e-3

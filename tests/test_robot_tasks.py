@@ -1,17 +1,25 @@
-"""Grasping and throwing through the full network (issue 7), at the tiny profile."""
+"""Grasping and throwing through the full network (paper Sec. IV-C; docs/design.md §8), at the
+tiny profile, run through the stage runner."""
+
+import json
+import shutil
 
 import numpy as np
 import pandas as pd
 import pytest
 import torch
 
-pytest.importorskip("dppt.perception.cli", reason="the perception training stage is not built")
-
-from dppt.algos import make_algorithm
+from dppt.algos import make_algorithm, train_policy
+from dppt.cli import build_parser, main
 from dppt.experiments import robot_tasks as rt
 from dppt.network import DeepPredictivePolicy
-from dppt.policy import GaussianMLPPolicy, train_policy
+from dppt.policy import GaussianMLPPolicy
+from dppt.protocols import make_protocol
+from dppt.reproduce import run_stage
 from dppt.sim.tasks import make_task
+
+TABLE2 = {"parts": ["table2"], "tasks": ["throw"], "trained_in": ["robot"],
+          "perception_variants": ["paper"]}
 
 
 @pytest.fixture(scope="module")
@@ -19,9 +27,9 @@ def cache(tmp_path_factory):
     path = tmp_path_factory.mktemp("cache")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("DPPT_CACHE", str(path))
-        rt.load_perception.cache_clear()
+        rt.frozen_perception.cache_clear()
         yield path
-        rt.load_perception.cache_clear()
+        rt.frozen_perception.cache_clear()
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +37,7 @@ def network(cache):
     from dppt.behavior.model import load_behavior
 
     behavior, _ = load_behavior("grasp", "tiny", progress=False)
-    perception = rt.load_perception("paper", "tiny")
+    perception = rt.frozen_perception("paper", "tiny")
     return DeepPredictivePolicy(perception, GaussianMLPPolicy(16, 5, seed=0), behavior)
 
 
@@ -69,34 +77,74 @@ def test_deterministic_switch_uses_the_mean_action(network):
 
 
 def test_tiny_protocol_writes_documented_columns_and_is_reproducible(cache, tmp_path):
-    runs = rt.plan("tiny", tasks=["throw"], trained_in=["robot"], perception_variants=["paper"])
+    protocol = make_protocol("robot_tasks", "tiny", **TABLE2)
+    runs = rt.plan(protocol)
     assert len(runs) == 1
-    a = rt.run_all(runs, tmp_path / "a", "tiny", progress=False)
-    b = rt.run_all(runs, tmp_path / "b", "tiny", progress=False)
+    assert runs[0].behavior_model.behavior == "throw" and runs[0].perception_profile == "tiny"
+    a = run_stage("robot_tasks", "tiny", tmp_path / "a", progress=False, **TABLE2)
+    assert a.sweep.ran == 1
+    shutil.rmtree(cache / "trials")  # the second run recomputes, it does not load the first
+    b = run_stage("robot_tasks", "tiny", tmp_path / "b", progress=False, **TABLE2)
+    assert b.sweep.ran == 1 and b.sweep.cached == 0
     curves = pd.read_csv(tmp_path / "a" / "curves.csv")
     assert {"task", "seed", "iteration", "mean_reward"} <= set(curves.columns)
-    assert len(curves) == rt.PROFILES["tiny"].n_iterations
+    assert len(curves) == protocol.n_iterations
     table = pd.read_csv(tmp_path / "a" / "table2.csv")
     assert {"task", "distractors", "perception_variant", "mean_reward", "std", "n_attempts",
             "n_seeds"} <= set(table.columns)
     assert sorted(table.distractors) == ["known", "none", "unknown"]
-    assert set(table.n_attempts) == {rt.PROFILES["tiny"].n_eval}
+    assert set(table.n_attempts) == {protocol.n_eval}
     assert table.paper.tolist() == [1.58, 1.58, 0.83]
     assert (tmp_path / "a" / "fig6.png").stat().st_size > 1000
+    assert not (tmp_path / "a" / "diagnosis.csv").exists()  # parts = table2 only
     first, second = (tmp_path / d / "table2.csv" for d in "ab")
     assert first.read_text() == second.read_text()
-    assert a["provenance"]["duration_seconds"] > 0 and b["table2"].equals(a["table2"])
+    assert a.provenance["duration_seconds"] > 0 and b.tables["table2"].equals(a.tables["table2"])
+    config = json.loads((tmp_path / "a" / "config.json").read_text())
+    assert config["stage"] == "robot_tasks" and config["reference"] is False
+    assert config["protocol"]["tasks"] == ["throw"] and config["changed"]["parts"] == ["table2"]
 
 
-def test_bad_arguments_fail_before_work():
-    with pytest.raises(ValueError, match=r"profile must be one of \('tiny', 'quick', 'paper'\)"):
-        rt.plan("huge")
+def test_plan_passes_the_protocol_knobs_to_the_runs():
+    protocol = make_protocol("robot_tasks", "tiny", seeds=2, max_kl=0.02, baseline="none",
+                             init_std=0.5)
+    runs = rt.plan(protocol)
+    # per task and seed: paper and robust perception trained on the robot, paper trained in sim
+    assert len(runs) == 2 * 2 * 3
+    assert {(r.perception_variant, r.trained_in) for r in runs} == {
+        ("paper", "robot"), ("robust", "robot"), ("paper", "sim")}
+    assert {(r.n_iterations, r.n_attempts, r.n_eval) for r in runs} == {(2, 4, 3)}
+    assert {(r.max_kl, r.baseline, r.init_std) for r in runs} == {(0.02, "none", 0.5)}
+    assert {r.task: r.behavior_model.behavior for r in runs} == {"grasp": "grasp",
+                                                                "throw": "throw"}
+
+
+def test_bad_arguments_fail_before_work(tmp_path, capsys):
+    with pytest.raises(ValueError, match=r"profile must be one of \('paper', 'quick', 'tiny'\)"):
+        make_protocol("robot_tasks", "huge")
     with pytest.raises(ValueError, match="tasks must be among"):
-        rt.plan("tiny", tasks=["juggle"])
-    with pytest.raises(ValueError, match="seeds must be a positive integer"):
-        rt.plan("tiny", seeds=0)
+        make_protocol("robot_tasks", "tiny", tasks=["juggle"])
+    with pytest.raises(ValueError, match="seeds must be .*, got 0"):
+        make_protocol("robot_tasks", "tiny", seeds=0)
     with pytest.raises(ValueError, match="trained_in must be among"):
-        rt.plan("tiny", trained_in=["gazebo"])
+        make_protocol("robot_tasks", "tiny", trained_in=["gazebo"])
+    with pytest.raises(ValueError, match="parts must be among"):
+        make_protocol("robot_tasks", "tiny", parts=["table3"])
+    with pytest.raises(ValueError, match=r"baseline must be .*\('linear', 'none'\)"):
+        make_protocol("robot_tasks", "tiny", baseline="value")
+    with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['n_seeds'\]"):
+        make_protocol("robot_tasks", "tiny", n_seeds=2)
+    # through the stage runner and the command lines: an error, and nothing written
+    with pytest.raises(ValueError, match="tasks must be among"):
+        run_stage("robot_tasks", "tiny", tmp_path / "x", tasks=["juggle"])
+    assert main(["robot-tasks", "--profile", "tiny", "--seeds", "0", "--out",
+                 str(tmp_path / "o")]) == 2
+    assert "seeds must be" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "o").exists()
+    with pytest.raises(SystemExit):  # robot-diagnostics runs the diagnosis part, always
+        build_parser().parse_args(["robot-diagnostics", "--parts", "table2"])
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["robot-tasks", "--tasks", "juggle"])
 
 
 def test_diagnosis_plan_rows_and_reproducibility(cache):
@@ -104,9 +152,12 @@ def test_diagnosis_plan_rows_and_reproducibility(cache):
 
     from dppt.experiments import robot_diagnostics as rd
 
-    configs = rd.plan("tiny", seeds=1, tasks=("throw",))
+    protocol = make_protocol("robot_tasks", "tiny", seeds=1, tasks=("throw",))
+    configs = rd.plan(protocol)
     assert [c.measure for c in configs] == ["behaviour_ceiling", "oracle_trpo", "oracle_trpo"]
-    assert [c.n_iterations for c in configs[1:]] == [2, 2 * rd.BUDGET_FACTOR]
+    assert [c.n_iterations for c in configs[1:]] == [2, 2 * protocol.diagnosis_budget_factor]
+    assert configs[0].n_prior == protocol.diagnosis_n_prior
+    assert {c.n_eval for c in configs} == {protocol.diagnosis_n_eval}
     frames = [rd.diagnose(c) for c in configs]
     assert frames[0].detail.str.contains("chosen by robot").tolist() == [True, False]
     assert all(set(f.columns) >= {"task", "measure", "seed", "layer", "mean_reward",
@@ -115,8 +166,8 @@ def test_diagnosis_plan_rows_and_reproducibility(cache):
     assert len(rd.summary(pd.concat(frames))) == 4
     with pytest.raises(ValueError, match="measure must be one of"):
         rd.diagnose(replace(configs[0], measure="guess"))
-    with pytest.raises(ValueError, match="profile must be one of"):
-        rd.plan("huge")
+    with pytest.raises(ValueError, match="diagnosis_budget_factor must be .*, got 0"):
+        make_protocol("robot_tasks", "tiny", diagnosis_budget_factor=0)
 
 
 def test_behaviour_ceiling_choice_aims_at_the_object(cache):

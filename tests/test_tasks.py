@@ -1,4 +1,5 @@
-"""Tasks: rewards, scripted grasps, ball scoring, determinism, batching, bad input (SPEC §4)."""
+"""Tasks (docs/design.md §4): rewards, scripted grasps, ball scoring, determinism, batching, bad
+input."""
 
 import numpy as np
 import pytest

@@ -4,8 +4,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dppt.algos import CORRECTED, make_algorithm
-from dppt.policy import GaussianMLPPolicy, LinearBandit, evaluate_policy, train_policy
+from dppt.algos import CORRECTED, evaluate_policy, make_algorithm, train_policy
+from dppt.policy import GaussianMLPPolicy, LinearBandit, LinearFeatureBaseline
+from dppt.policy.baseline import NoBaseline
 
 
 class CountingBandit(LinearBandit):
@@ -70,3 +71,26 @@ def test_bad_arguments_raise_value_errors():
         train_policy(LinearBandit(2), "trpo", n_episodes=2.5)
     with pytest.raises(ValueError, match=r"name must be one of \['cem', 'reps', 'trpo', 'vpg'\]"):
         train_policy(LinearBandit(2), "ppo")
+
+
+@pytest.mark.parametrize("name", ["trpo", "vpg"])
+def test_baseline_none_changes_the_run_and_unknown_baselines_are_rejected(name):
+    def run(baseline):
+        algo = make_algorithm(name, GaussianMLPPolicy(2, seed=3), baseline=baseline)
+        record, policy = train_policy(LinearBandit(2, seed=1), algo, n_iterations=5, seed=3)
+        return algo, record, policy
+
+    (linear, a, pa), (none, b, pb) = run("linear"), run("none")
+    assert isinstance(linear.baseline, LinearFeatureBaseline)
+    assert isinstance(none.baseline, NoBaseline)
+    assert none.baseline.predict(np.ones((4, 2))).tolist() == [0.0] * 4
+    # the linear baseline predicts 0 until its first fit, so the first update is the same and
+    # so are the episodes of iteration 1 (same seed)...
+    pd.testing.assert_frame_equal(a.iloc[:1], b.iloc[:1], check_exact=True)
+    assert a.mean_reward.iloc[1] == b.mean_reward.iloc[1]
+    # ...from the second update on the advantages differ, hence the steps and the episodes
+    assert a.kl.iloc[1] != b.kl.iloc[1]
+    assert not np.allclose(a.mean_reward.iloc[2:], b.mean_reward.iloc[2:])
+    assert not np.array_equal(pa.get_flat(), pb.get_flat())
+    with pytest.raises(ValueError, match=r"baseline must be one of \('linear', 'none'\)"):
+        make_algorithm(name, GaussianMLPPolicy(2), baseline="mean")

@@ -1,4 +1,5 @@
-"""TRPO (SPEC §7): exact KL Hessian-vector product, trust region, rejected steps, learning."""
+"""TRPO (docs/design.md §7): exact KL Hessian-vector product, trust region, rejected steps,
+learning."""
 
 import copy
 
@@ -7,9 +8,9 @@ import pytest
 import torch
 from torch.distributions import kl_divergence
 
-from dppt.algos import TRPO, VPG
+from dppt.algos import TRPO, VPG, train_policy
 from dppt.algos.trpo import conjugate_gradient
-from dppt.policy import GaussianMLPPolicy, LinearBandit, train_policy
+from dppt.policy import GaussianMLPPolicy, LinearBandit
 
 SEEDS = range(5)
 
@@ -173,9 +174,10 @@ def test_trpo_improves_the_bandit_in_every_seed_and_beats_vpg(state_dim):
 
 
 def test_trpo_update_benchmark_runs_and_restores_threads():
-    from dppt.policy.benchmarks import policy_forward_backward_ms, trpo_update_ms
+    from dppt.algos.benchmarks import policy_forward_backward_ms, trpo_update_ms
 
     threads = torch.get_num_threads()
     ms, bare = trpo_update_ms(repeats=3), policy_forward_backward_ms(repeats=3)
-    assert 0 < bare < ms < float("inf")  # no timing bar here (SPEC §10): `dppt bench` reports it
+    # no timing bar here (docs/design.md §10): `dppt bench` reports it
+    assert 0 < bare < ms < float("inf")
     assert torch.get_num_threads() == threads

@@ -1,9 +1,9 @@
-"""VPG (SPEC §7): one full-batch Adam step per iteration, lr 1e-3, Adam state kept."""
+"""VPG (docs/design.md §7): one full-batch Adam step per iteration, lr 1e-3, Adam state kept."""
 
 import numpy as np
 
-from dppt.algos import VPG
-from dppt.policy import GaussianMLPPolicy, LinearBandit, train_policy
+from dppt.algos import VPG, train_policy
+from dppt.policy import GaussianMLPPolicy, LinearBandit
 
 
 def test_one_adam_step_per_update_with_state_kept():

@@ -1,4 +1,4 @@
-"""The small interface every policy-search algorithm shares, and the helpers they share (SPEC §7).
+"""The interface every policy-search algorithm shares, and their helpers (design.md §7).
 
 One iteration of Algorithm 1 (paper Sec. III-C) is::
 

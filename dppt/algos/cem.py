@@ -1,4 +1,4 @@
-"""Cross-entropy method over all policy parameters with rllab's defaults (SPEC §7).
+"""Cross-entropy method over all policy parameters with rllab's defaults (docs/design.md §7).
 
 rllab's ``CEM`` searches the flat parameter vector θ of the policy (hidden and output layers and
 the log-std) with a diagonal Gaussian ``N(m, diag s²)``, ``m₀`` = the initial policy, ``s₀ = 1``.

@@ -1,4 +1,4 @@
-"""Relative Entropy Policy Search with rllab's defaults (SPEC §7; Peters et al. 2010).
+"""Relative Entropy Policy Search with rllab's defaults (docs/design.md §7; Peters et al. 2010).
 
 Each update has two steps, both solved with scipy's L-BFGS-B (50 iterations):
 
@@ -20,9 +20,9 @@ Variants (``dual=``):
 
 - ``"rllab"`` (default, *faithful*): rllab's dual, which omits the initial-state term
   ``v·mean φ(s₀)``. For episodic data it is unbounded below: φ holds a constant feature, and
-  ``g(η, v + t·e_const) = g(η, v) - t`` for every t (rllab issue 184). L-BFGS-B just walks down that
-  direction and along the other features, so the weights end up set by ``v·φ(s)`` rather than by
-  the rewards: REPS then does not learn (paper Table I: REPS ≈ 0).
+  ``g(η, v + t·e_const) = g(η, v) - t`` for every t (a known rllab bug). L-BFGS-B
+  just walks down that direction and along the other features, so the weights end up set by
+  ``v·φ(s)`` rather than by the rewards: REPS then does not learn (paper Table I: REPS ≈ 0).
 - ``"contextual"``: adds ``v·mean φ(s)``, the contextual-REPS dual (Kupcsik et al. 2013;
   Deisenroth et al. 2013): the weights then solve ``max E_q[r]`` s.t. ``KL(q‖p) ≤ ε`` with the
   state-feature mean of q matched to the samples', and at the dual optimum ``KL(q‖uniform) = ε``.

@@ -1,4 +1,4 @@
-"""Trust Region Policy Optimization with rllab's defaults (SPEC §7; Schulman et al. 2015).
+"""Trust Region Policy Optimization with rllab's defaults (docs/design.md §7; Schulman et al. 2015).
 
 rllab's ``TRPO`` = ``NPO`` + ``ConjugateGradientOptimizer`` with ``PerlmutterHvp``:
 
@@ -26,7 +26,7 @@ import torch
 from torch import Tensor, nn
 
 from dppt.algos.base import Algorithm, centered_advantages, gaussian_kl, gaussian_log_prob
-from dppt.policy.baseline import LinearFeatureBaseline
+from dppt.policy.baseline import make_baseline
 from dppt.policy.gaussian_mlp import GaussianMLPPolicy
 
 
@@ -61,6 +61,7 @@ class TRPO(Algorithm):
         damping: float = 1e-5,
         backtrack_ratio: float = 0.8,
         max_backtracks: int = 15,
+        baseline: str = "linear",
     ) -> None:
         super().__init__(policy)
         if not max_kl > 0:
@@ -73,7 +74,7 @@ class TRPO(Algorithm):
             )
         self.max_kl, self.cg_iters, self.damping = max_kl, cg_iters, damping
         self.backtrack_ratio, self.max_backtracks = backtrack_ratio, max_backtracks
-        self.baseline = LinearFeatureBaseline()
+        self.baseline = make_baseline(baseline)
 
     def surrogate_and_kl(
         self, s: Tensor, a: Tensor, adv: Tensor, old: tuple[Tensor, Tensor, Tensor]

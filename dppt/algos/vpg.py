@@ -1,4 +1,4 @@
-"""Vanilla policy gradient (REINFORCE with a baseline) with rllab's defaults (SPEC §7).
+"""Vanilla policy gradient (REINFORCE with a baseline) with rllab's defaults (docs/design.md §7).
 
 rllab's ``VPG``: surrogate ``-mean(log π(a|s) · A)`` with the z-scored advantages of the shared
 ``LinearFeatureBaseline`` (fit after the advantages), optimised by ``FirstOrderOptimizer`` with
@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from dppt.algos.base import Algorithm, centered_advantages
-from dppt.policy.baseline import LinearFeatureBaseline
+from dppt.policy.baseline import make_baseline
 from dppt.policy.gaussian_mlp import GaussianMLPPolicy
 
 
@@ -27,13 +27,14 @@ class VPG(Algorithm):
 
     name = "vpg"
 
-    def __init__(self, policy: GaussianMLPPolicy, learning_rate: float = 1e-3) -> None:
+    def __init__(self, policy: GaussianMLPPolicy, learning_rate: float = 1e-3,
+                 baseline: str = "linear") -> None:
         super().__init__(policy)
         if not learning_rate > 0:
             raise ValueError(f"learning_rate must be > 0, got {learning_rate!r}")
         self.learning_rate = learning_rate
         self.optimizer = torch.optim.Adam(policy.parameters(), lr=learning_rate)
-        self.baseline = LinearFeatureBaseline()
+        self.baseline = make_baseline(baseline)
 
     def _update(self, states: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> dict:
         adv = centered_advantages(rewards, self.baseline.predict(states))

@@ -25,7 +25,8 @@ from dppt.behavior.blind import (
     grasp_trajectories,
     throw_trajectories,
 )
-from dppt.io import atomic_write, cache_dir, config_hash
+from dppt.fingerprint import code_fingerprint
+from dppt.io import CORRUPT_FILE_ERRORS, atomic_write, cache_dir, config_hash, discard_corrupt
 from dppt.sim import arm
 from dppt.sim.tasks import make_task
 from dppt.sim.tasks.base import PARK, Scene
@@ -80,7 +81,8 @@ def dataset_key(behavior: str, n: int, seed: int, config=None) -> str:
     scene = hashlib.sha256(Path(scene_xml_path()).read_bytes()).hexdigest()
     # the reach task always parked the object; throw outcomes moved to the empty table later
     extra = ("empty-table outcomes",) if behavior == "throw" else ()
-    return config_hash(behavior, n, seed, config, scene, arm.HOME_QPOS, *extra)
+    code = code_fingerprint(["dppt.behavior.dataset"])
+    return config_hash(behavior, n, seed, config, scene, arm.HOME_QPOS, *extra, code)
 
 
 def build_dataset(behavior: str, n: int = 10_000, seed: int = 0, config=None,
@@ -92,9 +94,12 @@ def build_dataset(behavior: str, n: int = 10_000, seed: int = 0, config=None,
     key = dataset_key(behavior, n, seed, config)
     path = cache_dir() / "behavior" / f"{behavior}-{key}.npz"
     if use_cache and path.exists():
-        with np.load(path) as f:
-            return TrajectoryDataset(behavior, f["trajectories"], f["outcomes"], key,
-                                     float(f["seconds"]) if "seconds" in f else 0.0)
+        try:
+            with np.load(path) as f:
+                return TrajectoryDataset(behavior, f["trajectories"], f["outcomes"], key,
+                                         float(f["seconds"]) if "seconds" in f else 0.0)
+        except CORRUPT_FILE_ERRORS as err:
+            discard_corrupt(path, err)
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
     u = (grasp_trajectories(n, rng, config) if behavior == "grasp"

@@ -1,4 +1,4 @@
-"""How good a behaviour super-layer is *for policy search* (SPEC §5, issue 3).
+"""How good a behaviour super-layer is *for policy search* (docs/design.md §5).
 
 A VAE that reconstructs well is not enough: the policy explores the latent space around the
 prior, so decoded prior samples must be valid trajectories (inside the velocity and position
@@ -30,7 +30,7 @@ def task_region(behavior: str) -> tuple[float, float, float, float]:
 
 def within_limits(u: np.ndarray, q0: np.ndarray) -> np.ndarray:
     """Per trajectory: all commands within the velocity limits and the commanded path within the
-    joints' position ranges (the hard limits of SPEC §3), *before* the safety layer clips."""
+    joints' position ranges (the hard limits of design.md §3), *before* the safety layer clips."""
     path = q0 + np.cumsum(u, axis=1) * arm.DT_COMMAND
     ok_v = np.all(np.abs(u) <= arm.VMAX, axis=(1, 2))
     ok_q = np.all((path >= arm.LOWER) & (path <= arm.UPPER), axis=(1, 2))
@@ -49,7 +49,7 @@ def coverage_cm(outcomes_xy: np.ndarray, region, n_targets: int = 200,
 
 def evaluate_behavior(model: TrajectoryVAE, dataset: TrajectoryDataset, n_prior: int = 2000,
                       n_recon: int = 1000, n_targets: int = 200, seed: int = 0) -> dict:
-    """The metrics of issue 3 (keys as named there), computed on held-out data and the prior."""
+    """The behaviour metrics (docs/design.md §5), computed on held-out data and the prior."""
     behavior = dataset.behavior
     _, held = dataset.split()
     held = held[:n_recon]

@@ -1,80 +1,97 @@
-"""Trained behaviour super-layers, cached: ``load_behavior("grasp")`` gives a frozen ``g_b``.
+"""Trained behaviour super-layers, cached: ``load_behavior(spec)`` gives a frozen ``g_b``.
 
-A behaviour model is keyed by its dataset (behaviour, size, seed, generator config, scene) and
-its VAE config. The first call trains it (minutes at paper size) and writes the checkpoint to the
-cache outside git; later calls load and validate it. Profiles change sizes only.
+A behaviour model is identified by a :class:`BehaviorModel` spec: the behaviour, its dataset
+(size, seed) and its VAE config, all taken from a :class:`~dppt.protocols.BehaviorProtocol`
+(:func:`behavior_model`). Its cache key (:func:`model_key`) hashes the dataset's key, the VAE
+config and the source of the modules that train it (:mod:`dppt.fingerprint`), so it can be
+computed without training anything and changes when the training code does. The first
+:func:`load_behavior` trains it (minutes at the paper size) and writes the checkpoint to the
+cache outside git; later calls load and validate it. A truncated or corrupt checkpoint is
+reported with its path and retrained.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-from dppt.behavior.dataset import TrajectoryDataset, blind_config, build_dataset
+from dppt.behavior.dataset import TrajectoryDataset, blind_config, build_dataset, dataset_key
 from dppt.behavior.vae import TrajectoryVAE, VAEConfig, train_vae
-from dppt.checkpoint import load_checkpoint, save_checkpoint
-from dppt.io import cache_dir, config_hash
-
-PROFILES = ("tiny", "quick", "paper")
+from dppt.checkpoint import CorruptCheckpoint, load_checkpoint, save_checkpoint
+from dppt.fingerprint import code_fingerprint
+from dppt.io import cache_dir, config_hash, discard_corrupt
+from dppt.protocols import BehaviorProtocol, make_protocol
 
 
 @dataclass(frozen=True)
-class BehaviorProfile:
-    """Sizes of one profile: dataset size and VAE epochs (everything else is the paper's)."""
+class BehaviorModel:
+    """Everything one trained behaviour VAE depends on (besides the code)."""
 
+    behavior: str
     n_trajectories: int
-    epochs: int
+    seed: int
+    vae: VAEConfig
 
 
-BEHAVIOR_PROFILES = {
-    "tiny": BehaviorProfile(n_trajectories=400, epochs=4),
-    "quick": BehaviorProfile(n_trajectories=3000, epochs=40),
-    "paper": BehaviorProfile(n_trajectories=10_000, epochs=VAEConfig().epochs),
-}
-
-
-def profile_sizes(profile: str) -> BehaviorProfile:
-    if profile not in BEHAVIOR_PROFILES:
-        raise ValueError(f"profile must be one of {PROFILES}, got {profile!r}")
-    return BEHAVIOR_PROFILES[profile]
-
-
-def vae_config(profile: str, **overrides) -> VAEConfig:
-    return dataclasses.replace(VAEConfig(epochs=profile_sizes(profile).epochs), **overrides)
-
-
-def checkpoint_stem(dataset: TrajectoryDataset, config: VAEConfig) -> Path:
-    key = config_hash(dataset.key, config)
-    return cache_dir() / "behavior" / f"vae-{dataset.behavior}-{key}"
-
-
-def load_behavior(behavior: str, profile: str = "paper", seed: int = 0, progress: bool = True,
-                  config: VAEConfig | None = None) -> tuple[TrajectoryVAE, dict]:
-    """The trained (frozen, eval-mode) VAE of ``behavior`` and a dict of how it was made.
-
-    Trains and caches it on first use. The returned info has ``dataset`` (the
-    :class:`TrajectoryDataset`), ``checkpoint`` (path stem), ``trained`` (False if loaded),
-    ``history`` (training curves, when trained now).
-    """
+def behavior_model(behavior: str, protocol: BehaviorProtocol | str = "paper") -> BehaviorModel:
+    """The model of ``behavior`` that a behaviour protocol (or a profile's default) trains."""
     blind_config(behavior)  # validates the name
-    sizes = profile_sizes(profile)
-    dataset = build_dataset(behavior, sizes.n_trajectories, seed=seed, progress=progress)
-    config = config or vae_config(profile, seed=seed)
-    stem = checkpoint_stem(dataset, config)
-    model = TrajectoryVAE(config)
-    info = {"dataset": dataset, "checkpoint": stem, "profile": profile, "config": config}
+    p = make_protocol("behavior", protocol) if isinstance(protocol, str) else protocol
+    vae = VAEConfig(latent_dim=p.latent_dim, kl_weight=p.kl_weight, epochs=p.epochs,
+                    batch_size=p.batch_size, lr=p.lr, seed=p.seed)
+    return BehaviorModel(behavior, p.n_trajectories, p.seed, vae)
+
+
+def model_key(spec: BehaviorModel, data_key: str | None = None) -> str:
+    """The cache key of a behaviour model: data key, VAE config, training code."""
+    data = data_key or dataset_key(spec.behavior, spec.n_trajectories, spec.seed)
+    return config_hash(data, spec.vae, code_fingerprint(["dppt.behavior.model"]))
+
+
+def checkpoint_stem(spec: BehaviorModel, data_key: str | None = None) -> Path:
+    """Where the checkpoint of ``spec`` is cached (``data_key``: its dataset's, if known)."""
+    return cache_dir() / "behavior" / f"vae-{spec.behavior}-{model_key(spec, data_key)}"
+
+
+def load_behavior(spec: BehaviorModel | str, protocol: BehaviorProtocol | str = "paper",
+                  progress: bool = True) -> tuple[TrajectoryVAE, dict[str, Any]]:
+    """The trained (frozen, eval-mode) VAE of a spec and a dict of how it was made.
+
+    ``spec`` is a :class:`BehaviorModel` or a behaviour name (then the model of ``protocol``,
+    a protocol or a profile name). Trains and caches it on first use. The returned info has
+    ``dataset`` (the :class:`TrajectoryDataset`), ``checkpoint`` (path stem), ``key``,
+    ``trained`` (False if loaded), ``history`` (training curves, when trained now), ``config``.
+    """
+    if isinstance(spec, str):
+        spec = behavior_model(spec, protocol)
+    dataset: TrajectoryDataset = build_dataset(spec.behavior, spec.n_trajectories,
+                                               seed=spec.seed, progress=progress)
+    stem = checkpoint_stem(spec, dataset.key)
+    model = TrajectoryVAE(spec.vae)
+    info = {"dataset": dataset, "checkpoint": stem, "key": stem.name, "config": spec.vae,
+            "spec": spec}
+    loaded = False
     if stem.with_suffix(".pt").exists():
-        load_checkpoint(stem, model, kind="trajectory_vae", config=config, data_hash=dataset.key)
-        info.update(trained=False, history=None)
-    else:
+        try:
+            load_checkpoint(stem, model, kind="trajectory_vae", config=spec.vae,
+                            data_hash=dataset.key)
+            info.update(trained=False, history=None)
+            loaded = True
+        except CorruptCheckpoint as err:
+            discard_corrupt(err.path, err, stem.with_suffix(".json"), stem.with_suffix(".pt"))
+            model = TrajectoryVAE(spec.vae)
+    if not loaded:
         train_idx, _ = dataset.split()
-        model, history = train_vae(dataset.trajectories[train_idx], config, progress=progress)
-        save_checkpoint(stem, model, kind="trajectory_vae", config=config,
-                        data_hash=dataset.key, extra={"behavior": behavior, "profile": profile,
+        model, history = train_vae(dataset.trajectories[train_idx], spec.vae, progress=progress)
+        save_checkpoint(stem, model, kind="trajectory_vae", config=spec.vae,
+                        data_hash=dataset.key, extra={"behavior": spec.behavior,
                                                       "train_seconds": history["train_seconds"]})
         info.update(trained=True, history=history)
     model.eval()
     for p in model.parameters():
         p.requires_grad_(False)
     return model, info
+
+
+__all__ = ["BehaviorModel", "behavior_model", "checkpoint_stem", "load_behavior", "model_key"]

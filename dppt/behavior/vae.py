@@ -1,6 +1,6 @@
-"""The trajectory VAE whose decoder is the behaviour super-layer ``g_b`` (paper Sec. II-C, III-B).
+"""The trajectory VAE whose decoder is the behaviour super-layer ``g_b`` (paper Sec. II, III-B).
 
-Architecture (paper, SPEC §5): the 20x7 velocity trajectory is flattened to 140 values; encoder
+Architecture (paper, design.md §5): the 20x7 velocity trajectory is flattened to 140 values; encoder
 140 -> 1000 -> 500 (shared) then two 250-unit branches for the mean and the log-variance of a
 5-D latent; decoder 5 -> 250 -> 500 -> 1000 -> 140. Prior N(0, I); the decoder's *mean* output is
 ``g_b(a)``.

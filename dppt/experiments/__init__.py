@@ -1,1 +1,1 @@
-"""Experiment protocols of the paper: each turns trained layers into tidy results (SPEC §8)."""
+"""Experiment protocols of the paper: each turns trained layers into tidy results (design.md §8)."""

@@ -1,4 +1,4 @@
-"""Peer implementation for the reaching experiment: sb3-contrib's TRPO (SPEC §8, issue 5 item 4).
+"""Peer implementation for the reaching experiment: sb3-contrib's TRPO (docs/design.md §8).
 
 Needs the optional ``peers`` extra (sb3-contrib, stable-baselines3, gymnasium); this module
 imports them at the top, so import it lazily (:func:`dppt.experiments.reaching.run_trial` does,
@@ -28,8 +28,6 @@ import numpy as np
 from sb3_contrib import TRPO
 from stable_baselines3.common.logger import Logger
 
-from dppt.experiments.reaching import ReachEpisodes
-
 ACTION_BOUND = 10.0
 
 
@@ -38,7 +36,7 @@ class OneStepReachEnv(gym.Env):
 
     metadata: dict[str, Any] = {"render_modes": []}
 
-    def __init__(self, episodes: ReachEpisodes, action_dim: int = 5, seed: int = 0) -> None:
+    def __init__(self, episodes: Any, action_dim: int = 5, seed: int = 0) -> None:
         super().__init__()
         self.episodes = episodes
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (episodes.state_dim,), np.float32)
@@ -61,7 +59,7 @@ class OneStepReachEnv(gym.Env):
         return obs, reward, True, False, {}
 
 
-def train_sb3_trpo(episodes: ReachEpisodes, n_iterations: int, n_episodes: int, seed: int
+def train_sb3_trpo(episodes: Any, n_iterations: int, n_episodes: int, seed: int
                    ) -> Callable[[np.ndarray], np.ndarray]:
     """Train sb3-contrib's TRPO on ``episodes`` for ``n_iterations x n_episodes`` episodes.
 

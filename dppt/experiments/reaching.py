@@ -1,21 +1,21 @@
-"""The simulated reaching experiment: Fig. 5 and Table I of the paper (Sec. IV-B; SPEC §4, §8).
+"""The simulated reaching experiment: Fig. 5 and Table I of the paper (Sec. IV-B; design.md §4, §8).
 
 The network is the policy super-layer π'(s) followed by the frozen *grasp* behaviour decoder g_b
 ("the reaching task utilizes the same behavior model as the grasping task", paper Sec. IV-B);
 there is no perception layer: the state is the 2-D target. Episodes run in the ``sim`` world
-(:class:`dppt.sim.tasks.reach.Reach`), rewards in decimetres (SPEC §4).
+(:class:`dppt.sim.tasks.reach.Reach`), rewards in decimetres (docs/design.md §4).
 
 Protocol (paper Sec. IV-B, Algorithm 1), one *trial* per (algorithm, variant, reward type, trial)::
 
     training, novel = trial_targets(seed, trial)        # 25 + 25 targets, disjoint, seeded
-    for iteration in range(15):                         # Algorithm 1 (dppt.policy.train_policy)
+    for iteration in range(15):                         # Algorithm 1 (dppt.algos.train_policy)
         s = normalise(targets in a random order)        # one episode per training target
         a ~ π'(s);  u = g_b(a);  r = reward(run u in sim)
         update π' with (s, a, r)                        # TRPO, VPG, REPS or CEM
     for targets in (training, novel):                   # Table I
         run g_b(μ(s)) once per target, score it with both reward types
 
-Choices the paper leaves open (SPEC §8 asks to write them down):
+Choices the paper leaves open (docs/design.md §8 asks to write them down):
 
 - **State**: the target's table (x, y), mapped per axis to [-1, 1] over the target region
   ``Reach.region`` (:func:`normalise`), so the policy's inputs are O(1) like the N(0, I) prior.
@@ -35,7 +35,7 @@ Choices the paper leaves open (SPEC §8 asks to write them down):
 Variants (``variant`` column):
 
 - ``faithful``: rllab's defaults (the paper), all four algorithms;
-- ``corrected``: REPS with the contextual dual, CEM with at least 5 elites
+- ``corrected``: REPS with the contextual dual, CEM searching its output layer with 10 elites
   (``dppt.algos.CORRECTED``);
 - ``sb3_contrib``: a peer, sb3-contrib's TRPO with its own defaults on a gymnasium one-step env
   with the same task, state, reward, decoder, targets and budget (:mod:`dppt.experiments.peers`;
@@ -59,32 +59,31 @@ from __future__ import annotations
 
 import functools
 import importlib.util
-import os
 import time
-import warnings
-import zlib
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
-from tqdm.auto import tqdm
 
-from dppt.algos import CORRECTED, make_algorithm
-from dppt.behavior.model import load_behavior
+from dppt.algos import CORRECTED, make_algorithm, train_policy
+from dppt.behavior.model import BehaviorModel, behavior_model, load_behavior
 from dppt.behavior.vae import decode
-from dppt.io import atomic_write, git_commit, library_versions, machine, write_csv, write_json
-from dppt.policy import GaussianMLPPolicy, train_policy
+from dppt.io import atomic_write, write_csv, write_json
+from dppt.network import evaluate as evaluate_policy
+from dppt.policy import GaussianMLPPolicy
+from dppt.protocols import REACHING_ALGORITHMS, REACHING_VARIANTS, ReachingProtocol
 from dppt.sim import arm
 from dppt.sim.tasks import make_task
 from dppt.sim.tasks.base import TABLE_Z, Outcome, Scene, Task
 from dppt.sim.tasks.reach import REWARD_TYPES, Reach, discretise
+from dppt.stats import bootstrap_ci, cell_rng
 from dppt.threads import torch_threads
 
-ALGORITHMS = ("trpo", "vpg", "reps", "cem")
-VARIANTS = ("faithful", "corrected", "sb3_contrib", "no_behavior")
+ALGORITHMS = REACHING_ALGORITHMS
+VARIANTS = REACHING_VARIANTS
 #: the algorithms each variant exists for
 VARIANT_ALGORITHMS: dict[str, tuple[str, ...]] = {
     "faithful": ALGORITHMS,
@@ -94,8 +93,7 @@ VARIANT_ALGORITHMS: dict[str, tuple[str, ...]] = {
 }
 TARGET_SETS = ("training", "novel")
 NOVEL_MIN_DISTANCE = 0.01  #: m; novel targets keep this far from every training target
-N_BOOTSTRAP = 10_000
-#: paper Table I (SPEC §8): (training continuous, training discrete, novel cont., novel disc.)
+#: paper Table I (design.md §8): (training continuous, training discrete, novel cont., novel disc.)
 PAPER_TABLE1: dict[str, tuple[float, float, float, float]] = {
     "trpo": (0.57, 0.50, 0.55, 0.50),
     "reps": (0.01, 0.00, -0.01, 0.00),
@@ -114,29 +112,13 @@ def paper_value(algorithm: str, targets: str, reward_type: str) -> float:
 
 # --------------------------------------------------------------------------------- configuration
 @dataclass(frozen=True)
-class ReachingProfile:
-    """Sizes of a profile (everything else is the paper's protocol)."""
-
-    behavior: str  #: profile of ``load_behavior("grasp", ...)``
-    n_iterations: int
-    n_episodes: int  #: per iteration
-    n_targets: int  #: training targets per trial, and as many novel ones
-    trials: int
-    ceiling_samples: int  #: prior samples of the decoder-ceiling reference (:func:`references`)
-
-
-PROFILES: dict[str, ReachingProfile] = {
-    "tiny": ReachingProfile("tiny", 2, n_episodes=4, n_targets=4, trials=2, ceiling_samples=50),
-    "quick": ReachingProfile("quick", 15, n_episodes=25, n_targets=25, trials=3,
-                             ceiling_samples=2000),
-    "paper": ReachingProfile("paper", 15, n_episodes=25, n_targets=25, trials=10,
-                             ceiling_samples=4000),
-}
-
-
-@dataclass(frozen=True)
 class TrialConfig:
-    """Everything one trial depends on; :func:`run_trial` is a pure function of it."""
+    """Everything one trial depends on; :func:`run_trial` is a pure function of it.
+
+    ``algo_kwargs`` are the keyword arguments the algorithm is built with (only the knobs of
+    the protocol that reach this algorithm and variant, so an ablation of one algorithm's knob
+    re-runs that algorithm's trials only).
+    """
 
     algorithm: str
     variant: str
@@ -146,7 +128,9 @@ class TrialConfig:
     n_iterations: int = 15
     n_episodes: int = 25
     n_targets: int = 25
-    behavior: str = "paper"
+    behavior: BehaviorModel = field(default_factory=lambda: behavior_model("grasp"))
+    init_std: float = 1.0
+    algo_kwargs: tuple[tuple[str, Any], ...] = ()
 
     @property
     def key(self) -> dict[str, Any]:
@@ -154,53 +138,44 @@ class TrialConfig:
                 "reward_type": self.reward_type, "trial": self.trial}
 
 
-def _names(param: str, values: Sequence[str] | str | None, allowed: tuple[str, ...]
-           ) -> tuple[str, ...]:
-    if values is None:
-        return allowed
-    values = [values] if isinstance(values, str) else list(values)
-    flat = [v.strip() for value in values for v in str(value).split(",") if v.strip()]
-    bad = [v for v in flat if v not in allowed]
-    if bad or not flat:
-        raise ValueError(f"{param} must be among {allowed}, got {bad or values!r}")
-    return tuple(a for a in allowed if a in flat)
+def algorithm_kwargs(protocol: ReachingProtocol, algorithm: str, variant: str
+                     ) -> tuple[tuple[str, Any], ...]:
+    """The keyword arguments of ``make_algorithm`` for one (algorithm, variant) of a protocol.
 
-
-def _positive(param: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-        raise ValueError(f"{param} must be a positive integer, got {value!r}")
-    return int(value)
-
-
-def plan(profile: str = "paper", trials: int | None = None,
-         algorithms: Sequence[str] | str | None = None,
-         variants: Sequence[str] | str | None = None,
-         reward_types: Sequence[str] | str | None = None, seed: int = 0,
-         n_iterations: int | None = None, n_episodes: int | None = None,
-         n_targets: int | None = None) -> list[TrialConfig]:
-    """Validate the arguments (ValueError naming the parameter) and list the trials to run.
-
-    ``None`` means the profile's size, or every algorithm / variant / reward type. Variants only
-    exist for some algorithms (``VARIANT_ALGORITHMS``); pairs that do not exist are left out.
+    Faithful: rllab's defaults, with the protocol's TRPO step size and TRPO/VPG baseline and
+    learning rate; corrected: the corrected variants' terms (``dppt.algos.CORRECTED``, whose
+    numbers are knobs of the protocol).
     """
-    if profile not in PROFILES:
-        raise ValueError(f"profile must be one of {tuple(PROFILES)}, got {profile!r}")
-    p = PROFILES[profile]
-    sizes = {name: _positive(name, p_value if value is None else value) for name, value, p_value
-             in (("trials", trials, p.trials), ("n_iterations", n_iterations, p.n_iterations),
-                 ("n_episodes", n_episodes, p.n_episodes), ("n_targets", n_targets, p.n_targets))}
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    algorithms = _names("algorithms", algorithms, ALGORITHMS)
-    variants = _names("variants", variants, VARIANTS)
-    reward_types = _names("reward_types", reward_types, REWARD_TYPES)
-    pairs = [(a, v) for v in variants for a in algorithms if a in VARIANT_ALGORITHMS[v]]
+    p = protocol
+    kwargs: dict[str, Any] = {}
+    if algorithm == "trpo":
+        kwargs = {"max_kl": p.max_kl, "baseline": p.baseline}
+    elif algorithm == "vpg":
+        kwargs = {"learning_rate": p.vpg_learning_rate, "baseline": p.baseline}
+    if variant == "corrected":
+        kwargs.update(CORRECTED[algorithm])
+        if algorithm == "reps":
+            kwargs.update(ridge=p.reps_ridge, kl_penalty=p.reps_kl_penalty)
+        if algorithm == "cem":
+            kwargs.update(min_elites=p.cem_min_elites, extra_std=p.cem_extra_std)
+    return tuple(sorted(kwargs.items()))
+
+
+def plan(protocol: ReachingProtocol) -> list[TrialConfig]:
+    """The trials of a protocol: every (algorithm, variant) pair that exists x reward x trial.
+
+    Variants only exist for some algorithms (``VARIANT_ALGORITHMS``); pairs that do not exist
+    are left out (a ValueError when none is left).
+    """
+    p = protocol
+    pairs = [(a, v) for v in p.variants for a in p.algorithms if a in VARIANT_ALGORITHMS[v]]
     if not pairs:
-        raise ValueError(f"no (algorithm, variant) pair to run for algorithms={algorithms} and "
-                         f"variants={variants}: variants exist for {VARIANT_ALGORITHMS}")
-    return [TrialConfig(a, v, r, trial, int(seed), sizes["n_iterations"], sizes["n_episodes"],
-                        sizes["n_targets"], p.behavior)
-            for a, v in pairs for r in reward_types for trial in range(sizes["trials"])]
+        raise ValueError(f"no (algorithm, variant) pair to run for algorithms={p.algorithms} "
+                         f"and variants={p.variants}: variants exist for {VARIANT_ALGORITHMS}")
+    behavior = behavior_model("grasp", p.profile)
+    return [TrialConfig(a, v, r, trial, p.seed, p.n_iterations, p.n_episodes, p.n_targets,
+                        behavior, p.init_std, algorithm_kwargs(p, a, v))
+            for a, v in pairs for r in p.reward_types for trial in range(p.trials)]
 
 
 # ------------------------------------------------------------------------------ targets, states
@@ -235,7 +210,7 @@ def normalise(targets: np.ndarray) -> np.ndarray:
 
 # ------------------------------------------------------------------------------------- episodes
 class ReachEpisodes:
-    """Reaching as a batched :class:`dppt.policy.train.Episodes` source over fixed targets.
+    """Reaching as a batched :class:`dppt.algos.train.Episodes` source over fixed targets.
 
     ``reset(n, rng)`` picks ``n`` targets: consecutive random permutations of all of them (with
     n = number of targets: each target once); ``step(actions)`` maps the actions to trajectories
@@ -267,6 +242,14 @@ class ReachEpisodes:
 
     def reset(self, n: int, rng: np.random.Generator) -> np.ndarray:
         return self.select(self.order(n, rng))
+
+    def observe(self, indices: np.ndarray) -> np.ndarray:
+        """Set up one episode per target index (:func:`dppt.network.evaluate`)."""
+        return self.select(indices)
+
+    def execute(self, actions: np.ndarray) -> Outcome:
+        """Run the selected episodes without logging them (:func:`dppt.network.evaluate`)."""
+        return self.run(self._picked, actions)
 
     def run(self, indices: np.ndarray, actions: np.ndarray) -> Outcome:
         """Execute ``to_trajectory(actions)`` on the targets ``indices`` (not logged)."""
@@ -319,7 +302,7 @@ def evaluate(act: Callable[[np.ndarray], np.ndarray], episodes: ReachEpisodes) -
     and the batch's clipping counts.
     """
     indices = np.arange(len(episodes.targets))
-    out = episodes.run(indices, act(episodes.states))
+    out = evaluate_policy(act, episodes, indices)
     distance = np.linalg.norm(out.tool_final[:, :2] - episodes.targets[:, :2], axis=1)
     return pd.DataFrame({"target": indices, "x": episodes.targets[:, 0],
                          "y": episodes.targets[:, 1], "distance_cm": 100 * distance,
@@ -336,10 +319,10 @@ def _task() -> Task:
 
 
 @functools.cache
-def _behavior(profile: str) -> tuple[Any, str]:
-    """The frozen grasp VAE of ``profile`` and its checkpoint key, once per process."""
-    model, info = load_behavior("grasp", profile, progress=False)
-    return model, Path(info["checkpoint"]).name
+def _behavior(spec: BehaviorModel) -> tuple[Any, str]:
+    """The frozen grasp VAE of ``spec`` and its checkpoint key, once per process."""
+    model, info = load_behavior(spec, progress=False)
+    return model, info["key"]
 
 
 def trajectory_map(config: TrialConfig) -> Callable[[np.ndarray], np.ndarray]:
@@ -379,9 +362,10 @@ def run_trial(config: TrialConfig) -> TrialResult:
             act = train_sb3_trpo(episodes, c.n_iterations, c.n_episodes, seed)
             policy_std = np.full(c.n_iterations, np.nan)
         else:
-            action_dim = arm.T * arm.N_JOINTS if c.variant == "no_behavior" else 5
-            policy = GaussianMLPPolicy(2, action_dim, seed=seed)
-            kwargs = dict(CORRECTED[c.algorithm]) if c.variant == "corrected" else {}
+            action_dim = (arm.T * arm.N_JOINTS if c.variant == "no_behavior"
+                          else c.behavior.vae.latent_dim)
+            policy = GaussianMLPPolicy(2, action_dim, init_std=c.init_std, seed=seed)
+            kwargs = dict(c.algo_kwargs)
             if c.algorithm == "reps":
                 kwargs["seed"] = seed  # rllab draws v₀ from the run's RNG
             algorithm = make_algorithm(c.algorithm, policy, **kwargs)
@@ -407,8 +391,8 @@ def run_trial(config: TrialConfig) -> TrialResult:
     return TrialResult(c, curves, evaluation, time.perf_counter() - start)
 
 
-def references(seed: int, trials: int, n_targets: int, behavior: str, n_samples: int
-               ) -> pd.DataFrame:
+def references(seed: int, trials: int, n_targets: int, behavior: BehaviorModel,
+               n_samples: int) -> pd.DataFrame:
     """Two reference scores per trial and target set, to read Table I against (not policies).
 
     - ``initial_policy``: the deterministic initial policy, μ(s) = 0 for every s (the output
@@ -422,7 +406,8 @@ def references(seed: int, trials: int, n_targets: int, behavior: str, n_samples:
     to_trajectory, task = trajectory_map(config), _task()
     rng = np.random.default_rng([seed, 0xCE11])
     with torch_threads(1):
-        prior = task.execute(to_trajectory(rng.standard_normal((n_samples, 5))),
+        latent = rng.standard_normal((n_samples, behavior.vae.latent_dim))
+        prior = task.execute(to_trajectory(latent),
                              Scene(0, np.array([0.5, 0.2, TABLE_Z]))).tool_final[:, :2]
         rows = []
         for trial in range(trials):
@@ -442,8 +427,25 @@ def references(seed: int, trials: int, n_targets: int, behavior: str, n_samples:
                                  "targets": name, "eval_reward": eval_reward,
                                  "mean_reward": best[eval_reward].mean(),
                                  "mean_distance_cm": 100 * gaps.mean()})
-    return _ordered(pd.DataFrame.from_records(rows),
+    return ordered(pd.DataFrame.from_records(rows),
                     ["reference", "trial", "targets", "eval_reward"])
+
+
+@dataclass(frozen=True)
+class ReferencesConfig:
+    """The reference rows of Table I (untrained policy, decoder ceiling): one more trial."""
+
+    seed: int
+    trials: int
+    n_targets: int
+    behavior: BehaviorModel
+    n_samples: int
+
+
+def run_references(config: ReferencesConfig) -> pd.DataFrame:
+    """:func:`references` of a reaching run, as a trial (a pure function of its config)."""
+    return references(config.seed, config.trials, config.n_targets, config.behavior,
+                      config.n_samples)
 
 
 def targets_frame(seed: int, trials: int, n_targets: int) -> pd.DataFrame:
@@ -457,16 +459,8 @@ def targets_frame(seed: int, trials: int, n_targets: int) -> pd.DataFrame:
 
 
 # ------------------------------------------------------------------------------------ summaries
-def bootstrap_ci(values: np.ndarray, rng: np.random.Generator, n_boot: int = N_BOOTSTRAP,
-                 level: float = 0.95) -> tuple[float, float]:
-    """Percentile bootstrap interval of the mean of ``values`` (one per trial)."""
-    values = np.asarray(values, dtype=np.float64)
-    means = values[rng.integers(0, len(values), (n_boot, len(values)))].mean(axis=1)
-    alpha = (1.0 - level) / 2
-    return float(np.quantile(means, alpha)), float(np.quantile(means, 1 - alpha))
-
-
-def _ordered(frame: pd.DataFrame, columns: Sequence[str]) -> pd.DataFrame:
+def ordered(frame: pd.DataFrame, columns: Sequence[str]) -> pd.DataFrame:
+    """Stable sort by ``columns``, named columns in their canonical order (not alphabetical)."""
     orders = {"algorithm": ALGORITHMS, "variant": VARIANTS, "reward_type": REWARD_TYPES,
               "targets": TARGET_SETS, "eval_reward": REWARD_TYPES}
     keys = [c for c in columns if c in frame]
@@ -484,8 +478,7 @@ def table1(evaluation: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     rows = []
     for group, frame in evaluation.groupby(keys, sort=False):
         values = frame.sort_values("trial")["mean_reward"].to_numpy()
-        rng = np.random.default_rng([seed, zlib.crc32("/".join(group).encode())])
-        low, high = bootstrap_ci(values, rng)
+        low, high = bootstrap_ci(values, cell_rng(seed, group))
         row = dict(zip(keys, group, strict=True))
         algorithm, variant, reward_type, targets, eval_reward = group
         paper = (paper_value(algorithm, targets, reward_type)
@@ -493,7 +486,7 @@ def table1(evaluation: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
         rows.append({**row, "mean_reward": values.mean(), "ci_low": low, "ci_high": high,
                      "n_trials": len(values), "paper": paper,
                      "mean_distance_cm": frame["mean_distance_cm"].mean()})
-    return _ordered(pd.DataFrame.from_records(rows), keys)
+    return ordered(pd.DataFrame.from_records(rows), keys)
 
 
 def table1_markdown(table: pd.DataFrame, refs: pd.DataFrame | None = None) -> str:
@@ -545,7 +538,7 @@ def fig5(curves: pd.DataFrame, path: str | Path, variants: Sequence[str] = VARIA
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharex=True)
     for ax, reward_type in zip(axes, REWARD_TYPES, strict=True):
         panel = data[data.reward_type == reward_type]
-        for (algorithm, variant), frame in _ordered(panel, ["algorithm", "variant"]).groupby(
+        for (algorithm, variant), frame in ordered(panel, ["algorithm", "variant"]).groupby(
                 ["algorithm", "variant"], sort=False):
             pivot = frame.pivot(index="iteration", columns="trial", values="mean_reward")
             mean = pivot.mean(axis=1)
@@ -578,83 +571,6 @@ def peers_missing() -> str | None:
         return (f"{', '.join(missing)} not installed (optional extra: pip install -e "
                 "'.[peers]')")
     return None
-
-
-def run_reaching(profile: str = "paper", trials: int | None = None,
-                 algorithms: Sequence[str] | str | None = None,
-                 variants: Sequence[str] | str | None = None,
-                 reward_types: Sequence[str] | str | None = None, seed: int = 0,
-                 out: str | Path | None = "results/reaching", progress: bool = True,
-                 **sizes: int | None) -> dict[str, Any]:
-    """Run the reaching protocol and (if ``out``) write its tidy outputs (module docstring).
-
-    Arguments are validated before any work (:func:`plan`); ``sizes`` override the profile's
-    ``n_iterations``, ``n_episodes``, ``n_targets``. Returns the frames ``curves``,
-    ``evaluation``, ``table1``, ``references``, ``targets`` and the ``provenance`` dict.
-    """
-    configs = plan(profile, trials, algorithms, variants, reward_types, seed, **sizes)
-    skipped = {}
-    if any(c.variant == "sb3_contrib" for c in configs) and (reason := peers_missing()):
-        warnings.warn(f"skipping the sb3_contrib peer rows: {reason}", RuntimeWarning,
-                      stacklevel=2)
-        skipped["sb3_contrib"] = reason
-        configs = [c for c in configs if c.variant != "sb3_contrib"]
-        if not configs:
-            raise ValueError(f"nothing to run: variants=['sb3_contrib'] but {reason}")
-    started = time.time()
-    _, checkpoint = _behavior(configs[0].behavior)  # trains it on first use (not timed below)
-    behavior_seconds = time.time() - started
-    started, load_before = time.time(), os.getloadavg()
-    results = []
-    bar = tqdm(configs, desc="reaching trials", unit="trial", disable=not progress)
-    for config in bar:
-        bar.set_postfix_str(f"{config.algorithm}/{config.variant}/{config.reward_type}/"
-                            f"trial {config.trial}")
-        results.append(run_trial(config))
-    curves = _ordered(pd.concat([r.curves for r in results], ignore_index=True),
-                      ["algorithm", "variant", "reward_type", "trial", "iteration"])
-    evaluation = _ordered(pd.concat([r.evaluation for r in results], ignore_index=True),
-                          ["algorithm", "variant", "reward_type", "trial", "targets",
-                           "eval_reward"])
-    table = table1(evaluation, seed)
-    first = configs[0]
-    n_trials = max(c.trial for c in configs) + 1
-    refs = references(first.seed, n_trials, first.n_targets, first.behavior,
-                      PROFILES[profile].ceiling_samples)
-    seconds: dict[str, float] = {}
-    for r in results:
-        name = f"{r.config.algorithm}/{r.config.variant}"
-        seconds[name] = seconds.get(name, 0.0) + r.seconds
-    provenance = {
-        "experiment": "reaching (paper Sec. IV-B, Fig. 5, Table I)",
-        "git_commit": git_commit(),
-        "profile": profile,
-        "sizes": {"trials": n_trials, "n_iterations": first.n_iterations,
-                  "n_episodes": first.n_episodes, "n_targets": first.n_targets},
-        "algorithms": sorted({c.algorithm for c in configs}, key=ALGORITHMS.index),
-        "variants": sorted({c.variant for c in configs}, key=VARIANTS.index),
-        "reward_types": sorted({c.reward_type for c in configs}, key=REWARD_TYPES.index),
-        "skipped": skipped,
-        "seed": first.seed,
-        "trial_seeds": {t: trial_seed(first.seed, t) for t in range(n_trials)},
-        "behavior": {"behavior": "grasp", "profile": first.behavior, "checkpoint": checkpoint,
-                     "load_seconds": behavior_seconds},
-        "duration_seconds": time.time() - started,
-        "trial_seconds": seconds,
-        "load_average": {"start": load_before, "end": os.getloadavg()},
-        "machine": machine(),
-        "versions": library_versions(),
-        "paper_table1": PAPER_TABLE1,
-        "ceiling_samples": PROFILES[profile].ceiling_samples,
-    }
-    result = {"curves": curves, "evaluation": evaluation, "table1": table,
-              "references": refs, "targets": targets_frame(first.seed, n_trials, first.n_targets),
-              "provenance": provenance}
-    if out is not None:
-        write_outputs(out, result)
-    return result
-
-
 
 
 def write_outputs(out: str | Path, result: dict[str, Any]) -> list[Path]:

@@ -1,4 +1,4 @@
-"""Which layer limits the robot tasks? Measurements that need no perception model (issue 7).
+"""Which layer limits the robot tasks? Measurements that need no perception model.
 
 Table II can fall short of the paper for three reasons, one per super-layer. Perception is
 measured by its own stage (the read-out error of ``results/perception``). The other two:
@@ -19,26 +19,25 @@ measured by its own stage (the read-out error of ``results/perception``). The ot
 
 from __future__ import annotations
 
-import argparse
 import zlib
 from dataclasses import dataclass
-from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from dppt.algos import make_algorithm
-from dppt.behavior.model import load_behavior
+from dppt.algos import make_algorithm, train_policy
+from dppt.behavior.model import BehaviorModel, behavior_model, load_behavior
 from dppt.behavior.vae import decode
-from dppt.policy import GaussianMLPPolicy, train_policy
+from dppt.network import evaluate
+from dppt.policy import GaussianMLPPolicy
+from dppt.protocols import RobotTasksProtocol
 from dppt.sim.tasks import make_task
 from dppt.sim.tasks.base import PARK, Scene, Task
 from dppt.sim.tasks.grasp import GRASP_HEIGHT
 from dppt.threads import torch_threads
 
 MEASURES = ("behaviour_ceiling", "oracle_trpo")
-#: the oracle's extra budget, as a multiple of the paper's 15 iterations
-BUDGET_FACTOR = 4
 SCENE_SEED = 500  #: diagnosis scenes are seeded apart from training and Table II scenes
 
 
@@ -53,28 +52,31 @@ class DiagnosisConfig:
     n_attempts: int = 12  #: per iteration (oracle_trpo)
     n_eval: int = 36  #: fresh scenes the result is measured on
     n_prior: int = 3000  #: behaviour_ceiling only
-    behavior_profile: str = "paper"
+    behavior: BehaviorModel | None = None  #: None: the paper profile's model of the task
+    max_kl: float = 0.01  #: oracle_trpo only
+    baseline: str = "linear"  #: oracle_trpo only
+    init_std: float = 1.0  #: oracle_trpo only
+
+    @property
+    def behavior_model(self) -> BehaviorModel:
+        return self.behavior or behavior_model(self.task)
 
 
-#: sizes per profile: (n_eval, n_prior, n_iterations, n_attempts)
-PROFILE_SIZES = {"tiny": (4, 50, 2, 4), "quick": (36, 1000, 15, 12),
-                 "paper": (36, 3000, 15, 12)}
-
-
-def plan(profile: str = "paper", seeds: int = 3, tasks: tuple[str, ...] = ("grasp", "throw")
-         ) -> list[DiagnosisConfig]:
-    """Per task: one behaviour ceiling, and per seed an oracle at 1x and 4x the budget."""
-    if profile not in PROFILE_SIZES:
-        raise ValueError(f"profile must be one of {tuple(PROFILE_SIZES)}, got {profile!r}")
-    n_eval, n_prior, n_iterations, n_attempts = PROFILE_SIZES[profile]
+def plan(protocol: RobotTasksProtocol) -> list[DiagnosisConfig]:
+    """Per task: one behaviour ceiling, and per seed an oracle at 1x and at
+    ``diagnosis_budget_factor`` x the protocol's budget."""
+    p = protocol
     configs = []
-    for task in tasks:
-        configs.append(DiagnosisConfig(task, "behaviour_ceiling", 0, n_eval=n_eval,
-                                       n_prior=n_prior, behavior_profile=profile))
-        for factor in (1, BUDGET_FACTOR):
-            configs += [DiagnosisConfig(task, "oracle_trpo", seed, factor * n_iterations,
-                                        n_attempts, n_eval, behavior_profile=profile)
-                        for seed in range(seeds)]
+    for task in p.tasks:
+        behavior = behavior_model(task, p.profile)
+        configs.append(DiagnosisConfig(task, "behaviour_ceiling", 0, n_eval=p.diagnosis_n_eval,
+                                       n_prior=p.diagnosis_n_prior, behavior=behavior))
+        for factor in (1, p.diagnosis_budget_factor):
+            configs += [DiagnosisConfig(task, "oracle_trpo", seed, factor * p.n_iterations,
+                                        p.n_attempts, p.diagnosis_n_eval, behavior=behavior,
+                                        max_kl=p.max_kl, baseline=p.baseline,
+                                        init_std=p.init_std)
+                        for seed in range(p.seeds)]
     return configs
 
 
@@ -94,7 +96,7 @@ def behaviour_ceiling(config: DiagnosisConfig) -> list[dict]:
     """The best prior sample per scene, chosen from robot and from sim executions."""
     c = config
     robot, sim = make_task(c.task, "robot"), make_task(c.task, "sim")
-    vae, _ = load_behavior(robot.behaviour, c.behavior_profile, progress=False)
+    vae, _ = load_behavior(c.behavior_model, progress=False)
     with torch_threads(1):
         u = decode(vae, np.random.default_rng(c.seed).standard_normal((c.n_prior,
                                                                         vae.config.latent_dim)))
@@ -122,39 +124,40 @@ class OracleEpisodes:
     def __init__(self, task: Task, vae) -> None:
         self.task, self.vae = task, vae
 
-    def states(self, scenes: list[Scene]) -> np.ndarray:
+    def observe(self, scenes: list[Scene]) -> np.ndarray:
         self.scenes = scenes
         x0, x1, y0, y1 = self.task.region
         p = np.stack([s.object_pos[:2] for s in scenes])
         return np.column_stack([(p[:, 0] - x0) / (x1 - x0), (p[:, 1] - y0) / (y1 - y0)]) * 2 - 1
 
     def reset(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        return self.states(self.task.make_scenes(rng.integers(0, 2**31 - 1, n)))
+        return self.observe(self.task.make_scenes(rng.integers(0, 2**31 - 1, n)))
+
+    def execute(self, actions: np.ndarray) -> Any:
+        return self.task.execute(decode(self.vae, actions), self.scenes)
 
     def step(self, actions: np.ndarray) -> np.ndarray:
-        out = self.task.execute(decode(self.vae, actions), self.scenes)
-        self.success = out.success
-        return out.reward
+        return self.execute(actions).reward
 
 
 def oracle_trpo(config: DiagnosisConfig) -> list[dict]:
     """Faithful TRPO on the true object position; the deterministic policy on fresh scenes."""
     c = config
     task = make_task(c.task, "robot")
-    vae, _ = load_behavior(task.behaviour, c.behavior_profile, progress=False)
+    vae, _ = load_behavior(c.behavior_model, progress=False)
     seed = zlib.crc32(f"oracle/{c.task}/{c.seed}".encode()) % 2**31
     with torch_threads(1):
         episodes = OracleEpisodes(task, vae)
-        policy = GaussianMLPPolicy(2, vae.config.latent_dim, seed=seed)
-        record, policy = train_policy(episodes, make_algorithm("trpo", policy), c.n_iterations,
-                                      c.n_attempts, seed=seed)
-        states = episodes.states(task.make_scenes(range(SCENE_SEED, SCENE_SEED + c.n_eval)))
-        reward = episodes.step(policy.mean_action(states))
+        policy = GaussianMLPPolicy(2, vae.config.latent_dim, init_std=c.init_std, seed=seed)
+        trpo = make_algorithm("trpo", policy, max_kl=c.max_kl, baseline=c.baseline)
+        record, policy = train_policy(episodes, trpo, c.n_iterations, c.n_attempts, seed=seed)
+        out = evaluate(policy.mean_action, episodes,
+                       task.make_scenes(range(SCENE_SEED, SCENE_SEED + c.n_eval)))
     task.close()
     return [{"layer": "policy search",
              "detail": f"TRPO on the true object position, {c.n_iterations} x {c.n_attempts} "
                        "attempts, deterministic policy",
-             "mean_reward": float(reward.mean()), "success_rate": float(episodes.success.mean()),
+             "mean_reward": float(out.reward.mean()), "success_rate": float(out.success.mean()),
              "last_iteration_reward": float(record.mean_reward.iloc[-1])}]
 
 
@@ -177,26 +180,3 @@ def summary(diagnosis: pd.DataFrame) -> pd.DataFrame:
                  seed_max=("mean_reward", "max"), success_rate=("success_rate", "mean"),
                  n_seeds=("seed", "nunique"))
             .reset_index())
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    """``dppt robot-diagnostics [--profile ...] [--seeds N] [--out CSV]``."""
-
-    def main(args: argparse.Namespace) -> int:
-        from tqdm.auto import tqdm
-
-        from dppt.io import write_csv
-
-        configs = plan(args.profile, args.seeds)
-        frame = pd.concat([diagnose(c) for c in tqdm(configs, desc="diagnosis")],
-                          ignore_index=True)
-        if args.out:
-            write_csv(Path(args.out), frame)
-        print(summary(frame).to_string(index=False, float_format="%.2f"))
-        return 0
-
-    cmd = sub.add_parser("robot-diagnostics", help="which layer limits the robot tasks")
-    cmd.add_argument("--profile", choices=tuple(PROFILE_SIZES), default="paper")
-    cmd.add_argument("--seeds", type=int, default=3)
-    cmd.add_argument("--out", help="also write the per-seed rows to this CSV")
-    cmd.set_defaults(func=main)

@@ -26,54 +26,33 @@ positions; the "paper" column of Table II is filled for the paper's configuratio
 
 from __future__ import annotations
 
-import argparse
 import functools
 import time
 import zlib
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
-from tqdm.auto import tqdm
 
-from dppt.algos import make_algorithm
-from dppt.behavior.model import load_behavior
-from dppt.experiments.reaching import bootstrap_ci
-from dppt.io import git_commit, machine, write_csv, write_json
-from dppt.network import DeepPredictivePolicy
-from dppt.policy import GaussianMLPPolicy, train_policy
+from dppt.algos import make_algorithm, train_policy
+from dppt.behavior.model import BehaviorModel, behavior_model, load_behavior
+from dppt.network import DeepPredictivePolicy, evaluate
+from dppt.perception.model import load_perception
+from dppt.policy import GaussianMLPPolicy
+from dppt.protocols import ROBOT_TASKS, RobotTasksProtocol
 from dppt.sim.tasks import DISTRACTOR_FAMILIES, make_task
 from dppt.sim.tasks.base import Scene, Task
+from dppt.stats import bootstrap_ci, cell_rng
 from dppt.threads import torch_threads
 
-TASKS = ("grasp", "throw")
-PERCEPTION_VARIANTS = ("paper", "robust")
-TRAIN_WORLDS = ("robot", "sim")
+TASKS = ROBOT_TASKS
+#: the behaviour model each task decodes with
+TASKS_BEHAVIOR = {"grasp": "grasp", "throw": "throw"}
 EVAL_SEED_OFFSET = 1_000_003
-#: paper Table II (SPEC §8): mean reward with no / known / unknown distractors
+#: paper Table II (docs/design.md §8): mean reward with no / known / unknown distractors
 PAPER_TABLE2 = {"throw": (1.58, 1.58, 0.83), "grasp": (1.13, 1.11, 0.61)}
-
-
-@dataclass(frozen=True)
-class RobotProfile:
-    """Sizes of a profile (the protocol is the paper's)."""
-
-    behavior: str  #: profile passed to ``load_behavior``
-    perception: str  #: profile passed to ``load_perception``
-    n_iterations: int
-    n_attempts: int  #: per iteration
-    n_eval: int  #: deterministic attempts per distractor condition
-    seeds: int
-
-
-PROFILES = {
-    "tiny": RobotProfile("tiny", "tiny", n_iterations=2, n_attempts=4, n_eval=3, seeds=1),
-    "quick": RobotProfile("quick", "quick", n_iterations=15, n_attempts=12, n_eval=12, seeds=1),
-    "paper": RobotProfile("paper", "paper", n_iterations=15, n_attempts=12, n_eval=12, seeds=3),
-}
 
 
 @dataclass(frozen=True)
@@ -87,13 +66,20 @@ class RunConfig:
     n_iterations: int = 15
     n_attempts: int = 12
     n_eval: int = 12
-    behavior_profile: str = "paper"
+    behavior: BehaviorModel | None = None  #: None: the paper profile's model of the task
     perception_profile: str = "paper"
+    max_kl: float = 0.01
+    baseline: str = "linear"
+    init_std: float = 1.0
 
     @property
     def key(self) -> dict[str, Any]:
         return {"task": self.task, "seed": self.seed,
                 "perception_variant": self.perception_variant, "trained_in": self.trained_in}
+
+    @property
+    def behavior_model(self) -> BehaviorModel:
+        return self.behavior or behavior_model(TASKS_BEHAVIOR[self.task])
 
 
 class RobotEpisodes:
@@ -118,21 +104,20 @@ class RobotEpisodes:
         seeds = rng.integers(0, 2**31 - 1, n)
         return self.observe(self.task.make_scenes(seeds, self.distractors))
 
+    def execute(self, actions: np.ndarray) -> Any:
+        """Decode and run the observed scenes' episodes; the whole outcome."""
+        return self.task.execute(self.network.trajectories(actions), self.scenes)
+
     def step(self, actions: np.ndarray) -> np.ndarray:
-        out = self.task.execute(self.network.trajectories(actions), self.scenes)
+        out = self.execute(actions)
         self.outcomes.append(out)
         return out.reward
 
 
 @functools.lru_cache(maxsize=4)
-def load_perception(variant: str, profile: str, seed: int = 0):
-    """The trained (frozen) spatial autoencoder of a dataset variant (``paper``/``robust``).
-
-    The model ``dppt train-perception`` trains and evaluates (trained first if not cached).
-    """
-    from dppt.perception.cli import load_trained
-
-    return load_trained(variant, profile, seed)
+def frozen_perception(variant: str, profile: str):
+    """The trained (frozen) spatial autoencoder of a variant, once per process."""
+    return load_perception(variant, profile)
 
 
 @dataclass
@@ -148,22 +133,21 @@ def run(config: RunConfig) -> RunResult:
     start = time.perf_counter()
     c = config
     train_task, eval_task = make_task(c.task, c.trained_in), make_task(c.task, "robot")
-    behavior, _ = load_behavior(train_task.behaviour, c.behavior_profile, progress=False)
-    perception = load_perception(c.perception_variant, c.perception_profile)
+    behavior, _ = load_behavior(c.behavior_model, progress=False)
+    perception = frozen_perception(c.perception_variant, c.perception_profile)
     seed = zlib.crc32(f"{c.task}/{c.seed}".encode()) % 2**31
     with torch_threads(1):
-        policy = GaussianMLPPolicy(16, behavior.config.latent_dim, seed=seed)
+        policy = GaussianMLPPolicy(16, behavior.config.latent_dim, init_std=c.init_std,
+                                   seed=seed)
         network = DeepPredictivePolicy(perception, policy, behavior)
         episodes = RobotEpisodes(train_task, network)
-        record, policy = train_policy(episodes, make_algorithm("trpo", policy), c.n_iterations,
-                                      c.n_attempts, seed=seed)
+        trpo = make_algorithm("trpo", policy, max_kl=c.max_kl, baseline=c.baseline)
+        record, policy = train_policy(episodes, trpo, c.n_iterations, c.n_attempts, seed=seed)
         rows = []
         for condition in DISTRACTOR_FAMILIES:
             seeds = EVAL_SEED_OFFSET + 1000 * c.seed + np.arange(c.n_eval)
             attempts = RobotEpisodes(eval_task, network, condition)
-            states = attempts.observe(eval_task.make_scenes(seeds, condition))
-            out = eval_task.execute(network.trajectories(policy.mean_action(states)),
-                                    attempts.scenes)
+            out = evaluate(policy.mean_action, attempts, eval_task.make_scenes(seeds, condition))
             for i, scene in enumerate(attempts.scenes):
                 rows.append({"distractors": condition, "attempt": i, "scene_seed": scene.seed,
                              "reward": out.reward[i], "success": bool(out.success[i])})
@@ -176,36 +160,23 @@ def run(config: RunConfig) -> RunResult:
     return RunResult(c, curves, evaluation, time.perf_counter() - start)
 
 
-def plan(profile: str = "paper", seeds: int | None = None, tasks: Sequence[str] | None = None,
-         perception_variants: Sequence[str] | None = None,
-         trained_in: Sequence[str] | None = None) -> list[RunConfig]:
-    """Validate arguments (ValueError naming the parameter) and list the runs."""
-    if profile not in PROFILES:
-        raise ValueError(f"profile must be one of {tuple(PROFILES)}, got {profile!r}")
-    p = PROFILES[profile]
-    n_seeds = p.seeds if seeds is None else seeds
-    if isinstance(n_seeds, bool) or not isinstance(n_seeds, int | np.integer) or n_seeds < 1:
-        raise ValueError(f"seeds must be a positive integer, got {seeds!r}")
+def plan(protocol: RobotTasksProtocol) -> list[RunConfig]:
+    """The Table II runs of a protocol: task x seed x perception variant x training world.
 
-    def names(param: str, values, allowed):
-        values = allowed if values is None else tuple(values)
-        bad = [v for v in values if v not in allowed]
-        if bad or not values:
-            raise ValueError(f"{param} must be among {allowed}, got {bad or list(values)}")
-        return values
-
-    tasks = names("tasks", tasks, TASKS)
-    variants = names("perception_variants", perception_variants, PERCEPTION_VARIANTS)
-    worlds = names("trained_in", trained_in, TRAIN_WORLDS)
+    The sim-to-robot row (``trained_in = sim``) uses the paper's perception only.
+    """
+    p = protocol
     runs = []
-    for task in tasks:
-        for seed in range(int(n_seeds)):
-            for variant in variants:
-                for world in worlds:
+    for task in p.tasks:
+        behavior = behavior_model(TASKS_BEHAVIOR[task], p.profile)
+        for seed in range(p.seeds):
+            for variant in p.perception_variants:
+                for world in p.trained_in:
                     if world == "sim" and variant != "paper":
-                        continue  # the sim-to-robot row uses the paper's perception
+                        continue
                     runs.append(RunConfig(task, seed, variant, world, p.n_iterations,
-                                          p.n_attempts, p.n_eval, p.behavior, p.perception))
+                                          p.n_attempts, p.n_eval, behavior, p.profile,
+                                          p.max_kl, p.baseline, p.init_std))
     return runs
 
 
@@ -215,8 +186,8 @@ def table2(evaluation: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     rows = []
     for group, frame in evaluation.groupby(keys, sort=False):
         per_seed = frame.groupby("seed")["reward"].mean().to_numpy()
-        rng = np.random.default_rng([seed, zlib.crc32("/".join(group).encode())])
-        low, high = bootstrap_ci(per_seed, rng) if len(per_seed) > 1 else (np.nan, np.nan)
+        low, high = (bootstrap_ci(per_seed, cell_rng(seed, group)) if len(per_seed) > 1
+                     else (np.nan, np.nan))
         task, distractors, variant, world = group
         paper = (PAPER_TABLE2[task][DISTRACTOR_FAMILIES.index(distractors)]
                  if variant == "paper" and world == "robot" else np.nan)
@@ -250,44 +221,3 @@ def fig6(curves: pd.DataFrame, path: Path) -> Path:
     atomic_write(path, lambda p: fig.savefig(p, dpi=100, format="png"))
     plt.close(fig)
     return path
-
-
-def run_all(runs: list[RunConfig], out: Path, profile: str, progress: bool = True) -> dict:
-    """Run every configuration and write curves, Table II, Fig. 6 and provenance."""
-    start = time.perf_counter()
-    results = [run(c) for c in tqdm(runs, desc="robot tasks", disable=not progress)]
-    curves = pd.concat([r.curves for r in results], ignore_index=True)
-    evaluation = pd.concat([r.evaluation for r in results], ignore_index=True)
-    table = table2(evaluation)
-    out.mkdir(parents=True, exist_ok=True)
-    write_csv(out / "curves.csv", curves)
-    write_csv(out / "evaluation.csv", evaluation)
-    write_csv(out / "table2.csv", table)
-    fig6(curves, out / "fig6.png")
-    provenance = {"git_commit": git_commit(), "profile": profile, "machine": machine(),
-                  "seeds": sorted({c.seed for c in runs}), "runs": [asdict(c) for c in runs],
-                  "run_seconds": [r.seconds for r in results],
-                  "duration_seconds": time.perf_counter() - start}
-    write_json(out / "provenance.json", provenance)
-    return {"table2": table, "curves": curves, "provenance": provenance}
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    """``dppt robot-tasks [--profile ...] [--seeds N] [--tasks ...] [--out DIR]``."""
-
-    def main(args: argparse.Namespace) -> int:
-        runs = plan(args.profile, args.seeds, args.tasks, args.perception_variants,
-                    args.trained_in)
-        result = run_all(runs, Path(args.out), args.profile)
-        print(result["table2"].to_string(index=False, float_format="%.2f"))
-        print(f"{len(runs)} runs in {result['provenance']['duration_seconds']:.0f} s")
-        return 0
-
-    cmd = sub.add_parser("robot-tasks", help="grasping and throwing: Fig. 6 and Table II")
-    cmd.add_argument("--profile", choices=tuple(PROFILES), default="paper")
-    cmd.add_argument("--seeds", type=int)
-    cmd.add_argument("--tasks", nargs="+")
-    cmd.add_argument("--perception-variants", nargs="+", dest="perception_variants")
-    cmd.add_argument("--trained-in", nargs="+", dest="trained_in")
-    cmd.add_argument("--out", default="results/robot_tasks")
-    cmd.set_defaults(func=main)

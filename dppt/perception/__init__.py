@@ -1,4 +1,4 @@
-"""Perception super-layer ``f_p``: a deep spatial autoencoder (paper Sec. II-A, III-A; SPEC §6)."""
+"""Perception super-layer ``f_p``: a deep spatial autoencoder (paper Sec. II-A, III-A)."""
 
 from dppt.perception.checkpoints import load_spatial_autoencoder, save_spatial_autoencoder
 from dppt.perception.readout import (

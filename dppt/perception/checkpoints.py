@@ -1,4 +1,4 @@
-"""Saving and loading spatial autoencoders with their config (SPEC §10, via ``dppt.checkpoint``)."""
+"""Saving and loading spatial autoencoders with their config (via ``dppt.checkpoint``)."""
 
 from __future__ import annotations
 

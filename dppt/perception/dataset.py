@@ -1,4 +1,4 @@
-"""The perception training set: base renders expanded by displacement and distractors (SPEC §6).
+"""The perception training set: base renders expanded by displacement and distractors.
 
 Paper (Sec. III-A): 50 photos of the Pikachu at different places on the table, expanded to 5400
 images by "randomly displacing the Pikachu within few pixels and also overlaying a number of
@@ -33,10 +33,10 @@ distractors at random positions"; the autoencoder reconstructs the *clean* image
   ≥ 12 cm from the object, ≥ 10 cm apart), drawn afresh for every variant. The frame with the
   distractors is rendered with its segmentation; the input is the *composite*
   ``where(mask, distractor frame, clean frame)`` with ``mask`` the exact pixels whose geom belongs
-  to a distractor body. Because the renderer has no shadows (SPEC §3) every non-distractor pixel
-  of the input is the clean frame's pixel and the composite equals rendering the distractors in
-  the scene; the target is computed from the clean frame alone, so no distractor pixel can reach
-  it (``tests/test_perception_data.py``).
+  to a distractor body. Because the renderer has no shadows (design.md §3) every non-distractor
+  pixel of the input is the clean frame's pixel and the composite equals rendering the
+  distractors in the scene; the target is computed from the clean frame alone, so no
+  distractor pixel can reach it (``tests/test_perception_data.py``).
 * **Input** = the camera pipeline (:func:`dppt.sim.camera.pipeline`) of the composite: central
   crop, 200×200 bilinear resize, the robot world's seeded Gaussian pixel noise, per-image
   mean-centring. Stored as the uint8 resized composite plus the noise seed (4× smaller than
@@ -80,7 +80,8 @@ import torch
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
-from dppt.io import atomic_write, cache_dir, config_hash
+from dppt.fingerprint import code_fingerprint
+from dppt.io import CORRUPT_FILE_ERRORS, atomic_write, cache_dir, config_hash, discard_corrupt
 from dppt.sim.camera import CROP_H, CROP_W, CROP_X0, CROP_Y0, crop_resize, mean_centre, project
 from dppt.sim.tasks import TASKS, make_task
 from dppt.sim.tasks.base import TABLE_Z, Scene, Task
@@ -160,9 +161,10 @@ class DatasetConfig:
         return self.n_base * self.n_variants
 
     def key(self) -> str:
-        """Cache key: this config, the generator version, the scene XML and the robot world."""
+        """Cache key: this config, the generator's code, the scene XML and the robot world."""
         scene = hashlib.sha256(Path(scene_xml_path()).read_bytes()).hexdigest()
-        return config_hash(self, GENERATOR_VERSION, scene, WorldConfig("robot"))
+        return config_hash(self, GENERATOR_VERSION, scene, WorldConfig("robot"),
+                           code_fingerprint(["dppt.perception.dataset"]))
 
 
 # ------------------------------------------------------------------------------ image pieces
@@ -575,11 +577,16 @@ def build_dataset(config: DatasetConfig | None = None, progress: bool = True,
     """The dataset of ``config``: loaded from the cache if built before, else rendered + cached."""
     config = config or DatasetConfig()
     path = dataset_path(config)
+    loaded = None
     if use_cache and path.exists():
         start = time.perf_counter()
-        with np.load(path) as npz:
-            arrays = {k: npz[k] for k in _ARRAYS}
-            meta = json.loads(str(npz["meta"]))
+        try:
+            with np.load(path) as npz:
+                loaded = {k: npz[k] for k in _ARRAYS}, json.loads(str(npz["meta"]))
+        except CORRUPT_FILE_ERRORS as err:
+            discard_corrupt(path, err)
+    if loaded is not None:
+        arrays, meta = loaded
         if meta.get("config") != json.loads(json.dumps(dataclasses.asdict(config))):
             raise ValueError(f"cached dataset {path} has config {meta.get('config')}, "
                              f"expected {dataclasses.asdict(config)}; delete the file")

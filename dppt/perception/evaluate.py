@@ -1,4 +1,4 @@
-"""Evaluating ``f_p`` on real renders of the ``robot`` world (issue 6 item 4, SPEC §6, Fig. 7).
+"""Evaluating ``f_p`` on real renders of the ``robot`` world (docs/design.md §6, Fig. 7).
 
 Not composites: every evaluation image is a render of a scene built by
 :meth:`dppt.sim.tasks.base.Task.make_scene` with the object at a fresh random position in the

@@ -1,4 +1,4 @@
-"""Evaluation read-outs of the perception features (issue 6 item 4, paper Fig. 7, SPEC §6).
+"""Evaluation read-outs of the perception features (paper Fig. 7, docs/design.md §6).
 
 How well do the 16 numbers ``f_p`` locate the object? A linear map with a bias from the features
 to the object's 2-D table position is fit by (lightly ridge-regularised) least squares on one set

@@ -1,4 +1,4 @@
-"""The perception super-layer: a deep spatial autoencoder (paper Sec. II-A and III-A, SPEC §6).
+"""The perception super-layer: a deep spatial autoencoder (paper Sec. II-A and III-A, design.md §6).
 
 After Finn et al. (2016): convolutional layers whose last response maps are turned into
 probability maps by a spatial softmax with a learned temperature ``alpha``; the expected image
@@ -7,10 +7,10 @@ numbers ``f_p(o_t)`` that are the state of the policy. A fully connected decoder
 3600) reconstructs the 60×60 grayscale *clean* image from the points alone, so the points must
 say where the task object is.
 
-Architecture choice (SPEC §6 leaves the first three layers to us, for CPU speed). Finn's
+Architecture choice (docs/design.md §6 leaves the first three layers to us, for CPU speed). Finn's
 7×7/2×64 → 5×5×32 → 5×5×16 (+ a 5×5×8 fourth layer) on a 200×200 input is ~0.65 GMAC per image
 and takes ~930 ms per forward + backward + Adam step of a batch of 32 on this 2-core Xeon: about
-2 h for 40 epochs of the 5400 paper images, against the issue's 20-minute budget. We use (valid
+1 h for 20 epochs of the 5400 paper images, against a 20-minute training budget. We use (valid
 padding; batch norm + ReLU after each of the first three layers; the fourth is linear into the
 spatial softmax)::
 
@@ -23,7 +23,8 @@ spatial softmax)::
 4-pixel grid over the image (the soft-argmax interpolates within it); the stride-4 first layer
 removes most of the cost. Measured (torch 2.13 CPU, 2 threads, fused Adam): ~58 ms per
 forward + backward + step of a batch of 32 (stride-2 first layers with 16-32 filters: 100-170
-ms), so an epoch over the 5400 paper images is ~10 s and 40 epochs ~7 min.
+ms), so an epoch over the 5400 paper images is ~10 s and the protocol's 20 epochs ~3.5 min (the
+committed paper run, on a busier machine, took about 11 min: ``results/perception``).
 """
 
 from __future__ import annotations
@@ -70,7 +71,7 @@ class SpatialAutoencoderConfig:
     """Shape of the spatial autoencoder; defaults are the paper's values (Sec. III-A).
 
     Paper-given: 200×200 RGB input, four conv layers with 8 filters last (16 features), a
-    learned softmax temperature, decoder FC 500 → 2000 → 60·60 grayscale. Ours (SPEC §6): the
+    learned softmax temperature, decoder FC 500 → 2000 → 60·60 grayscale. Ours (design.md §6): the
     first three layers' filters, kernels and strides, chosen for CPU speed (module docstring).
     The smoothness penalty is a training-loss term and lives in
     :class:`dppt.perception.train.PerceptionTrainConfig`.

@@ -1,4 +1,4 @@
-"""Training the spatial autoencoder on in-memory tensors (paper Sec. III-A, SPEC §6, §10).
+"""Training the spatial autoencoder on in-memory tensors (paper Sec. III-A, docs/design.md §6, §10).
 
 Loss = mean squared reconstruction error of the 60×60 clean grayscale target + ``w`` × a
 smoothness penalty on the feature points of consecutive frames of one sequence.
@@ -16,7 +16,7 @@ Consecutive frames must meet in one batch for the penalty to exist, so an epoch 
 instead of single frames. Frames belong to one sequence when they share a ``sequence_id`` and
 have consecutive indices.
 
-Speed (issue item 5, ``perception_train_ratio``): batches are gathered with ``index_select``
+Speed (``perception_train_ratio``): batches are gathered with ``index_select``
 into preallocated buffers, the optimizer is fused Adam, and losses are summed as tensors and read
 once per epoch, so the loop adds almost nothing to the bare forward/backward/step.
 """
@@ -47,7 +47,7 @@ class PerceptionTrainConfig:
     """
 
     model: SpatialAutoencoderConfig = field(default_factory=SpatialAutoencoderConfig)
-    epochs: int = 40
+    epochs: int = 20
     batch_size: int = 32
     lr: float = 1e-3
     weight_decay: float = 0.0
@@ -218,7 +218,7 @@ def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.
 def measure_train_ratio(model_config: SpatialAutoencoderConfig | None = None,
                         batch_size: int = 32, n_batches: int = 30, repeats: int = 3,
                         seed: int = 0) -> dict[str, float]:
-    """The issue's ``perception_train_ratio``: real training loop vs a bare step, images/s.
+    """``perception_train_ratio``: real training loop vs a bare step, images/s.
 
     Both run the same network with the same batch size on random in-memory tensors. The real
     loop is :func:`train_spatial_autoencoder` for one epoch of ``n_batches`` batches, timed by
@@ -227,7 +227,7 @@ def measure_train_ratio(model_config: SpatialAutoencoderConfig | None = None,
     (``train_call_images_per_second`` times the whole call). The bare loop repeats forward + MSE
     + backward + Adam step on one fixed batch, ``n_batches`` times. After a warm-up the two are
     timed alternately ``repeats`` times and the fastest of each is kept, so other jobs on the
-    machine bias neither. SPEC §10: speed is reported as this ratio, never asserted in a test.
+    machine bias neither. design.md §10: speed is reported as this ratio, never asserted in a test.
     """
     model_config = model_config or SpatialAutoencoderConfig()
     gen = torch.Generator().manual_seed(seed)

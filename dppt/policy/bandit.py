@@ -1,11 +1,11 @@
-"""A synthetic contextual bandit with a known optimum, for tests and docs (issue 4).
+"""A synthetic contextual bandit with a known optimum, for tests and docs.
 
 Each episode draws a state ``s ~ N(0, I)``; the (latent) action ``a`` earns
 ``r = -‖a - W s‖²`` for a fixed matrix ``W`` with entries ``N(0, scale²/state_dim)``, so the
 optimal action ``W s`` has about unit variance per dimension, like the behaviour VAE's prior.
 The optimum is ``r = 0``; the initial N(0, I) policy expects ``-(scale² + 1) · action_dim``.
 
-It follows the :class:`dppt.policy.train.Episodes` protocol, like the simulated tasks.
+It follows the :class:`dppt.algos.train.Episodes` protocol, like the simulated tasks.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""rllab's ``LinearFeatureBaseline`` for one-step episodes (SPEC §7).
+"""rllab's ``LinearFeatureBaseline`` for one-step episodes (docs/design.md §7).
 
 ``b(s) = φ(s)·c`` with ``φ(s) = [clip(s, ±10), clip(s, ±10)², 1]``. rllab also appends the time
 features ``t/100, (t/100)², (t/100)³``; every episode here has a single step (t = 0), so those
@@ -42,3 +42,23 @@ class LinearFeatureBaseline:
         if self.coeffs is None:
             return np.zeros(len(states))
         return linear_features(states) @ self.coeffs
+
+
+class NoBaseline:
+    """No baseline: ``b(s) = 0``, the advantage is the (centred) return itself (an ablation)."""
+
+    def fit(self, states: np.ndarray, returns: np.ndarray) -> None:
+        pass
+
+    def predict(self, states: np.ndarray) -> np.ndarray:
+        return np.zeros(len(states))
+
+
+BASELINES = {"linear": LinearFeatureBaseline, "none": NoBaseline}
+
+
+def make_baseline(name: str) -> LinearFeatureBaseline | NoBaseline:
+    """The baseline called ``name`` (``linear``: rllab's default; ``none``)."""
+    if name not in BASELINES:
+        raise ValueError(f"baseline must be one of {tuple(BASELINES)}, got {name!r}")
+    return BASELINES[name]()

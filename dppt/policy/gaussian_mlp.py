@@ -1,4 +1,4 @@
-"""Policy super-layer π'(s): a Gaussian MLP over the 5-D latent action (SPEC §7, paper Sec. III-C).
+"""Policy super-layer π'(s): a Gaussian MLP over the 5-D latent action (paper Sec. III-C).
 
 ``μ(s)`` is an MLP with tanh hidden layers (32, 32); the log-std is a learnable vector that does not
 depend on the state (rllab's ``GaussianMLPPolicy`` defaults: ``learn_std=True``, ``init_std=1``,

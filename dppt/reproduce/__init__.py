@@ -1,14 +1,27 @@
-"""One-command reproduction: resumable sweeps, parameterised notebooks, HTML reports (issue 8).
+"""One-command reproduction: protocols → resumable trial sweeps → tables, notebooks, reports.
 
 * :mod:`dppt.reproduce.sweep` — independent trials cached one file each, run in-process, with
   joblib (loky) or on Ray; a re-run or a killed run resumes from the finished trials.
-* :mod:`dppt.reproduce.stages` — the four stages (behaviour, perception, reaching, robot tasks)
-  as trials plus the assembly of their tables and figures.
-* :mod:`dppt.reproduce.runner` — :func:`run_stage` and :func:`reproduce` (``dppt reproduce``).
-* :mod:`dppt.reproduce.report` — papermill, HTML export and ``reports/index.html``.
+* :mod:`dppt.reproduce.stages` — the four stages (behaviour, perception, reaching, robot tasks):
+  a protocol's trials and the assembly of their tables and figures.
+* :mod:`dppt.reproduce.runner` — :func:`run_stage` (one protocol → its tables, the one path)
+  and :func:`reproduce` (every stage, then the reports).
+* :mod:`dppt.reproduce.runs` — where outputs go (``results/`` or ``runs/``), the runs listed.
+* :mod:`dppt.reproduce.report` — notebook parameters, papermill, HTML export and the index.
+* :mod:`dppt.reproduce.readme` — the README's tables, generated from the committed results.
 """
 
-from dppt.reproduce.runner import StageUnavailable, reproduce, run_stage, validate
+from dppt.reproduce.runner import (
+    StageUnavailable,
+    notebook_stage,
+    read_stage,
+    reproduce,
+    run_stage,
+    stage_results,
+    validate,
+)
+from dppt.reproduce.runs import default_out, list_runs
 from dppt.reproduce.stages import STAGES
 
-__all__ = ["STAGES", "StageUnavailable", "reproduce", "run_stage", "validate"]
+__all__ = ["STAGES", "StageUnavailable", "default_out", "list_runs", "notebook_stage",
+           "read_stage", "reproduce", "run_stage", "stage_results", "validate"]

@@ -1,14 +1,18 @@
 """Notebooks → executed notebooks → self-contained HTML reports, and the ``reports/index.html``.
 
-Each stage has a notebook in ``notebooks/`` (stored without outputs) whose first code cell,
-tagged ``parameters``, declares its papermill parameters with type annotations::
+Each stage has a notebook in ``notebooks/`` (kept in git without outputs by nbstripout) whose
+first code cell, tagged ``parameters``, declares its papermill parameters: ``profile``,
+``results_dir``, ``jobs``, ``backend`` and every knob of its stage's protocol
+(:mod:`dppt.protocols`), each ``None`` by default (the profile's value)::
 
     profile: str = "paper"  # tiny, quick or paper
-    trials: Optional[int] = None  # independent trials (None: the profile's)
+    max_kl: Optional[float] = None  # TRPO's KL step size (None: the profile's)
 
-:func:`check_parameters` validates values against those declarations (a wrong name or type is a
-ValueError naming the parameter and what is allowed) before a kernel starts, and the notebook
-checks them again in its own first cell (for a user running papermill by hand).
+:func:`check_parameters` validates values against the protocol dataclass (a wrong name or type
+is a ValueError naming the parameter and what is allowed) before a kernel starts, and the
+notebook's setup cell (:func:`dppt.reproduce.notebook_stage`) checks them again inside the
+kernel, including a parameter papermill injected that the notebook does not declare, before any
+work.
 :func:`execute_notebook` runs a notebook with papermill into ``reports/<name>.ipynb`` and
 :func:`export_html` turns it into ``reports/<name>.html`` with the code hidden and every image
 embedded. :func:`write_index` writes one page with both tables beside the paper's values, every
@@ -23,22 +27,18 @@ import html
 import json
 import os
 import sys
-import types
-import typing
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
+import dppt.reproduce.tables as tables
 from dppt.io import REPO_ROOT, atomic_write
-from dppt.reproduce import tables
 from dppt.reproduce.stages import STAGES
 
 NOTEBOOKS_DIR = REPO_ROOT / "notebooks"
 KERNEL = "dppt"  #: kernelspec installed into this environment if ``python3`` is not ours
-_TYPES = {"int": int, "float": float, "str": str, "bool": bool, "list": list, "dict": dict,
-          "None": None, "Optional": typing.Optional}
 
 
 # ------------------------------------------------------------------------------- parameters
@@ -66,42 +66,85 @@ def declared_parameters(name: str) -> dict[str, tuple[str, Any]]:
     return declared
 
 
-def _matches(value: Any, annotation: Any) -> bool:
-    """Whether ``value`` fits a simple annotation (int, str, list[str], X | None, ...)."""
-    if annotation is None or annotation is type(None):
-        return value is None
-    origin = typing.get_origin(annotation)
-    if origin in (types.UnionType, typing.Union):
-        return any(_matches(value, a) for a in typing.get_args(annotation))
-    if origin in (list, tuple):
-        (item,) = typing.get_args(annotation)[:1] or (typing.Any,)
-        return isinstance(value, list | tuple) and (
-            item is typing.Any or all(_matches(v, item) for v in value))
-    if annotation is float:
-        return isinstance(value, int | float) and not isinstance(value, bool)
-    if annotation is int:
-        return isinstance(value, int) and not isinstance(value, bool)
-    return isinstance(value, annotation)
+#: parameters every stage notebook declares besides its protocol's knobs
+COMMON_PARAMETERS = ("profile", "results_dir", "jobs", "backend")
+
+
+def stage_of(notebook: str) -> str:
+    """The stage a notebook reports (ValueError for a notebook of no stage)."""
+    for stage in STAGES.values():
+        if stage.notebook == notebook:
+            return stage.name
+    raise ValueError(f"notebook must be one of {[s.notebook for s in STAGES.values()]}, "
+                     f"got {notebook!r}")
+
+
+def allowed_parameters(notebook: str) -> tuple[str, ...]:
+    """The parameters of a stage notebook: the common ones and its protocol's knobs."""
+    from dppt.protocols import knob_names
+
+    return (*COMMON_PARAMETERS, *(k for k in knob_names(stage_of(notebook)) if k != "profile"))
+
+
+def _validate(notebook: str, values: Mapping[str, Any], allowed: Sequence[str]) -> None:
+    """Names among ``allowed``, values valid for the stage's protocol (ValueError naming it)."""
+    from dppt.protocols import make_protocol
+    from dppt.reproduce.sweep import validate_execution
+
+    unknown = sorted(set(values) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {unknown} for notebook {notebook}.ipynb: "
+                         f"allowed {list(allowed)}")
+    results_dir = values.get("results_dir")
+    if results_dir is not None and not isinstance(results_dir, str):
+        raise ValueError(f"notebook parameter 'results_dir' of {notebook}.ipynb must be a str "
+                         f"or None, got {results_dir!r}")
+    validate_execution(values.get("jobs", 1), values.get("backend", "loky"))
+    knobs = {k: v for k, v in values.items() if k not in COMMON_PARAMETERS}
+    try:
+        make_protocol(stage_of(notebook), values.get("profile", "paper"), **knobs)
+    except ValueError as err:
+        raise ValueError(f"notebook {notebook}.ipynb: {err}") from err
 
 
 def check_parameters(name: str, values: Mapping[str, Any]) -> dict[str, Any]:
-    """Validate papermill parameters of notebook ``name``; return them as a dict."""
+    """Validate papermill parameters of notebook ``name`` before a kernel starts.
+
+    Names must be declared in the notebook's parameters cell (which declares its stage's
+    protocol knobs, a test checks); values are validated against the protocol dataclass
+    (types, allowed names) by :func:`dppt.protocols.make_protocol`. Errors name the parameter
+    and what is allowed.
+    """
     declared = declared_parameters(name)
-    unknown = sorted(set(values) - set(declared))
-    if unknown:
-        raise ValueError(f"unknown parameter(s) {unknown} for notebook {name}.ipynb: allowed "
-                         f"{list(declared)}")
-    for key, value in values.items():
-        annotation = declared[key][0]
-        if not _matches(value, eval(annotation, {"__builtins__": {}}, _TYPES)):
-            raise ValueError(f"notebook parameter {key!r} of {name}.ipynb must be {annotation}, "
-                             f"got {value!r} ({type(value).__name__})")
+    _validate(name, {k: v for k, (_, v) in declared.items()} | dict(values), list(declared))
     return dict(values)
 
 
+def injected_names(namespace: Mapping[str, Any]) -> set[str]:
+    """Names assigned by papermill's injected cell (source starting ``# Parameters``), read
+    from IPython's input history, so an undeclared parameter is caught inside the kernel."""
+    names: set[str] = set()
+    for source in namespace.get("_ih", []) or []:
+        if not isinstance(source, str) or not source.lstrip().startswith("# Parameters"):
+            continue
+        for node in ast.parse(source).body:
+            targets = node.targets if isinstance(node, ast.Assign) else (
+                [node.target] if isinstance(node, ast.AnnAssign) else [])
+            names.update(t.id for t in targets if isinstance(t, ast.Name))
+    return names
+
+
 def notebook_parameters(name: str, namespace: Mapping[str, Any]) -> dict[str, Any]:
-    """Inside a notebook: the declared parameters' current values, validated."""
-    return check_parameters(name, {k: namespace[k] for k in declared_parameters(name)})
+    """Inside a notebook: the declared parameters' current values, validated (including any
+    parameter papermill injected that the notebook does not declare)."""
+    allowed = allowed_parameters(name)
+    missing = [k for k in allowed if k not in namespace]
+    if missing:
+        raise ValueError(f"notebook {name}.ipynb does not declare the parameter(s) {missing}")
+    values = {k: namespace[k] for k in allowed}
+    undeclared = injected_names(namespace) - set(allowed)
+    _validate(name, values | {k: namespace[k] for k in undeclared}, allowed)
+    return values
 
 
 # -------------------------------------------------------------------------------- execution
@@ -192,17 +235,17 @@ def _table(csv: Path, view: Any, note: str, skipped: Mapping[str, str]) -> str:
             f"<p class='meta'>{html.escape(note)}</p>")
 
 
-def _with_references(results_dir: Path) -> Any:
+def _with_references(reaching_dir: Path) -> Any:
     """Table I's view, with the reference rows when ``references.csv`` exists."""
-    path = results_dir / "reaching" / "references.csv"
+    path = reaching_dir / "references.csv"
     refs = pd.read_csv(path) if path.exists() else None
     return lambda table: tables.table1_beside_paper(table, refs)
 
 
-def _figures(results_dir: Path, stage: str, pattern: str, caption: str, page_dir: Path,
+def _figures(stage_dir: Path, stage: str, pattern: str, caption: str, page_dir: Path,
              embed: bool, skipped: Mapping[str, str]) -> str:
-    """The figures ``results_dir/stage/pattern`` side by side (two per row)."""
-    paths = sorted((results_dir / stage).glob(pattern))
+    """The figures ``stage_dir/pattern`` side by side (two per row)."""
+    paths = sorted(stage_dir.glob(pattern))
     if not paths:
         return _missing(caption, stage, skipped)
     cells = []
@@ -213,8 +256,8 @@ def _figures(results_dir: Path, stage: str, pattern: str, caption: str, page_dir
         else:  # relative to the page: displays from disk in a checkout, keeps the page small
             src = Path(os.path.relpath(path.resolve(), page_dir.resolve())).as_posix()
         cells.append(f'<figure><img src="{html.escape(src)}" alt="{html.escape(path.name)}">'
-                     f"<figcaption>{html.escape(caption + label)}. <code>results/{stage}/"
-                     f"{html.escape(path.name)}</code></figcaption></figure>")
+                     f"<figcaption>{html.escape(caption + label)}. <code>"
+                     f"{html.escape(_shown(path))}</code></figcaption></figure>")
     return "<div class='grid'>" + "".join(cells) + "</div>"
 
 
@@ -224,9 +267,14 @@ def _seconds(value: Any) -> str:
     return f"{value / 60:.1f} min" if value >= 120 else f"{value:.0f} s"
 
 
-def write_index(results_dir: Path, reports_dir: Path, run: Mapping[str, Any] | None = None,
-                embed_images: bool = False) -> Path:
-    """Write ``reports_dir/index.html`` from the stage outputs under ``results_dir``.
+def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
+                run: Mapping[str, Any] | None = None, embed_images: bool = False,
+                runs: Path | None = None) -> Path:
+    """Write ``reports_dir/index.html`` from the stage outputs in ``stage_dirs``.
+
+    ``stage_dirs`` maps a stage to its output folder (a single folder means
+    ``<folder>/<stage>`` for every stage). ``runs`` (default ``<repo>/runs``) is listed at the
+    end: every ablation run on this machine, with the knobs it changed.
 
     Both tables beside the paper's values, every figure, links to the stage reports and
     provenance. Figures are linked relative to the page (``../results/...``: they display when
@@ -235,9 +283,12 @@ def write_index(results_dir: Path, reports_dir: Path, run: Mapping[str, Any] | N
     """
     run = dict(run or {})
     skipped = run.get("skipped", {})
+    if isinstance(stage_dirs, str | Path):
+        stage_dirs = {name: Path(stage_dirs) / name for name in STAGES}
+    dirs = {name: Path(stage_dirs.get(name, REPO_ROOT / "results" / name)) for name in STAGES}
 
     def figures(stage: str, pattern: str, caption: str) -> str:
-        return _figures(results_dir, stage, pattern, caption, reports_dir, embed_images,
+        return _figures(dirs[stage], stage, pattern, caption, reports_dir, embed_images,
                         skipped)
 
     parts = ["<h1>Deep Predictive Policy Training, reproduced</h1>",
@@ -259,19 +310,19 @@ def write_index(results_dir: Path, reports_dir: Path, run: Mapping[str, Any] | N
     parts.append("<nav>Reports: " + (" ".join(links) or "none yet") + "</nav>")
     parts += [
         "<h2>Table I: simulated reaching, deterministic policies</h2>",
-        _table(results_dir / "reaching" / "table1.csv", _with_references(results_dir),
+        _table(dirs["reaching"] / "table1.csv", _with_references(dirs["reaching"]),
                "Mean reward over targets of the mean action after training, mean over trials "
                "[bootstrap 95 % interval], beside the paper's value; each policy scored with the "
                "reward it was trained with. References (not policies): the untrained policy "
                "(mean action 0) and the best of many prior samples through g_b (the decoder's "
                "ceiling).", skipped),
         "<h2>Table II: robot tasks, deterministic policies</h2>",
-        _table(results_dir / "robot_tasks" / "table2.csv", tables.table2_beside_paper,
+        _table(dirs["robot_tasks"] / "table2.csv", tables.table2_beside_paper,
                "Mean reward over attempts (and seeds) with no, known and unknown distractors "
                "[bootstrap 95 % interval over seeds], or ± std over the attempts of one seed.",
                skipped),
         "<h3>Which layer limits Table II?</h3>",
-        _table(results_dir / "robot_tasks" / "diagnosis.csv", tables.diagnosis_summary,
+        _table(dirs["robot_tasks"] / "diagnosis.csv", tables.diagnosis_summary,
                "Measured without perception: the behaviour ceiling (the best decoded prior "
                "sample per scene: what a perfect policy over g_b could get) and TRPO on the true "
                "object position (the paper's budget and four times it); mean over seeds "
@@ -287,17 +338,18 @@ def write_index(results_dir: Path, reports_dir: Path, run: Mapping[str, Any] | N
         "<h2>Fig. 7: feature points with known (top) and unknown (bottom) distractors</h2>",
         figures("perception", "*_features.png", "Fig. 7: feature points of f_p"),
         "<h2>Perception super-layer</h2>",
-        _table(results_dir / "perception" / "summary.csv", tables.perception_summary,
+        _table(dirs["perception"] / "summary.csv", tables.perception_summary,
                "Linear read-out of the 16 feature points to the object's table position, on real "
                "renders of the robot world (the paper shows Fig. 7 only).", skipped),
         figures("perception", "*_dataset.png", "Training inputs and their clean targets"),
         "<h2>Behaviour super-layer</h2>",
-        _table(results_dir / "behavior" / "summary.csv", tables.behavior_summary,
-               "Decoded prior samples should be valid and cover the training outcomes (SPEC §5; "
-               "the paper reports no numbers).", skipped),
+        _table(dirs["behavior"] / "summary.csv", tables.behavior_summary,
+               "Decoded prior samples should be valid and cover the training outcomes "
+               "(docs/design.md §5; the paper reports no numbers).", skipped),
         figures("behavior", "*_reconstructions.png", "Trajectory VAE: reconstructions"),
         figures("behavior", "*_traversal.png", "Trajectory VAE: latent traversals, coverage"),
-        _stages_table(results_dir, reports_dir, run),
+        _stages_table(dirs, reports_dir, run),
+        _runs_table(runs),
     ]
     page = ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
             "<title>dppt: reproduction report</title>"
@@ -305,10 +357,31 @@ def write_index(results_dir: Path, reports_dir: Path, run: Mapping[str, Any] | N
     return atomic_write(reports_dir / "index.html", lambda p: p.write_text(page, "utf-8"))
 
 
-def _stages_table(results_dir: Path, reports_dir: Path, run: Mapping[str, Any]) -> str:
+def _shown(path: Path) -> str:
+    """A path as a reader finds it: relative to the repository when inside it."""
+    path = Path(path).resolve()
+    return path.relative_to(REPO_ROOT).as_posix() if path.is_relative_to(REPO_ROOT) else str(path)
+
+
+def _runs_table(runs: Path | None) -> str:
+    """Every run under ``runs/`` (ablations, other profiles), newest first."""
+    from dppt.reproduce.runs import list_runs, runs_dir
+
+    frame = list_runs(runs or runs_dir())
+    if frame.empty:
+        return ("<h2>Other runs on this machine</h2><p class='meta'>None: every ablation or "
+                "non-paper profile writes to <code>runs/&lt;stage&gt;/&lt;hash&gt;/</code> "
+                "(git-ignored) and is listed here; <code>dppt runs</code> lists them too.</p>")
+    return ("<h2>Other runs on this machine</h2>" + frame.to_html(index=False, border=0) +
+            "<p class='meta'>Ablations and other profiles (git-ignored, never the committed "
+            "results); <code>changed</code>: the knobs that differ from the profile's "
+            "defaults.</p>")
+
+
+def _stages_table(dirs: Mapping[str, Path], reports_dir: Path, run: Mapping[str, Any]) -> str:
     rows = []
     for stage in STAGES.values():
-        prov = read_json(results_dir / stage.name / "provenance.json") or {}
+        prov = read_json(dirs[stage.name] / "provenance.json") or {}
         sweep = prov.get("sweep", {})
         report = (f'<a href="{stage.notebook}.html">{stage.notebook}.html</a>'
                   if (reports_dir / f"{stage.notebook}.html").exists() else "")

@@ -1,12 +1,22 @@
-"""``run_stage`` (one stage, cached and resumable) and ``reproduce`` (everything, then reports).
+"""``run_stage`` (one stage's protocol, cached and resumable) and ``reproduce`` (everything).
+
+There is one path from a protocol to its tables: :func:`run_stage` builds the protocol
+(:func:`dppt.protocols.make_protocol`: the profile's sizes and the caller's knobs, validated
+before any work), plans its trials, trains or loads the models they load, runs the unfinished
+trials (:mod:`dppt.reproduce.sweep`), assembles the tables and writes them. The command line's
+stage commands, :func:`reproduce` and the notebooks all go through it.
+
+Where results go (:func:`default_out`): the paper profile with default knobs is the *reference*
+run and writes the committed ``results/<stage>/``; any other protocol writes to the git-ignored
+``runs/<stage>/<protocol hash>/``, with ``config.json`` and ``provenance.json`` beside its
+tables, so an ablation never overwrites a committed result. ``out`` overrides both.
 
 ``reproduce`` validates the whole request first (stage names, profile, backend, jobs, every
-stage's options and every notebook's parameters) and raises a ValueError naming the bad
-parameter and the allowed values before any work starts or any file is written. It then runs
-the stages in dependency order (behaviour → perception → reaching → robot tasks), executes each
-stage's notebook with papermill, exports the HTML reports and writes ``reports/index.html``.
-The notebooks call :func:`run_stage` with the same parameters, so during a reproduction they only
-load the finished trials.
+stage's knobs and every notebook's parameters) and raises a ValueError naming the bad parameter
+and the allowed values before any work starts or any file is written. It then runs the stages
+in dependency order, executes each stage's notebook with papermill (the notebook *reads* the
+stage's outputs, it does not run the stage again), exports the HTML reports and writes the
+index: ``reports/`` for the reference run, ``runs/reports/<profile>-<hash>/`` otherwise.
 """
 
 from __future__ import annotations
@@ -16,26 +26,27 @@ import sys
 import time
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
+import pandas as pd
 from tqdm.auto import tqdm
 
-from dppt.io import REPO_ROOT, git_commit, machine, write_json
-from dppt.reproduce import stages as _stages
-from dppt.reproduce.stages import STAGES, StageOutput, get_stage
+from dppt.io import REPO_ROOT, config_hash, git_commit, machine, set_progress, write_json
+from dppt.protocols import PROFILES, is_reference, make_protocol, protocol_dict
+from dppt.reproduce.runs import default_out, read_json, relative, runs_dir
+from dppt.reproduce.stages import STAGES, Stage, StageOutput, get_stage, sweep_key
 from dppt.reproduce.sweep import run_trials, validate_execution
 
 
 class StageUnavailable(ValueError):
-    """A stage whose code is not in this checkout yet."""
+    """A stage whose code is not installed in this environment."""
 
 
-def _up_to_date(stage: _stages.Stage, output: StageOutput, out: Path) -> dict[str, Any] | None:
+def _up_to_date(stage: Stage, output: StageOutput, out: Path) -> dict[str, Any] | None:
     """The provenance on disk if ``out`` already holds this exact sweep's outputs, else None."""
-    from dppt.reproduce.report import read_json
-
     written = read_json(out / "provenance.json")
     if not written or written.get("sweep", {}).get("key") != output.provenance["sweep"]["key"]:
         return None
@@ -44,27 +55,41 @@ def _up_to_date(stage: _stages.Stage, output: StageOutput, out: Path) -> dict[st
     return written
 
 
+def _stage(name: str) -> Stage:
+    stage = get_stage(name)
+    if reason := stage.missing():
+        raise StageUnavailable(f"stage {name!r} cannot run: {reason}")
+    return stage
+
+
+def plan_stage(name: str, profile: str = "paper", **knobs: Any) -> tuple[Stage, Any, list]:
+    """Validate a stage's protocol (ValueError naming a bad knob) and plan its trials."""
+    stage = _stage(name)
+    protocol = make_protocol(name, profile, **knobs)
+    return stage, protocol, stage.plan(protocol)
+
+
 def run_stage(name: str, profile: str = "paper", out: str | Path | None = None, jobs: int = 1,
               backend: str = "loky", progress: bool = True, ray_address: str | None = None,
-              **options: Any) -> StageOutput:
-    """Run (or load) every trial of a stage and write its tables and figures under ``out``.
+              **knobs: Any) -> StageOutput:
+    """Run (or load) every trial of a stage's protocol and write its tables and figures.
 
-    ``out`` defaults to ``<repo>/results/<name>``; ``options`` are the stage's own (e.g.
-    ``trials``, ``algorithms`` for reaching; see ``STAGES[name].options``). Finished trials are
-    loaded from the cache; if none had to run and ``out`` already holds this sweep's outputs,
-    nothing is rewritten. Returns the tables, the provenance and the files written.
+    ``knobs`` are the fields of the stage's protocol (``dppt.protocols``; None: the profile's
+    value). ``out`` defaults to :func:`default_out`. Finished trials are loaded from the cache;
+    if none had to run and ``out`` already holds this sweep's outputs, nothing is rewritten.
+    Returns the tables, the provenance and where they were written (``output.out``).
     """
-    stage, trials = _validated_stage(name, profile, options)
+    stage, protocol, trials = plan_stage(name, profile, **knobs)
     validate_execution(jobs, backend)
-    out = Path(out) if out is not None else REPO_ROOT / "results" / name
-    _stages.LIBRARY_PROGRESS["enabled"] = progress and jobs == 1 and backend == "loky"
+    out = Path(out) if out is not None else default_out(name, protocol)
+    set_progress(progress and jobs == 1 and backend == "loky")
     try:
-        trials, extra = stage.prepare(trials, options)
+        trials, extra = stage.prepare(trials, progress and jobs == 1)
         sweep = run_trials(trials, jobs, backend, progress, f"{name} trials", ray_address)
     finally:
-        _stages.LIBRARY_PROGRESS["enabled"] = False
-    output = stage.assemble(sweep, profile, options, extra)
-    output.sweep = sweep
+        set_progress(False)
+    output = stage.assemble(sweep, protocol, extra)
+    output.sweep, output.out = sweep, out
     written = None if sweep.ran else _up_to_date(stage, output, out)
     if written is None:
         stage.write(output, out)
@@ -73,89 +98,150 @@ def run_stage(name: str, profile: str = "paper", out: str | Path | None = None, 
     return output
 
 
-def _validated_stage(name: str, profile: str, options: Mapping[str, Any]
-                     ) -> tuple[_stages.Stage, list]:
-    stage = get_stage(name)
-    if reason := stage.missing():
-        raise StageUnavailable(f"stage {name!r} cannot run yet: {reason}")
-    stage.check_options(dict(options))
-    return stage, stage.plan(profile, **options)
+# -------------------------------------------------------------------------- reading outputs
+@dataclass
+class StageResults:
+    """A stage's written outputs, read back: its tables (CSV), provenance and figures' folder."""
+
+    stage: str
+    out: Path
+    provenance: dict[str, Any] = field(default_factory=dict)
+
+    @cached_property
+    def tables(self) -> dict[str, pd.DataFrame]:
+        return {p.stem: pd.read_csv(p) for p in sorted(self.out.glob("*.csv"))}
+
+    @property
+    def protocol(self) -> dict[str, Any]:
+        return self.provenance.get("protocol", {})
 
 
+def read_stage(name: str, out: str | Path) -> StageResults:
+    """The outputs a stage wrote under ``out`` (ValueError if there are none)."""
+    out = Path(out)
+    provenance = read_json(out / "provenance.json")
+    if provenance is None or provenance.get("stage", name) != name:
+        raise ValueError(f"no {name} outputs in {out} (no provenance.json of that stage)")
+    return StageResults(name, out, provenance)
+
+
+def stage_results(name: str, profile: str = "paper", results_dir: str | Path | None = None,
+                  jobs: int = 1, backend: str = "loky", progress: bool = False,
+                  **knobs: Any) -> StageResults:
+    """A stage's outputs for a protocol: *read* when ``results_dir`` (default
+    :func:`default_out`) already holds exactly this sweep's outputs (same protocol, same code,
+    same models: the same sweep key, computed without training anything), else *run* by
+    :func:`run_stage`.
+
+    The notebooks call this: after ``dppt reproduce``, or on a fresh clone with the committed
+    results, they read; a stage runs once per reproduction, never twice.
+    """
+    stage, protocol, trials = plan_stage(name, profile, **knobs)
+    out = Path(results_dir) if results_dir is not None else default_out(name, protocol)
+    written = read_json(out / "provenance.json")
+    trials, _ = stage.dependencies(trials)
+    if written and written.get("sweep", {}).get("key") == sweep_key(trials):
+        return read_stage(name, out)
+    output = run_stage(name, profile, out, jobs, backend, progress, **knobs)
+    return read_stage(name, output.out)
+
+
+def notebook_stage(name: str, namespace: Mapping[str, Any]) -> Any:
+    """Inside a notebook: validate its parameters, then read (or run) its stage's outputs.
+
+    Returns :class:`StageResults`: ``tables``, ``provenance``, ``out``.
+    """
+    from dppt.reproduce.report import COMMON_PARAMETERS, notebook_parameters, stage_of
+
+    params = notebook_parameters(name, namespace)
+    knobs = {k: v for k, v in params.items() if k not in COMMON_PARAMETERS}
+    return stage_results(stage_of(name), params["profile"], params["results_dir"],
+                         params["jobs"], params["backend"], **knobs)
+
+
+# ---------------------------------------------------------------------------- reproduction
 @dataclass
 class Request:
-    """A validated reproduction: which stages run with which options, and which are skipped."""
+    """A validated reproduction: which stages run with which knobs, and where."""
 
     profile: str
     stages: list[str]
-    options: dict[str, dict[str, Any]]
+    knobs: dict[str, dict[str, Any]]
     skipped: dict[str, str]
     jobs: int
     backend: str
+    outs: dict[str, Path]
+    reports_dir: Path
 
 
 def validate(profile: str = "paper", only: Sequence[str] | None = None, jobs: int = 1,
-             backend: str = "loky", stage_options: Mapping[str, Mapping[str, Any]] | None = None,
-             reports: bool = True) -> Request:
+             backend: str = "loky", stage_knobs: Mapping[str, Mapping[str, Any]] | None = None,
+             reports: bool = True, out: str | Path | None = None) -> Request:
     """Check a whole reproduction request before any work (ValueError naming the parameter).
 
-    Without ``only``, stages whose code is not in this checkout are skipped with a warning;
-    a stage named in ``only`` must be runnable.
+    Without ``only``, stages whose code is not installed are skipped with a warning; a stage
+    named in ``only`` must be runnable.
     """
-    if profile not in _stages.PROFILES:
-        raise ValueError(f"profile must be one of {_stages.PROFILES}, got {profile!r}")
+    if profile not in PROFILES:
+        raise ValueError(f"profile must be one of {tuple(PROFILES)}, got {profile!r}")
     validate_execution(jobs, backend)
     if only is not None and (isinstance(only, str) or not only):
         raise ValueError(f"only must be a non-empty list of {tuple(STAGES)}, got {only!r}")
-    for name in only or ():
+    for name in [*(only or ()), *(stage_knobs or {})]:
         get_stage(name)
-    stage_options = {k: dict(v) for k, v in (stage_options or {}).items()}
-    for name in stage_options:
-        get_stage(name)
-    names = [n for n in STAGES if only is None or n in only]
-    chosen, skipped = [], {}
-    for name in names:
+    knobs = {k: dict(v) for k, v in (stage_knobs or {}).items()}
+    chosen, skipped, outs, protocols = [], {}, {}, {}
+    for name in STAGES:
+        if only is not None and name not in only:
+            continue
         reason = STAGES[name].missing()
         if reason and only is not None:
-            raise StageUnavailable(f"stage {name!r} cannot run yet: {reason}")
+            raise StageUnavailable(f"stage {name!r} cannot run: {reason}")
         if reason:
             skipped[name] = reason
             continue
-        _validated_stage(name, profile, stage_options.get(name, {}))
+        _, protocols[name], _ = plan_stage(name, profile, **knobs.get(name, {}))
+        outs[name] = (Path(out) / "results" / name if out is not None
+                      else default_out(name, protocols[name]))
         if reports:
             from dppt.reproduce.report import check_parameters
 
-            check_parameters(STAGES[name].notebook, _notebook_parameters(
-                name, profile, Path("results") / name, stage_options.get(name, {})))
+            check_parameters(STAGES[name].notebook, notebook_parameters(
+                profile, outs[name], knobs.get(name, {})))
         chosen.append(name)
-    return Request(profile, chosen, {n: stage_options.get(n, {}) for n in chosen}, skipped,
-                   jobs, backend)
+    if out is not None:
+        reports_dir = Path(out) / "reports"
+    elif all(is_reference(p) for p in protocols.values()):
+        reports_dir = REPO_ROOT / "reports"
+    else:
+        key = config_hash({n: protocol_dict(p) for n, p in protocols.items()}, length=12)
+        reports_dir = runs_dir() / "reports" / f"{profile}-{key}"
+    return Request(profile, chosen, {n: knobs.get(n, {}) for n in chosen}, skipped, jobs,
+                   backend, outs, reports_dir)
 
 
-def _notebook_parameters(name: str, profile: str, results_dir: Path,
-                         options: Mapping[str, Any]) -> dict[str, Any]:
-    """A notebook's papermill parameters: the stage's run, read back from the cache."""
-    values = {k: list(v) if isinstance(v, tuple) else v for k, v in options.items()}
+def notebook_parameters(profile: str, results_dir: Path, knobs: Mapping[str, Any]
+                        ) -> dict[str, Any]:
+    """A notebook's papermill parameters: the stage's protocol and where its outputs are."""
+    values = {k: list(v) if isinstance(v, tuple) else v for k, v in knobs.items()}
     return {"profile": profile, "results_dir": str(results_dir), **values}
 
 
 def reproduce(profile: str = "paper", only: Sequence[str] | None = None, jobs: int = 1,
               backend: str = "loky", out: str | Path | None = None, reports: bool = True,
               progress: bool = True, ray_address: str | None = None,
-              stage_options: Mapping[str, Mapping[str, Any]] | None = None,
+              stage_knobs: Mapping[str, Mapping[str, Any]] | None = None,
               command: str | None = None) -> dict[str, Any]:
     """Run the stages, then (``reports``) the notebooks, HTML reports and index.
 
-    Results go to ``<out>/results/<stage>/``, reports to ``<out>/reports/`` (``out`` defaults
-    to the repository). ``stage_options`` maps a stage to its options (as in :func:`run_stage`;
-    they are passed to its notebook too). Returns the run record written to
-    ``reports/provenance.json``.
+    Each stage's results go to :func:`default_out` (or ``<out>/results/<stage>/``), the reports
+    to ``reports/`` for the reference run (or ``<out>/reports/``, else ``runs/reports/...``).
+    ``stage_knobs`` maps a stage to its protocol's knobs (passed to its notebook too). Returns
+    the run record written to ``<reports>/provenance.json``.
     """
-    request = validate(profile, only, jobs, backend, stage_options, reports)
+    request = validate(profile, only, jobs, backend, stage_knobs, reports, out)
     for name, reason in request.skipped.items():
         warnings.warn(f"skipping stage {name!r}: {reason}", RuntimeWarning, stacklevel=2)
-    root = Path(out) if out is not None else REPO_ROOT
-    results, reports_dir = root / "results", root / "reports"
     started, start = time.strftime("%Y-%m-%dT%H:%M:%S%z"), time.perf_counter()
     steps = request.stages + (["reports"] if reports else [])
     bar = tqdm(steps, desc="reproduce", unit="stage", disable=not progress)
@@ -166,11 +252,12 @@ def reproduce(profile: str = "paper", only: Sequence[str] | None = None, jobs: i
     for name in request.stages:
         bar.set_postfix_str(name)
         t = time.perf_counter()
-        output = run_stage(name, profile, results / name, jobs, backend, progress, ray_address,
-                           **request.options[name])
+        output = run_stage(name, profile, request.outs[name], jobs, backend, progress,
+                           ray_address, **request.knobs[name])
         record["stages"][name] = {"seconds": round(time.perf_counter() - t, 3),
                                   "trials": len(output.sweep.trials),
-                                  "cached": output.sweep.cached}
+                                  "cached": output.sweep.cached,
+                                  "out": relative(request.outs[name])}
         bar.update()
     if reports:
         from dppt.reproduce.report import execute_notebook, export_html, write_index
@@ -178,17 +265,22 @@ def reproduce(profile: str = "paper", only: Sequence[str] | None = None, jobs: i
         bar.set_postfix_str("notebooks")
         t = time.perf_counter()
         for name in request.stages:
-            notebook = STAGES[name].notebook
-            parameters = _notebook_parameters(name, profile, (results / name).resolve(),
-                                              request.options[name])
-            export_html(execute_notebook(notebook, parameters, reports_dir))
+            parameters = notebook_parameters(profile, request.outs[name].resolve(),
+                                             request.knobs[name])
+            export_html(execute_notebook(STAGES[name].notebook, parameters,
+                                         request.reports_dir))
         record["reports_seconds"] = round(time.perf_counter() - t, 3)
     record.update({"duration_seconds": round(time.perf_counter() - start, 3),
                    "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                    "git_commit": git_commit(), "machine": machine()})
     if reports:
-        write_json(reports_dir / "provenance.json", record)
-        write_index(results, reports_dir, record)
+        write_json(request.reports_dir / "provenance.json", record)
+        write_index(request.outs, request.reports_dir, record)
+        if request.reports_dir == REPO_ROOT / "reports":  # the reference run: README tables
+            from dppt.reproduce.readme import update_readme
+
+            update_readme(stage_dirs=request.outs)
+        record["reports_dir"] = str(request.reports_dir)
         bar.update()
     bar.close()
     return record

@@ -7,13 +7,14 @@ a pure function of the config. Each finished trial is written at once, atomicall
 
     <cache>/trials/<stage>/<key>.pkl        (cache = dppt.io.cache_dir(), outside git)
 
-where ``key`` is a hash of the stage, the config's type and fields, and the cache keys of the
-models the trial loads (:func:`trial_key`). A
-sweep first loads every trial whose file exists and runs only the others, so a re-run skips
-finished work and a run killed at any point (even by SIGKILL: a file is either complete or absent)
-resumes where it stopped and ends with exactly the results of an uninterrupted run. A retrained
-upstream model (new behaviour data, say) changes the keys; the key does not include the
-experiment's own code, so after changing it delete ``<cache>/trials/<stage>``.
+where ``key`` is a hash of the stage, the config's type and fields, the cache keys of the
+models the trial loads and a fingerprint of the source code it runs (:func:`trial_key`,
+:mod:`dppt.fingerprint`). A sweep first loads every trial whose file exists and runs only the
+others, so a re-run skips finished work and a run killed at any point (even by SIGKILL: a file
+is either complete or absent) resumes where it stopped and ends with exactly the results of an
+uninterrupted run. A retrained upstream model (new behaviour data, say) or an edit to the code
+a trial runs changes its key, so it runs again; an unreadable (truncated) trial file is
+reported and re-run.
 
 Backends: in-process when ``jobs == 1``; ``loky`` (joblib's process pool) for ``jobs > 1``;
 ``ray`` (``ray.init(address)`` of a running cluster, or a local instance with ``jobs`` CPUs).
@@ -61,20 +62,21 @@ class Trial:
     fn: Callable[[Any], Any]
     config: Any
     deps: Any = None
+    code: str = ""  #: fingerprint of the source the trial runs (``dppt.fingerprint``)
 
     @cached_property
     def key(self) -> str:
-        return trial_key(self.stage, self.config, self.deps)
+        return trial_key(self.stage, self.config, self.deps, self.code)
 
     @property
     def path(self) -> Path:
         return trials_dir(self.stage) / f"{self.key}.pkl"
 
 
-def trial_key(stage: str, config: Any, deps: Any = None) -> str:
-    """A stable hash of a trial: stage, config type and fields, dependencies, file format."""
+def trial_key(stage: str, config: Any, deps: Any = None, code: str = "") -> str:
+    """A stable hash of a trial: stage, config type and fields, dependencies, code, format."""
     kind = f"{type(config).__module__}.{type(config).__qualname__}"
-    return config_hash("dppt-trial", TRIAL_FORMAT, stage, kind, config, deps)
+    return config_hash("dppt-trial", TRIAL_FORMAT, stage, kind, config, deps, code)
 
 
 def trials_dir(stage: str) -> Path:

@@ -1,1 +1,1 @@
-"""Simulated PR2 worlds, arm, camera and tasks (SPEC §2-§4)."""
+"""Simulated PR2 worlds, arm, camera and tasks (docs/design.md §2-§4)."""

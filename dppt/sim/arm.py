@@ -1,4 +1,4 @@
-"""The PR2 left arm: its kinematic constants (SPEC §3) and the command safety layer.
+"""The PR2 left arm: its kinematic constants (docs/design.md §3) and the command safety layer.
 
 The numbers below are those of ``pr2_description`` (left arm, ``reflect=+1``) and are checked
 against the compiled MJCF by ``tests/test_arm.py``. Commands are joint velocities (rad/s), held

@@ -1,4 +1,4 @@
-"""The overhead camera and the paper's image pipeline (paper Sec. IV-A, SPEC §3).
+"""The overhead camera and the paper's image pipeline (paper Sec. IV-A, docs/design.md §3).
 
 Render 640x480 RGB from the ``overhead`` camera, crop the central 550x350 pixels, resize to
 200x200 (bilinear, precomputed gather indices: no per-frame allocation of weights), and

@@ -1,4 +1,4 @@
-"""Batched open-loop execution of velocity trajectories with ``mujoco.rollout`` (SPEC §3).
+"""Batched open-loop execution of velocity trajectories with ``mujoco.rollout`` (docs/design.md §3).
 
 A batch ``[B, 20, 7]`` of joint-velocity commands (rad/s) goes through the safety layer, gets the
 ``robot`` world's seeded execution noise and actuation delay, is held for 0.1 s per command
@@ -19,8 +19,8 @@ from mujoco import rollout
 from dppt.sim import arm
 from dppt.sim.worlds import SUBSTEPS, WorldConfig
 
-CONTROL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_EQ_ACTIVE)
-STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+CONTROL_FIELDS = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_EQ_ACTIVE)
+STATE_FIELDS = mujoco.mjtState.mjSTATE_FULLPHYSICS
 GRIPPER_OPEN, GRIPPER_CLOSED = 0.0, -0.045
 CHUNK = 100  #: episodes per rollout call (bounds the memory of the returned states)
 
@@ -52,8 +52,8 @@ class Executor:
         self.nthread = nthread or n_threads()
         self.datas = [mujoco.MjData(model) for _ in range(self.nthread)]
         self._pool = rollout.Rollout(nthread=self.nthread) if self.nthread > 1 else None
-        self.nstate = mujoco.mj_stateSize(model, STATE_SPEC)
-        self.ncontrol = mujoco.mj_stateSize(model, CONTROL_SPEC)
+        self.nstate = mujoco.mj_stateSize(model, STATE_FIELDS)
+        self.ncontrol = mujoco.mj_stateSize(model, CONTROL_FIELDS)
         self.eq_ball = model.equality("ball_in_hand").id
 
     def close(self) -> None:
@@ -96,10 +96,10 @@ class Executor:
             ctrl = self.controls(u[sl], schedule)
             if self._pool is not None:
                 s, d = self._pool.rollout(self.model, self.datas, initial_state[sl], ctrl,
-                                          control_spec=CONTROL_SPEC)
+                                          control_spec=CONTROL_FIELDS)
             else:
                 s, d = rollout.rollout(self.model, self.datas[0], initial_state[sl], ctrl,
-                                       control_spec=CONTROL_SPEC)
+                                       control_spec=CONTROL_FIELDS)
             states.append(s)
             sensors.append(d)
         return np.concatenate(states), np.concatenate(sensors)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import mujoco
@@ -46,16 +45,3 @@ def render_scenes(out_dir: str | Path, seed: int = 1, width: int = 480,
 
 
 __all__ = ["render_scenes"]
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    """``dppt render-scenes [--out DIR]``."""
-
-    def run(args: argparse.Namespace) -> int:
-        for path in render_scenes(args.out):
-            print(f"wrote {path}")
-        return 0
-
-    cmd = sub.add_parser("render-scenes", help="PNG pictures of the three task scenes")
-    cmd.add_argument("--out", default="docs/img")
-    cmd.set_defaults(func=run)

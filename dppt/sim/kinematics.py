@@ -1,4 +1,4 @@
-"""Forward and inverse kinematics of the tool frame (SPEC §3), on the compiled MuJoCo model.
+"""Forward and inverse kinematics of the tool frame (design.md §3), on the compiled MuJoCo model.
 
 Used by the tasks (tool position), the blind controllers (IK of random table points) and the
 tests (scripted grasps). Kinematics are identical in both worlds.

@@ -1,4 +1,4 @@
-"""The two MuJoCo worlds built from one scene description (SPEC §2).
+"""The two MuJoCo worlds built from one scene description (docs/design.md §2).
 
 ``sim`` is the nominal model, the paper's Gazebo: blind-controller trajectories for the behaviour
 VAEs are generated here, and the simulated reaching experiment runs here. ``robot`` stands in for
@@ -94,7 +94,7 @@ def arm_ids(model: mujoco.MjModel) -> dict[str, np.ndarray]:
 
 
 def perturb(model: mujoco.MjModel, p: RobotPerturbation) -> None:
-    """Apply the robot-world perturbations to a compiled model in place (SPEC §2)."""
+    """Apply the robot-world perturbations to a compiled model in place (docs/design.md §2)."""
     ids = arm_ids(model)
     dof, body = ids["dof"], ids["body"]
     model.dof_damping[dof] *= p.damping_scale

@@ -1,4 +1,4 @@
-<!-- One scene description for both worlds (SPEC §2-§3): the PR2 left arm and gripper built from
+<!-- One scene description for both worlds (docs/design.md §2-§3): the PR2 left arm and gripper built from
      primitives, a table, the overhead camera, the task object ("Pikachu"), the throwing ball and a
      pool of visual-only distractors. The `robot` world perturbs the compiled model in Python
      (dppt/sim/worlds.py); nothing here differs between worlds.
@@ -143,7 +143,7 @@
     </body>
 
     <!-- Distractor pool, visual only, placed by mocap (parked below the floor when unused).
-         known: seen by perception training; unknown: never seen (SPEC §3). -->
+         known: seen by perception training; unknown: never seen (docs/design.md §3). -->
     <body name="known_0" mocap="true" pos="0 0 -1" childclass="distractor">
       <geom type="box" size="0.025 0.025 0.025" pos="0 0 0.025" rgba="0.85 0.1 0.1 1"/>
     </body>
@@ -189,7 +189,7 @@
   </sensor>
 
   <actuator>
-    <!-- Joint-velocity servos (SPEC §3): ctrl in rad/s, force limited to the PR2's efforts. -->
+    <!-- Joint-velocity servos (docs/design.md §3): ctrl in rad/s, force limited to the PR2's efforts. -->
     <velocity name="v_shoulder_pan" joint="l_shoulder_pan_joint" kv="150" forcerange="-30 30"/>
     <velocity name="v_shoulder_lift" joint="l_shoulder_lift_joint" kv="150" forcerange="-30 30"/>
     <velocity name="v_upper_arm_roll" joint="l_upper_arm_roll_joint" kv="60" forcerange="-30 30"/>

@@ -1,4 +1,4 @@
-"""The three tasks of the paper, one module each (SPEC §4)."""
+"""The three tasks of the paper, one module each (docs/design.md §4)."""
 
 from __future__ import annotations
 

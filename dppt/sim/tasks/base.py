@@ -1,4 +1,4 @@
-"""What every task shares: scenes from seeds, observations, batched execution (SPEC §4).
+"""What every task shares: scenes from seeds, observations, batched execution (docs/design.md §4).
 
 A task (dm_control-suite style: a short module per task in this package) says where its object
 goes, which start posture and gripper schedule it uses, and how an executed episode is scored.
@@ -16,7 +16,7 @@ import numpy as np
 
 from dppt.sim import arm
 from dppt.sim.camera import Camera, pipeline, project
-from dppt.sim.execution import STATE_SPEC, Executor, Schedule
+from dppt.sim.execution import STATE_FIELDS, Executor, Schedule
 from dppt.sim.worlds import SUBSTEPS, WorldConfig, arm_ids, load_model
 
 TABLE_Z = 0.4  #: table top height (m)
@@ -24,7 +24,7 @@ DISTRACTOR_FAMILIES = ("none", "known", "unknown")
 #: where unused free bodies go: below the floor, falling freely (no contacts to compute, 40 %
 #: faster rollouts than resting on the floor) and out of view
 PARK = np.array([-0.8, -0.9, -3.0])
-DISTANCE_UNIT = 0.1  #: rewards measure distances in decimetres (SPEC §4)
+DISTANCE_UNIT = 0.1  #: rewards measure distances in decimetres (docs/design.md §4)
 
 
 @dataclass(frozen=True)
@@ -145,10 +145,10 @@ class Task:
         """Hook for task-specific placement (the ball in the hand for throwing)."""
 
     def initial_states(self, scenes: list[Scene]) -> np.ndarray:
-        out = np.empty((len(scenes), mujoco.mj_stateSize(self.model, STATE_SPEC)))
+        out = np.empty((len(scenes), mujoco.mj_stateSize(self.model, STATE_FIELDS)))
         for i, scene in enumerate(scenes):
             self.place(self._data, scene)
-            mujoco.mj_getState(self.model, self._data, out[i], STATE_SPEC)
+            mujoco.mj_getState(self.model, self._data, out[i], STATE_FIELDS)
         return out
 
     def render(self, scene: Scene, segmentation: bool = False) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Grasping (paper Sec. IV-C, SPEC §4), in the ``robot`` world.
+"""Grasping (paper Sec. IV-C, docs/design.md §4), in the ``robot`` world.
 
 The task object stands on the table. The gripper closes at a fixed step (``CLOSE_STEP``) and the
 rest of the trajectory should lift it. Reward: +2 if the object ends lifted clear of the table

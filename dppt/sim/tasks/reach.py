@@ -1,4 +1,4 @@
-"""Reaching (paper Sec. IV-B, SPEC §4): move the tool frame over a 2-D target on the table.
+"""Reaching (paper Sec. IV-B, design.md §4): move the tool frame over a 2-D target on the table.
 
 Runs in the ``sim`` world with the grasp behaviour. The reward compares the final 2-D tool
 position ``p`` with the target ``p*``: continuous ``r = 1 - ||p - p*||^(1/2)`` (decimetres), or

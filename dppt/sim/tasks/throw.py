@@ -1,4 +1,4 @@
-"""Ball throwing (paper Sec. IV-C, SPEC §4), in the ``robot`` world.
+"""Ball throwing (paper Sec. IV-C, docs/design.md §4), in the ``robot`` world.
 
 The ball starts in the gripper (held by the ``ball_in_hand`` weld) and is released at the fixed
 step ``RELEASE_STEP``; the task object stands farther away on the table. Qualitative reward, as

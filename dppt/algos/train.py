@@ -5,7 +5,7 @@ sets up ``n`` episodes and returns their states (``s = f_p(o)`` for the robot ta
 target for reaching, a random context for :class:`~dppt.policy.bandit.LinearBandit`); ``step``
 runs them with latent actions (``u = g_b(a)`` on the robot) and returns one terminal reward each.
 
-Reproducibility (SPEC §10): ``seed`` seeds torch and the numpy ``Generator`` that draws every
+Reproducibility (design.md §10): ``seed`` seeds torch and the numpy ``Generator`` that draws every
 state, action and CEM parameter sample. The policy's hidden-layer initialisation happens when
 the policy is built: pass ``algorithm`` by name (the policy is then built from ``seed``) or build
 the policy with ``GaussianMLPPolicy(..., seed=...)`` for bit-identical records.
@@ -20,7 +20,8 @@ import pandas as pd
 import torch
 from tqdm.auto import trange
 
-from dppt.algos import Algorithm, make_algorithm
+from dppt.algos.base import Algorithm
+from dppt.algos.registry import make_algorithm
 from dppt.policy.gaussian_mlp import GaussianMLPPolicy
 
 

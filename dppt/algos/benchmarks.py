@@ -1,6 +1,6 @@
-"""Benchmarks of the policy layer for ``dppt bench`` (SPEC §10: speed as ratios to a bare baseline).
+"""Benchmarks of the policy layer for ``dppt bench`` (speed as ratios to a bare baseline).
 
-``trpo_update_ms`` times one TRPO update (issue 4 requires ≤ 50 ms) on the paper's batch size:
+``trpo_update_ms`` times one TRPO update (the bar is ≤ 50 ms) on the paper's batch size:
 25 one-step episodes, 16-D state (the perception features), 5-D latent action.
 ``policy_forward_backward_ms`` is the bare baseline of the same run: one forward and backward pass
 of the same policy's log-likelihood on the same batch; TRPO costs about 10 conjugate-gradient

@@ -1,0 +1,104 @@
+"""Fingerprints of the package's own source code, so that cached work knows the code it ran.
+
+A cached model or trial is keyed by its config, its data and :func:`code_fingerprint` of the
+``dppt`` modules it executes: the modules named as roots and every ``dppt`` module they import,
+directly or not (found statically from the source, function-level imports included, together
+with the packages' ``__init__`` modules that importing them runs). Editing an algorithm then
+re-runs the trials that train with it, but retrains no behaviour or perception model (their
+modules never import the algorithms), and editing the reporting code (``dppt.reproduce``)
+changes no key at all (no experiment imports it).
+
+``exclude`` cuts the closure: an excluded module is neither hashed nor followed unless it is
+a root itself. The reaching and robot-task trials use it so that a trial depends on the one
+algorithm it trains with, not on all four that ``dppt.algos`` imports.
+
+Comments and docstrings count as code here: the fingerprint is of the files' bytes, which is
+simple, and a re-run after a docstring edit is the safe side of wrong.
+"""
+
+from __future__ import annotations
+
+import ast
+import functools
+import hashlib
+import importlib.util
+from collections.abc import Iterable
+from pathlib import Path
+
+PACKAGE = "dppt"
+
+
+@functools.cache
+def _source(module: str) -> tuple[Path, bytes] | None:
+    """The file and bytes of a ``dppt`` module (None if there is no such module)."""
+    try:
+        spec = importlib.util.find_spec(module)
+    except (ModuleNotFoundError, ValueError):
+        return None
+    if spec is None or not spec.origin or not spec.origin.endswith(".py"):
+        return None
+    path = Path(spec.origin)
+    return path, path.read_bytes()
+
+
+def _parents(module: str) -> list[str]:
+    parts = module.split(".")
+    return [".".join(parts[:i]) for i in range(1, len(parts))]
+
+
+@functools.cache
+def imports(module: str) -> tuple[str, ...]:
+    """The ``dppt`` modules that ``module`` imports anywhere in its source (sorted)."""
+    found = _source(module)
+    if found is None:
+        return ()
+    path, data = found
+    is_package = path.name == "__init__.py"
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(data, filename=str(path))):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:  # relative import
+                base = module.split(".")[: len(module.split(".")) - node.level + is_package]
+                parent = ".".join(base + ([node.module] if node.module else []))
+            else:
+                parent = node.module or ""
+            names.add(parent)
+            names.update(f"{parent}.{alias.name}" for alias in node.names)
+    found_modules = set()
+    for name in names:
+        if name == PACKAGE or name.startswith(PACKAGE + "."):
+            if _source(name) is not None:  # ``from dppt.x import function``: the module only
+                found_modules.add(name)
+    return tuple(sorted(found_modules))
+
+
+def closure(roots: Iterable[str], exclude: Iterable[str] = ()) -> tuple[str, ...]:
+    """Every ``dppt`` module that importing ``roots`` runs, without following ``exclude``."""
+    roots, excluded = list(roots), set(exclude)
+    for root in roots:
+        if _source(root) is None:
+            raise ValueError(f"no module {root!r} in the {PACKAGE} package")
+    seen: set[str] = set()
+    todo = list(roots)
+    while todo:
+        module = todo.pop()
+        if module in seen:
+            continue
+        seen.add(module)
+        for name in (*_parents(module), *imports(module)):
+            if name not in seen and (name not in excluded or name in roots):
+                todo.append(name)
+    return tuple(sorted(m for m in seen if _source(m) is not None))
+
+
+def code_fingerprint(roots: Iterable[str], exclude: Iterable[str] = ()) -> str:
+    """A short hash of the source of :func:`closure` ``(roots, exclude)``."""
+    h = hashlib.sha256()
+    for module in closure(roots, exclude):
+        h.update(module.encode() + b"\0" + _source(module)[1] + b"\0")
+    return h.hexdigest()[:16]
+
+
+__all__ = ["closure", "code_fingerprint", "imports"]

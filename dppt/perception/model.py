@@ -1,0 +1,122 @@
+"""Trained perception super-layers, cached: ``load_perception(variant, protocol)`` gives ``f_p``.
+
+A perception model is identified by its training set's :class:`DatasetConfig` and its
+:class:`PerceptionTrainConfig`, both made from a :class:`~dppt.protocols.PerceptionProtocol`
+by :func:`perception_model` (the one place, so the perception stage, the robot tasks and the
+cache keys always name the same model). Its cache key hashes both configs, the dataset's
+content and the source of the training code (:mod:`dppt.fingerprint`); :func:`model_key`
+gives the part that is known before anything is rendered. A truncated or corrupt checkpoint is
+reported with its path and retrained.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dppt.checkpoint import CorruptCheckpoint, read_metadata
+from dppt.fingerprint import code_fingerprint
+from dppt.io import CORRUPT_FILE_ERRORS, cache_dir, config_hash, discard_corrupt
+from dppt.perception.checkpoints import load_spatial_autoencoder, save_spatial_autoencoder
+from dppt.perception.dataset import DatasetConfig, PerceptionDataset, build_dataset, dataset_path
+from dppt.perception.spatial_autoencoder import SpatialAutoencoder, SpatialAutoencoderConfig
+from dppt.perception.train import PerceptionTrainConfig, train_spatial_autoencoder
+from dppt.protocols import PERCEPTION_VARIANTS, PerceptionProtocol, make_protocol
+
+
+def perception_model(variant: str, protocol: PerceptionProtocol | str = "paper"
+                     ) -> tuple[DatasetConfig, PerceptionTrainConfig]:
+    """The training set's and the training's configs of ``variant`` under a protocol.
+
+    The network (:mod:`dppt.perception.spatial_autoencoder`) starts with a softmax temperature
+    of 0.05 instead of the architecture's default 0.1 (``PerceptionProtocol``): at the quick
+    size one dataset draw learnt nothing at 0.1 (median read-out errors 8-9 cm, feature points
+    parked on static table edges) and 0.56 / 0.53 / 0.67 cm at 0.05; on other draws both
+    learnt. A sharper softmax makes each point follow its filter's strongest response from the
+    start, and the yellow object is one.
+    """
+    if variant not in PERCEPTION_VARIANTS:
+        raise ValueError(f"variant must be one of {PERCEPTION_VARIANTS}, got {variant!r}")
+    p = make_protocol("perception", protocol) if isinstance(protocol, str) else protocol
+    network = SpatialAutoencoderConfig(initial_temperature=p.initial_temperature)
+    return (DatasetConfig(variant=variant, n_base=p.n_base, n_variants=p.n_variants,
+                          seed=p.seed),
+            PerceptionTrainConfig(model=network, epochs=p.epochs, batch_size=p.batch_size,
+                                  lr=p.lr, smoothness_weight=p.smoothness_weight, seed=p.seed))
+
+
+def training_code() -> str:
+    """Fingerprint of the code that trains a model (not the dataset's, which its key holds)."""
+    return code_fingerprint(["dppt.perception.model"])
+
+
+def model_key(data: DatasetConfig, train: PerceptionTrainConfig) -> dict[str, str]:
+    """What a trained model depends on, computable before rendering or training anything."""
+    return {"dataset": data.key(), "train": config_hash(train, training_code())}
+
+
+def checkpoint_stem(variant: str, config: PerceptionTrainConfig, content_hash: str) -> Path:
+    """Cache location of the model trained with ``config`` on data of ``content_hash``."""
+    key = config_hash(config, content_hash, training_code())
+    return cache_dir() / "perception" / f"sae-{variant}-{key}"
+
+
+def _load(stem: Path, config: PerceptionTrainConfig, content_hash: str
+          ) -> SpatialAutoencoder | None:
+    """The cached model at ``stem``, or None (absent, or corrupt: then deleted with a warning)."""
+    if not stem.with_suffix(".pt").exists():
+        return None
+    try:
+        return load_spatial_autoencoder(stem, config.model, content_hash)
+    except CorruptCheckpoint as err:
+        discard_corrupt(err.path, err, stem.with_suffix(".pt"), stem.with_suffix(".json"))
+        return None
+
+
+def load_perception(variant: str, protocol: PerceptionProtocol | str = "paper",
+                    progress: bool = False) -> SpatialAutoencoder:
+    """The trained spatial autoencoder ``f_p`` of a variant (eval mode, for frozen use).
+
+    A cached model is found from the dataset file's metadata alone, without loading its
+    images; otherwise the dataset is built (or loaded) and the model trained and cached.
+    """
+    data_config, train_config = perception_model(variant, protocol)
+    path = dataset_path(data_config)
+    if path.exists():
+        try:
+            with np.load(path) as npz:
+                content_hash = json.loads(str(npz["meta"]))["content_hash"]
+        except CORRUPT_FILE_ERRORS:
+            content_hash = None  # build_dataset reports and rebuilds it
+        if content_hash is not None:
+            model = _load(checkpoint_stem(variant, train_config, content_hash), train_config,
+                          content_hash)
+            if model is not None:
+                return model
+    model, _, _ = train_or_load(build_dataset(data_config, progress), train_config, progress)
+    return model
+
+
+def train_or_load(data: PerceptionDataset, config: PerceptionTrainConfig,
+                  progress: bool = True, use_cache: bool = True
+                  ) -> tuple[SpatialAutoencoder, dict[str, Any], bool]:
+    """The model trained on ``data`` with ``config``: from the cache, or trained and cached.
+
+    Returns ``(model in eval mode, training history, whether it came from the cache)``.
+    """
+    stem = checkpoint_stem(data.config.variant, config, data.content_hash)
+    if use_cache and (model := _load(stem, config, data.content_hash)) is not None:
+        return model, read_metadata(stem)["extra"]["history"], True
+    model, history = train_spatial_autoencoder(data.inputs(progress), data.target_tensor(),
+                                               data.sequence_ids, config, progress)
+    if use_cache:
+        save_spatial_autoencoder(stem, model, data_hash=data.content_hash,
+                                 extra={"history": history, "train_config": config})
+    return model, history, False
+
+
+__all__ = ["checkpoint_stem", "load_perception", "model_key", "perception_model",
+           "train_or_load"]

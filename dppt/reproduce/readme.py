@@ -1,0 +1,101 @@
+"""The README's result tables, generated from the committed results (never typed by hand).
+
+The README marks each generated table with a pair of comments::
+
+    <!-- dppt:table2 -->
+    | ... the table ... |
+    <!-- /dppt:table2 -->
+
+:func:`update_readme` rewrites every marked block from the stage outputs (``dppt reproduce``
+does it after a reference run), and ``tests/test_readme.py`` checks that the committed README
+equals what the committed results give, so the README and ``results/`` cannot disagree. The
+tables are the same views as the notebooks' and the index's (``dppt.reproduce.tables``).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Mapping
+from pathlib import Path
+
+import pandas as pd
+
+from dppt.io import REPO_ROOT, atomic_write
+from dppt.reproduce.tables import (
+    behavior_summary,
+    diagnosis_summary,
+    perception_summary,
+    table1_beside_paper,
+    table2_beside_paper,
+)
+
+#: block name -> (stage, CSV files read, view of those frames)
+BLOCKS: dict[str, tuple[str, tuple[str, ...], Callable[..., pd.DataFrame]]] = {
+    "table1": ("reaching", ("table1.csv", "references.csv"), table1_beside_paper),
+    "table2": ("robot_tasks", ("table2.csv",), table2_beside_paper),
+    "diagnosis": ("robot_tasks", ("diagnosis.csv",), diagnosis_summary),
+    "behavior": ("behavior", ("summary.csv",), behavior_summary),
+    "perception": ("perception", ("summary.csv",), perception_summary),
+}
+#: rows left out of the README (they vary from run to run; the index and reports show them)
+TIMING_ROWS = ("training seconds",)
+MARKER = re.compile(r"(<!-- dppt:(\w+) -->\n)(.*?)(<!-- /dppt:\2 -->)", re.S)
+
+
+#: shorter column labels for the wide tables
+SHORT = {"training targets": "training", "novel targets": "novel", "continuous": "cont.",
+         "discrete": "disc."}
+
+
+def markdown(frame: pd.DataFrame) -> str:
+    """A DataFrame of strings (index and possibly two-level columns) as a Markdown table."""
+    columns = [" ".join(SHORT.get(str(p), str(p)) for p in c if str(p))
+               if isinstance(c, tuple) else str(c) for c in frame.columns]
+    index_name = " / ".join(str(n) for n in frame.index.names if n) or ""
+    rows = [[index_name, *columns], ["---"] * (len(columns) + 1)]
+    for label, values in zip(frame.index, frame.itertuples(index=False), strict=True):
+        label = " · ".join(str(p) for p in label if str(p)) if isinstance(label, tuple) \
+            else str(label)
+        rows.append([label, *("" if pd.isna(v) else str(v) for v in values)])
+    return "\n".join("| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |"
+                     for row in rows) + "\n"
+
+
+def block(name: str, stage_dirs: Mapping[str, Path]) -> str:
+    """One generated block, from the CSVs of its stage."""
+    stage, files, view = BLOCKS[name]
+    frames = [pd.read_csv(Path(stage_dirs[stage]) / f) for f in files]
+    frame = view(*frames)
+    frame = frame[[str(i) not in TIMING_ROWS for i in frame.index]]
+    return markdown(frame)
+
+
+def _default_dirs() -> dict[str, Path]:
+    return {stage: REPO_ROOT / "results" / stage for stage, _, _ in BLOCKS.values()}
+
+
+def render(text: str, stage_dirs: Mapping[str, Path] | None = None) -> str:
+    """``text`` with every marked block regenerated (unknown block names are an error)."""
+    dirs = dict(stage_dirs or _default_dirs())
+
+    def fill(match: re.Match) -> str:
+        name = match.group(2)
+        if name not in BLOCKS:
+            raise ValueError(f"README block {name!r} is not one of {tuple(BLOCKS)}")
+        return match.group(1) + block(name, dirs) + match.group(4)
+
+    return MARKER.sub(fill, text)
+
+
+def update_readme(path: Path | None = None, stage_dirs: Mapping[str, Path] | None = None
+                  ) -> bool:
+    """Regenerate the README's blocks in place; whether anything changed."""
+    path = path or REPO_ROOT / "README.md"
+    text = path.read_text()
+    new = render(text, stage_dirs)
+    if new != text:
+        atomic_write(path, lambda p: p.write_text(new))
+    return new != text
+
+
+__all__ = ["BLOCKS", "block", "markdown", "render", "update_readme"]

@@ -1,0 +1,155 @@
+"""The cache knows the code: trial and model keys include the source they run; corrupt files in
+the cache are reported with their path and rebuilt."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import pytest
+
+from dppt.io import REPO_ROOT
+
+KEYS_SCRIPT = """
+import json
+from dppt.protocols import make_protocol
+from dppt.reproduce.stages import STAGES
+from dppt.behavior.model import behavior_model, model_key
+from dppt.perception.model import model_key as perception_key, perception_model
+
+keys = {"trials": {}, "models": {}}
+for name, stage in STAGES.items():
+    for t in stage.plan(make_protocol(name, "tiny")):
+        c = t.config
+        label = "/".join(str(getattr(c, f, "")) for f in
+                         ("algorithm", "variant", "reward_type", "trial", "task", "measure",
+                          "seed", "perception_variant", "trained_in", "variant"))
+        keys["trials"][f"{name}:{type(c).__name__}:{label}"] = t.key
+for b in ("grasp", "throw"):
+    keys["models"][f"vae/{b}"] = model_key(behavior_model(b, "tiny"))
+for v in ("paper", "robust"):
+    keys["models"][f"perception/{v}"] = perception_key(*perception_model(v, "tiny"))
+print(json.dumps(keys))
+"""
+
+
+def keys_of(package_root: Path) -> dict:
+    done = subprocess.run([sys.executable, "-c", KEYS_SCRIPT], capture_output=True, text=True,
+                          env={"PYTHONPATH": str(package_root), "MUJOCO_GL": "egl",
+                               "PATH": "/usr/bin:/bin"}, timeout=300, cwd=package_root)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout)
+
+
+@pytest.fixture(scope="module")
+def package_copy(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("pkg")
+    shutil.copytree(REPO_ROOT / "dppt", root / "dppt",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    return root
+
+
+@pytest.fixture(scope="module")
+def original_keys(package_copy: Path) -> dict:
+    return keys_of(package_copy)
+
+
+def edited(package_copy: Path, relative: str, line: str):
+    """A context: ``relative`` (in the copy) with one more line, restored afterwards."""
+    import contextlib
+
+    @contextlib.contextmanager
+    def manager():
+        path = package_copy / relative
+        text = path.read_text()
+        path.write_text(text + line + "\n")
+        try:
+            yield
+        finally:
+            path.write_text(text)
+
+    return manager()
+
+
+def test_keys_are_computed_from_the_copy_not_the_checkout(package_copy, original_keys):
+    assert keys_of(package_copy) == original_keys  # stable between processes
+    trials = original_keys["trials"]
+    assert any(k.startswith("reaching:TrialConfig:trpo/") for k in trials)
+    assert any(k.startswith("robot_tasks:RunConfig") for k in trials)
+
+
+def test_an_algorithm_edit_reruns_its_trials_only(package_copy, original_keys):
+    with edited(package_copy, "dppt/algos/trpo.py", "EDITED = 1  # a one-line edit"):
+        keys = keys_of(package_copy)
+    assert keys["models"] == original_keys["models"]  # no VAE or f_p is retrained
+    changed = {k for k in keys["trials"] if keys["trials"][k] != original_keys["trials"][k]}
+    trpo = {k for k in keys["trials"]
+            if k.startswith(("reaching:TrialConfig:trpo/", "robot_tasks:"))
+            and "sb3_contrib" not in k}
+    assert changed == trpo, sorted(changed ^ trpo)
+    assert not any(k.startswith(("behavior:", "perception:")) for k in changed)
+
+
+def test_a_report_edit_changes_no_key(package_copy, original_keys):
+    with edited(package_copy, "dppt/reproduce/report.py", "EDITED = 1"), \
+            edited(package_copy, "dppt/reproduce/tables.py", "EDITED = 1"):
+        assert keys_of(package_copy) == original_keys
+
+
+def test_a_behaviour_edit_retrains_the_vaes_and_reruns_their_users(package_copy,
+                                                                  original_keys):
+    with edited(package_copy, "dppt/behavior/vae.py", "EDITED = 1"):
+        keys = keys_of(package_copy)
+    assert keys["models"]["vae/grasp"] != original_keys["models"]["vae/grasp"]
+    assert keys["models"]["perception/paper"] == original_keys["models"]["perception/paper"]
+
+
+# ------------------------------------------------------------------------- corrupt files
+def test_truncated_vae_checkpoint_is_rebuilt_with_a_warning_naming_it(tmp_path, monkeypatch):
+    import torch
+
+    from dppt.behavior.model import checkpoint_stem, load_behavior
+
+    monkeypatch.setenv("DPPT_CACHE", str(tmp_path))
+    model, info = load_behavior("grasp", "tiny", progress=False)
+    weights = {k: v.clone() for k, v in model.state_dict().items()}
+    pt = checkpoint_stem(info["spec"]).with_suffix(".pt")
+    pt.write_bytes(pt.read_bytes()[:100])  # truncated
+    with pytest.warns(RuntimeWarning, match=rf"corrupt or truncated cache file {pt}"):
+        again, info2 = load_behavior("grasp", "tiny", progress=False)
+    assert info2["trained"]
+    assert all(torch.equal(weights[k], v) for k, v in again.state_dict().items())
+    with warnings.catch_warnings():  # rebuilt: loads silently now
+        warnings.simplefilter("error")
+        assert not load_behavior("grasp", "tiny", progress=False)[1]["trained"]
+
+
+def test_truncated_behaviour_dataset_is_rebuilt_with_a_warning_naming_it(tmp_path,
+                                                                        monkeypatch):
+    import numpy as np
+
+    from dppt.behavior.dataset import build_dataset
+
+    monkeypatch.setenv("DPPT_CACHE", str(tmp_path))
+    first = build_dataset("grasp", 50, progress=False)
+    (path,) = (tmp_path / "behavior").glob("grasp-*.npz")
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 3])
+    with pytest.warns(RuntimeWarning, match=rf"corrupt or truncated cache file {path}"):
+        again = build_dataset("grasp", 50, progress=False)
+    assert np.array_equal(first.trajectories, again.trajectories) and path.exists()
+
+
+def test_corrupt_checkpoint_metadata_is_reported_with_its_path(tmp_path):
+    import torch
+
+    from dppt.checkpoint import CorruptCheckpoint, load_checkpoint, save_checkpoint
+
+    module = torch.nn.Linear(2, 2)
+    pt = save_checkpoint(tmp_path / "m", module, kind="linear", config={})
+    pt.with_suffix(".json").write_text('{"kind": "lin')
+    with pytest.raises(CorruptCheckpoint, match=str(pt.with_suffix(".json"))):
+        load_checkpoint(tmp_path / "m", module, kind="linear")

@@ -1,0 +1,67 @@
+"""The repository stands on its own: README tables from the committed results, design docs,
+no reference to documents outside the repository."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+
+import pytest
+
+from dppt.io import REPO_ROOT
+from dppt.reproduce.readme import BLOCKS, MARKER, render
+
+#: what no file may mention: the team's brief outside the repository, its issue numbers
+FORBIDDEN = re.compile(r"\.\./shared|\bSPEC\b|\b[Ii]ssues? #?\d+|\bissue item\b")
+
+
+def test_readme_tables_are_the_committed_results():
+    text = (REPO_ROOT / "README.md").read_text()
+    names = [m.group(2) for m in MARKER.finditer(text)]
+    assert sorted(names) == sorted(BLOCKS), "every generated table appears once"
+    assert render(text) == text, "README tables differ from results/: run dppt reproduce"
+
+
+def test_a_changed_result_makes_the_readme_stale(tmp_path):
+    import shutil
+
+    results = {stage: tmp_path / stage for stage, _, _ in BLOCKS.values()}
+    for stage, folder in results.items():
+        shutil.copytree(REPO_ROOT / "results" / stage, folder)
+    table = (results["robot_tasks"] / "table2.csv").read_text().replace("0.4", "0.9", 1)
+    (results["robot_tasks"] / "table2.csv").write_text(table)
+    text = (REPO_ROOT / "README.md").read_text()
+    assert render(text, results) != text
+
+
+def tracked_files() -> list[str]:
+    done = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"],
+                          cwd=REPO_ROOT, capture_output=True, text=True)
+    if done.returncode:
+        pytest.skip("not a git checkout")
+    return [f for f in done.stdout.splitlines() if (REPO_ROOT / f).is_file()]
+
+
+def test_no_file_refers_to_documents_outside_the_repository():
+    offenders = []
+    for name in tracked_files():
+        if name.endswith((".png", ".pt", ".npz", ".html")) or name == "tests/test_readme.py":
+            continue
+        try:
+            text = (REPO_ROOT / name).read_text()
+        except UnicodeDecodeError:
+            continue
+        offenders += [f"{name}:{i + 1}: {line.strip()}" for i, line in
+                      enumerate(text.splitlines()) if FORBIDDEN.search(line)]
+    assert not offenders, "\n".join(offenders[:30])
+
+
+def test_design_decisions_are_documented():
+    design = (REPO_ROOT / "docs" / "design.md").read_text()
+    sections = re.findall(r"^## §(\d+)\.", design, re.M)
+    assert len(sections) >= 8
+    cited = {int(n) for n in re.findall(r"design\.md §(\d+)", "\n".join(
+        (REPO_ROOT / f).read_text() for f in tracked_files() if f.endswith((".py", ".md"))))}
+    assert cited <= {int(n) for n in sections}, "every section the code cites exists"
+    for topic in ("TRPO", "REPS", "CEM", "VPG", "spatial", "VAE", "Table I", "Table II"):
+        assert topic in design, topic
