@@ -16,7 +16,8 @@ argparse rejects an unknown flag or a value of the wrong type before any work.
     dppt render-scenes [--out DIR]                   (the README's scene pictures)
 
 The paper profile with default knobs writes the committed ``results/<stage>/``; anything else
-writes to ``runs/<stage>/<hash>/`` (or ``--out``).
+writes to ``runs/<stage>/<hash>/`` (or ``--out``). Both are under the repository in a checkout
+and under the current working directory for an installed ``dppt`` (``dppt.io.workspace_root``).
 """
 
 from __future__ import annotations
@@ -203,7 +204,8 @@ def build_parser() -> argparse.ArgumentParser:
         cmd = sub.add_parser(command, help=help_text, description=help_text)
         _execution(cmd)
         cmd.add_argument("--out", help="output folder (default: results/<stage> for the paper "
-                                       "profile with default knobs, else runs/<stage>/<hash>)")
+                                       "profile with default knobs, else runs/<stage>/<hash>, "
+                                       "in the repository or, installed, the working directory)")
         cmd.add_argument("--no-progress", action="store_true", help="no progress bars")
         add_knobs(cmd, stage, fixed)
         cmd.set_defaults(func=_stage_command(stage, fixed))
@@ -216,7 +218,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="Ray cluster to join (default $DPPT_RAY_ADDRESS, $RAY_ADDRESS, or a "
                           "local instance with --jobs CPUs)")
     rep.add_argument("--out", help="write results/ and reports/ under this folder (default: "
-                                   "the repository for the paper profile, else runs/)")
+                                   "the repository, or the working directory when installed, "
+                                   "for the paper profile, else runs/ there)")
     rep.add_argument("--no-reports", action="store_true",
                      help="run the stages only: no notebooks, HTML or index")
     rep.set_defaults(func=_reproduce)

@@ -3,11 +3,20 @@
 Every result file is written atomically (temp file + ``os.replace``) so an interrupted run never
 leaves a half-written table (design.md §10). Trained artefacts live in a cache outside git, keyed
 by a hash of their config, data and code (docs/design.md §9).
+
+Where files go depends on whether this copy of ``dppt`` runs from a checkout of its repository
+(:func:`in_checkout`) or was installed (``pip install``) into a researcher's own environment.
+In a checkout the cache is ``<repo>/.cache`` and outputs go under the repository
+(:func:`workspace_root`); installed, the cache is the user's cache directory
+(``$XDG_CACHE_HOME/dppt`` or ``~/.cache/dppt``) and outputs go under the current working
+directory, so nothing is ever written inside the installed package. ``$DPPT_CACHE`` overrides
+the cache in both cases.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import os
@@ -15,6 +24,7 @@ import pickle
 import platform
 import subprocess
 import tempfile
+import tomllib
 import warnings
 import zipfile
 from collections.abc import Callable
@@ -23,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+#: the folder that holds the ``dppt`` package: the repository in a checkout (or an editable
+#: install of one), ``site-packages`` (or a ``--target`` folder) when installed
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -40,9 +52,51 @@ def discard_corrupt(path: str | Path, error: BaseException, *others: str | Path)
         Path(p).unlink(missing_ok=True)
 
 
+@functools.cache
+def in_checkout() -> bool:
+    """Whether this ``dppt`` runs from a checkout of its repository (or an editable install).
+
+    True when the folder above the package holds a ``pyproject.toml`` that names the project
+    ``dppt``: a clone or an unpacked source archive, with or without ``.git``. An installed copy
+    sits in ``site-packages`` (or a ``pip install --target`` folder), which has none.
+    """
+    try:
+        project = tomllib.loads((REPO_ROOT / "pyproject.toml").read_text()).get("project", {})
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError):
+        return False
+    return project.get("name") == "dppt"
+
+
+def workspace_root() -> Path:
+    """Where outputs go by default: the repository in a checkout, else the working directory.
+
+    In a checkout the committed ``results/`` and ``reports/`` and the git-ignored ``runs/`` are
+    the repository's (the reproduction writes them); an installed ``dppt`` writes ``results/``,
+    ``runs/`` and ``reports/`` under the current working directory instead, never inside the
+    installed package. ``out`` arguments (``--out``) override both.
+    """
+    return REPO_ROOT if in_checkout() else Path.cwd()
+
+
+def user_cache_dir() -> Path:
+    """The user's cache directory for ``dppt`` (XDG): ``$XDG_CACHE_HOME/dppt`` or
+    ``~/.cache/dppt``. A relative ``$XDG_CACHE_HOME`` is ignored, as the XDG rule says."""
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    base = Path(xdg) if xdg and Path(xdg).is_absolute() else Path.home() / ".cache"
+    return base / "dppt"
+
+
 def cache_dir() -> Path:
-    """Where checkpoints and datasets are cached: ``$DPPT_CACHE`` or ``<repo>/.cache``."""
-    path = Path(os.environ.get("DPPT_CACHE", REPO_ROOT / ".cache"))
+    """Where checkpoints, datasets and finished trials are cached (created if missing).
+
+    ``$DPPT_CACHE`` if set; else ``<repo>/.cache`` in a checkout (git-ignored) and the user's
+    cache directory (:func:`user_cache_dir`) for an installed ``dppt``, so a read-only or
+    shared environment still works and nothing is written inside the installed package.
+    """
+    if os.environ.get("DPPT_CACHE"):
+        path = Path(os.environ["DPPT_CACHE"])
+    else:
+        path = REPO_ROOT / ".cache" if in_checkout() else user_cache_dir()
     path.mkdir(parents=True, exist_ok=True)
     return path
 
@@ -108,8 +162,13 @@ def git_commit() -> str:
 
     Changes under ``results/`` and ``reports/`` and to the README's tables do not count: a
     reproduction rewrites them itself, and its last records would otherwise call their own
-    commit dirty.
+    commit dirty. An installed ``dppt`` (not a checkout) gives ``dppt==<version>``: git is not
+    asked, since the folder around ``site-packages`` may be the user's own repository.
     """
+    if not in_checkout():
+        from dppt import __version__
+
+        return f"dppt=={__version__}"
     try:
         sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True,
                              text=True, check=True).stdout.strip()

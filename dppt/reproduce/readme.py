@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from dppt.io import REPO_ROOT, atomic_write
+from dppt.io import REPO_ROOT, atomic_write, in_checkout, workspace_root
 from dppt.reproduce.tables import (
     behavior_summary,
     diagnosis_summary,
@@ -71,7 +71,7 @@ def block(name: str, stage_dirs: Mapping[str, Path]) -> str:
 
 
 def _default_dirs() -> dict[str, Path]:
-    return {stage: REPO_ROOT / "results" / stage for stage, _, _ in BLOCKS.values()}
+    return {stage: workspace_root() / "results" / stage for stage, _, _ in BLOCKS.values()}
 
 
 def render(text: str, stage_dirs: Mapping[str, Path] | None = None) -> str:
@@ -89,7 +89,14 @@ def render(text: str, stage_dirs: Mapping[str, Path] | None = None) -> str:
 
 def update_readme(path: Path | None = None, stage_dirs: Mapping[str, Path] | None = None
                   ) -> bool:
-    """Regenerate the README's blocks in place; whether anything changed."""
+    """Regenerate the README's blocks in place; whether anything changed.
+
+    ``path`` defaults to the checkout's README; an installed ``dppt`` has none (ValueError), so
+    it never writes beside the installed package.
+    """
+    if path is None and not in_checkout():
+        raise ValueError("update_readme needs path= outside a checkout of the dppt repository "
+                         f"(the installed package at {REPO_ROOT / 'dppt'} has no README)")
     path = path or REPO_ROOT / "README.md"
     text = path.read_text()
     new = render(text, stage_dirs)

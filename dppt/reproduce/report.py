@@ -34,16 +34,34 @@ from typing import Any
 import pandas as pd
 
 import dppt.reproduce.tables as tables
-from dppt.io import REPO_ROOT, atomic_write
+from dppt.io import REPO_ROOT, atomic_write, in_checkout, workspace_root
 from dppt.reproduce.stages import STAGES
 
+#: the stage notebooks: part of a checkout, not of the installed package (see notebook_path)
 NOTEBOOKS_DIR = REPO_ROOT / "notebooks"
 KERNEL = "dppt"  #: kernelspec installed into this environment if ``python3`` is not ours
 
 
 # ------------------------------------------------------------------------------- parameters
+def require_notebooks() -> Path:
+    """The checkout's ``notebooks/`` folder, or a ValueError saying that reports need one.
+
+    The notebooks are the reports' source and are edited in the repository; they are not
+    package data, so an installed ``dppt`` (not a checkout) has none and says so before any
+    work instead of failing after the stages ran.
+    """
+    if not in_checkout() or not NOTEBOOKS_DIR.is_dir():
+        raise ValueError(
+            "the reports need the stage notebooks (notebooks/*.ipynb), which ship with a "
+            f"checkout of the dppt repository, not with the installed package "
+            f"({REPO_ROOT / 'dppt'}): run them from a clone, or run the stages without "
+            "reports (dppt reproduce --no-reports, reproduce(reports=False), run_stage)")
+    return NOTEBOOKS_DIR
+
+
 def notebook_path(name: str) -> Path:
-    path = NOTEBOOKS_DIR / f"{name}.ipynb"
+    """The notebook ``notebooks/<name>.ipynb`` of the checkout (ValueError if there is none)."""
+    path = require_notebooks() / f"{name}.ipynb"
     if not path.exists():
         names = sorted(p.stem for p in NOTEBOOKS_DIR.glob("*.ipynb"))
         raise ValueError(f"notebook must be one of {names}, got {name!r}")
@@ -273,8 +291,9 @@ def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
     """Write ``reports_dir/index.html`` from the stage outputs in ``stage_dirs``.
 
     ``stage_dirs`` maps a stage to its output folder (a single folder means
-    ``<folder>/<stage>`` for every stage). ``runs`` (default ``<repo>/runs``) is listed at the
-    end: every ablation run on this machine, with the knobs it changed.
+    ``<folder>/<stage>`` for every stage). ``runs`` (default ``<workspace>/runs``) is listed at the
+    end: every ablation run on this machine, with the knobs it changed. A stage missing from
+    ``stage_dirs`` is read from ``<workspace>/results/<stage>`` (:func:`dppt.io.workspace_root`).
 
     Both tables beside the paper's values, every figure, links to the stage reports and
     provenance. Figures are linked relative to the page (``../results/...``: they display when
@@ -285,7 +304,8 @@ def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
     skipped = run.get("skipped", {})
     if isinstance(stage_dirs, str | Path):
         stage_dirs = {name: Path(stage_dirs) / name for name in STAGES}
-    dirs = {name: Path(stage_dirs.get(name, REPO_ROOT / "results" / name)) for name in STAGES}
+    dirs = {name: Path(stage_dirs.get(name, workspace_root() / "results" / name))
+            for name in STAGES}
 
     def figures(stage: str, pattern: str, caption: str) -> str:
         return _figures(dirs[stage], stage, pattern, caption, reports_dir, embed_images,
@@ -358,9 +378,9 @@ def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
 
 
 def _shown(path: Path) -> str:
-    """A path as a reader finds it: relative to the repository when inside it."""
-    path = Path(path).resolve()
-    return path.relative_to(REPO_ROOT).as_posix() if path.is_relative_to(REPO_ROOT) else str(path)
+    """A path as a reader finds it: relative to the workspace (the repository) when inside it."""
+    path, root = Path(path).resolve(), workspace_root().resolve()
+    return path.relative_to(root).as_posix() if path.is_relative_to(root) else str(path)
 
 
 def _runs_table(runs: Path | None) -> str:

@@ -17,6 +17,11 @@ and the allowed values before any work starts or any file is written. It then ru
 in dependency order, executes each stage's notebook with papermill (the notebook *reads* the
 stage's outputs, it does not run the stage again), exports the HTML reports and writes the
 index: ``reports/`` for the reference run, ``runs/reports/<profile>-<hash>/`` otherwise.
+
+These default folders are under the workspace (:func:`dppt.io.workspace_root`): the repository
+in a checkout, the current working directory for an installed ``dppt``. The reports need the
+stage notebooks, which only a checkout has: outside one, ``reproduce(reports=True)`` is refused
+before any work (``reports=False`` runs the stages alone).
 """
 
 from __future__ import annotations
@@ -34,7 +39,15 @@ from typing import Any
 import pandas as pd
 from tqdm.auto import tqdm
 
-from dppt.io import REPO_ROOT, config_hash, git_commit, machine, set_progress, write_json
+from dppt.io import (
+    config_hash,
+    git_commit,
+    in_checkout,
+    machine,
+    set_progress,
+    workspace_root,
+    write_json,
+)
 from dppt.protocols import PROFILES, is_reference, make_protocol, protocol_dict
 from dppt.reproduce.runs import default_out, read_json, relative, runs_dir
 from dppt.reproduce.stages import STAGES, Stage, StageOutput, get_stage, sweep_key
@@ -185,6 +198,10 @@ def validate(profile: str = "paper", only: Sequence[str] | None = None, jobs: in
     if profile not in PROFILES:
         raise ValueError(f"profile must be one of {tuple(PROFILES)}, got {profile!r}")
     validate_execution(jobs, backend)
+    if reports:
+        from dppt.reproduce.report import require_notebooks
+
+        require_notebooks()  # an installed dppt has no notebooks: say so before any work
     if only is not None and (isinstance(only, str) or not only):
         raise ValueError(f"only must be a non-empty list of {tuple(STAGES)}, got {only!r}")
     for name in [*(only or ()), *(stage_knobs or {})]:
@@ -212,7 +229,7 @@ def validate(profile: str = "paper", only: Sequence[str] | None = None, jobs: in
     if out is not None:
         reports_dir = Path(out) / "reports"
     elif all(is_reference(p) for p in protocols.values()):
-        reports_dir = REPO_ROOT / "reports"
+        reports_dir = workspace_root() / "reports"
     else:
         key = config_hash({n: protocol_dict(p) for n, p in protocols.items()}, length=12)
         reports_dir = runs_dir() / "reports" / f"{profile}-{key}"
@@ -276,7 +293,8 @@ def reproduce(profile: str = "paper", only: Sequence[str] | None = None, jobs: i
     if reports:
         write_json(request.reports_dir / "provenance.json", record)
         write_index(request.outs, request.reports_dir, record)
-        if request.reports_dir == REPO_ROOT / "reports":  # the reference run: README tables
+        # the reference run in a checkout: the README's tables
+        if in_checkout() and request.reports_dir == workspace_root() / "reports":
             from dppt.reproduce.readme import update_readme
 
             update_readme(stage_dirs=request.outs)

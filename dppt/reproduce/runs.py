@@ -5,6 +5,9 @@ The paper profile with default knobs is the *reference* run: it writes the commi
 ``runs/<stage>/<protocol hash>/`` with ``config.json`` and ``provenance.json`` beside its tables
 (:func:`default_out`), so an ablation never overwrites a committed result; :func:`list_runs`
 lists them (``dppt runs`` and the index).
+
+These folders are relative to the *workspace* (:func:`dppt.io.workspace_root`): the repository
+in a checkout, the current working directory for an installed ``dppt``.
 """
 
 from __future__ import annotations
@@ -15,19 +18,20 @@ from typing import Any
 
 import pandas as pd
 
-from dppt.io import REPO_ROOT
+from dppt.io import workspace_root
 from dppt.protocols import is_reference, protocol_hash
 
 
 def runs_dir() -> Path:
-    """Where non-reference runs are written (git-ignored): ``<repo>/runs``."""
-    return REPO_ROOT / "runs"
+    """Where non-reference runs are written: ``<workspace>/runs`` (git-ignored in a checkout)."""
+    return workspace_root() / "runs"
 
 
 def default_out(stage: str, protocol: Any) -> Path:
-    """``results/<stage>`` for the reference protocol, else ``runs/<stage>/<hash>``."""
+    """``<workspace>/results/<stage>`` for the reference protocol, else
+    ``<workspace>/runs/<stage>/<hash>`` (:func:`dppt.io.workspace_root`)."""
     if is_reference(protocol):
-        return REPO_ROOT / "results" / stage
+        return workspace_root() / "results" / stage
     return runs_dir() / stage / protocol_hash(protocol)
 
 
@@ -39,8 +43,9 @@ def read_json(path: Path) -> dict[str, Any] | None:
 
 
 def relative(path: Path) -> str:
-    path = Path(path).resolve()
-    return str(path.relative_to(REPO_ROOT)) if path.is_relative_to(REPO_ROOT) else str(path)
+    """A path as records show it: relative to the workspace when inside it, else absolute."""
+    path, root = Path(path).resolve(), workspace_root().resolve()
+    return str(path.relative_to(root)) if path.is_relative_to(root) else str(path)
 
 
 def list_runs(root: Path | None = None) -> pd.DataFrame:

@@ -6,7 +6,8 @@ mean-centre. *Mean-centred* is per image and per channel on [0, 1] intensities: 
 global brightness change of the ``robot`` world's lighting, which a fixed dataset mean would not.
 
 Renderers are created lazily inside the process that uses them (EGL contexts are not fork-safe)
-and must be closed (``Camera.close`` or use it as a context manager).
+and should be closed (``Camera.close`` or use it as a context manager); one still open at
+interpreter exit is closed by :mod:`dppt.sim.lifecycle` before MuJoCo's EGL module is torn down.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from dppt.sim import lifecycle
 from dppt.threads import torch_threads
 
 WIDTH, HEIGHT = 640, 480  #: raw render
@@ -80,9 +82,11 @@ class Camera:
             if self._seg is None:
                 self._seg = mujoco.Renderer(self.model, HEIGHT, WIDTH)
                 self._seg.enable_segmentation_rendering()
+                lifecycle.track(self)
             return self._seg
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, HEIGHT, WIDTH)
+            lifecycle.track(self)
         return self._renderer
 
     def render(self, data: mujoco.MjData) -> np.ndarray:
@@ -99,10 +103,12 @@ class Camera:
         return np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
 
     def close(self) -> None:
+        """Free the renderers' EGL contexts (idempotent; a later render makes new ones)."""
         for r in (self._renderer, self._seg):
             if r is not None:
                 r.close()
         self._renderer = self._seg = None
+        lifecycle.untrack(self)
 
     def __enter__(self) -> Camera:
         return self

@@ -5,6 +5,9 @@ A batch ``[B, 20, 7]`` of joint-velocity commands (rad/s) goes through the safet
 (``SUBSTEPS`` physics steps), and is rolled out multi-threaded. Gripper events are schedules in
 the control vector: the gripper command, and the ``ball_in_hand`` weld (the equality constraint
 is part of the rollout controls through ``control_spec``).
+
+The thread pool is released by ``Executor.close`` (``Task.close``); one still open at
+interpreter exit is closed by :mod:`dppt.sim.lifecycle`.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from dppt.sim import arm
+from dppt.sim import arm, lifecycle
 from dppt.sim.worlds import SUBSTEPS, WorldConfig
 
 CONTROL_FIELDS = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_EQ_ACTIVE)
@@ -52,14 +55,24 @@ class Executor:
         self.nthread = nthread or n_threads()
         self.datas = [mujoco.MjData(model) for _ in range(self.nthread)]
         self._pool = rollout.Rollout(nthread=self.nthread) if self.nthread > 1 else None
+        if self._pool is not None:
+            lifecycle.track(self)
         self.nstate = mujoco.mj_stateSize(model, STATE_FIELDS)
         self.ncontrol = mujoco.mj_stateSize(model, CONTROL_FIELDS)
         self.eq_ball = model.equality("ball_in_hand").id
 
     def close(self) -> None:
+        """Stop the rollout thread pool (idempotent)."""
         if self._pool is not None:
             self._pool.close()
             self._pool = None
+        lifecycle.untrack(self)
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def controls(self, u: np.ndarray, schedule: Schedule) -> np.ndarray:
         """Per-physics-step control vectors ``[B, nstep, nu + neq]`` for safe commands ``u``."""

@@ -4,6 +4,12 @@ A task (dm_control-suite style: a short module per task in this package) says wh
 goes, which start posture and gripper schedule it uses, and how an executed episode is scored.
 Everything else (the safety layer, the robot world's execution noise, ``mujoco.rollout``, the
 camera) lives here once.
+
+A task owns native resources once used: an EGL renderer (after the first ``render`` or
+``observe``) and a rollout thread pool (after the first ``execute``). ``close()`` frees them;
+a task is also a context manager (``with make_task("grasp", "robot") as task: ...``), and
+whatever is still open at interpreter exit is closed by :mod:`dppt.sim.lifecycle`, so a script
+that forgets ``close()`` still exits without an error on stderr.
 """
 
 from __future__ import annotations
@@ -170,12 +176,20 @@ class Task:
                            project(self.model, self._data, centre))
 
     def close(self) -> None:
+        """Free the renderer and the rollout thread pool (idempotent; the task stays usable,
+        a later render or execution makes new ones)."""
         if self._camera is not None:
             self._camera.close()
             self._camera = None
         if self._executor is not None:
             self._executor.close()
             self._executor = None
+
+    def __enter__(self) -> Task:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     # ---------------------------------------------------------------------------- execute
     def schedule(self) -> Schedule:
