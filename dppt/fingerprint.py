@@ -95,6 +95,13 @@ def closure(roots: Iterable[str], exclude: Iterable[str] = ()) -> tuple[str, ...
 
 def code_fingerprint(roots: Iterable[str], exclude: Iterable[str] = ()) -> str:
     """A short hash of the source of :func:`closure` ``(roots, exclude)``."""
+    return _fingerprint(tuple(roots), tuple(sorted(exclude)))
+
+
+@functools.cache
+def _fingerprint(roots: tuple[str, ...], exclude: tuple[str, ...]) -> str:
+    """Once per process: sources are read once too (:func:`_source`), planning a stage of a
+    few hundred trials hashes them once."""
     h = hashlib.sha256()
     for module in closure(roots, exclude):
         h.update(module.encode() + b"\0" + _source(module)[1] + b"\0")

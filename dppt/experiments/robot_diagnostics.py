@@ -32,7 +32,7 @@ from dppt.behavior.vae import decode
 from dppt.network import evaluate
 from dppt.policy import GaussianMLPPolicy
 from dppt.protocols import RobotTasksProtocol
-from dppt.sim.tasks import make_task
+from dppt.sim.tasks import TASKS, make_task
 from dppt.sim.tasks.base import PARK, Scene, Task
 from dppt.sim.tasks.grasp import GRASP_HEIGHT
 from dppt.threads import torch_threads
@@ -59,7 +59,7 @@ class DiagnosisConfig:
 
     @property
     def behavior_model(self) -> BehaviorModel:
-        return self.behavior or behavior_model(self.task)
+        return self.behavior or behavior_model(TASKS[self.task].behaviour)
 
 
 def plan(protocol: RobotTasksProtocol) -> list[DiagnosisConfig]:
@@ -68,7 +68,7 @@ def plan(protocol: RobotTasksProtocol) -> list[DiagnosisConfig]:
     p = protocol
     configs = []
     for task in p.tasks:
-        behavior = behavior_model(task, p.profile)
+        behavior = behavior_model(TASKS[task].behaviour, p.profile)
         configs.append(DiagnosisConfig(task, "behaviour_ceiling", 0, n_eval=p.diagnosis_n_eval,
                                        n_prior=p.diagnosis_n_prior, behavior=behavior))
         for factor in (1, p.diagnosis_budget_factor):

@@ -43,13 +43,12 @@ from dppt.perception.model import load_perception
 from dppt.policy import GaussianMLPPolicy
 from dppt.protocols import ROBOT_TASKS, RobotTasksProtocol
 from dppt.sim.tasks import DISTRACTOR_FAMILIES, make_task
+from dppt.sim.tasks import TASKS as TASK_CLASSES
 from dppt.sim.tasks.base import Scene, Task
 from dppt.stats import bootstrap_ci, cell_rng
 from dppt.threads import torch_threads
 
 TASKS = ROBOT_TASKS
-#: the behaviour model each task decodes with
-TASKS_BEHAVIOR = {"grasp": "grasp", "throw": "throw"}
 EVAL_SEED_OFFSET = 1_000_003
 #: paper Table II (docs/design.md §8): mean reward with no / known / unknown distractors
 PAPER_TABLE2 = {"throw": (1.58, 1.58, 0.83), "grasp": (1.13, 1.11, 0.61)}
@@ -79,7 +78,7 @@ class RunConfig:
 
     @property
     def behavior_model(self) -> BehaviorModel:
-        return self.behavior or behavior_model(TASKS_BEHAVIOR[self.task])
+        return self.behavior or behavior_model(TASK_CLASSES[self.task].behaviour)
 
 
 class RobotEpisodes:
@@ -168,7 +167,7 @@ def plan(protocol: RobotTasksProtocol) -> list[RunConfig]:
     p = protocol
     runs = []
     for task in p.tasks:
-        behavior = behavior_model(TASKS_BEHAVIOR[task], p.profile)
+        behavior = behavior_model(TASK_CLASSES[task].behaviour, p.profile)
         for seed in range(p.seeds):
             for variant in p.perception_variants:
                 for world in p.trained_in:

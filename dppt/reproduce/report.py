@@ -24,7 +24,6 @@ from __future__ import annotations
 import ast
 import base64
 import html
-import json
 import os
 import sys
 from collections.abc import Mapping, Sequence
@@ -35,6 +34,7 @@ import pandas as pd
 
 import dppt.reproduce.tables as tables
 from dppt.io import REPO_ROOT, atomic_write, in_checkout, workspace_root
+from dppt.reproduce.runs import list_runs, read_json, relative, runs_dir
 from dppt.reproduce.stages import STAGES
 
 #: the stage notebooks: part of a checkout, not of the installed package (see notebook_path)
@@ -233,13 +233,6 @@ figcaption{color:#555;font-size:.85em}nav a{margin-right:1em}
 """
 
 
-def read_json(path: Path) -> dict[str, Any] | None:
-    try:
-        return json.loads(path.read_text())
-    except (FileNotFoundError, json.JSONDecodeError):
-        return None
-
-
 def _missing(what: str, stage: str, skipped: Mapping[str, str]) -> str:
     why = skipped.get(stage) or f"stage {stage} has not been run"
     return f"<p class='missing'>{html.escape(what)} not available: {html.escape(why)}.</p>"
@@ -275,7 +268,7 @@ def _figures(stage_dir: Path, stage: str, pattern: str, caption: str, page_dir: 
             src = Path(os.path.relpath(path.resolve(), page_dir.resolve())).as_posix()
         cells.append(f'<figure><img src="{html.escape(src)}" alt="{html.escape(path.name)}">'
                      f"<figcaption>{html.escape(caption + label)}. <code>"
-                     f"{html.escape(_shown(path))}</code></figcaption></figure>")
+                     f"{html.escape(relative(path))}</code></figcaption></figure>")
     return "<div class='grid'>" + "".join(cells) + "</div>"
 
 
@@ -377,16 +370,8 @@ def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
     return atomic_write(reports_dir / "index.html", lambda p: p.write_text(page, "utf-8"))
 
 
-def _shown(path: Path) -> str:
-    """A path as a reader finds it: relative to the workspace (the repository) when inside it."""
-    path, root = Path(path).resolve(), workspace_root().resolve()
-    return path.relative_to(root).as_posix() if path.is_relative_to(root) else str(path)
-
-
 def _runs_table(runs: Path | None) -> str:
     """Every run under ``runs/`` (ablations, other profiles), newest first."""
-    from dppt.reproduce.runs import list_runs, runs_dir
-
     frame = list_runs(runs or runs_dir())
     if frame.empty:
         return ("<h2>Other runs on this machine</h2><p class='meta'>None: every ablation or "

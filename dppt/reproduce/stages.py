@@ -78,6 +78,7 @@ class StageOutput:
     payload: Any = None  #: stage-specific (e.g. the frames reaching's writer takes)
     sweep: SweepResult | None = None  #: the trials behind it (set by ``run_stage``)
     out: Path | None = None  #: where it was written (set by ``run_stage``)
+    protocol: Any = None  #: the protocol it ran
 
 
 class Stage:
@@ -124,7 +125,7 @@ class Stage:
         paths = [atomic_write(out / name, lambda p, d=data: p.write_bytes(d))
                  for name, data in output.files.items()]
         paths += [write_csv(out / f"{name}.csv", table) for name, table in output.tables.items()]
-        paths.append(write_config(out, output.provenance["protocol"], self.name))
+        paths.append(write_config(out, output.protocol, self.name))
         paths.append(write_json(out / "provenance.json", output.provenance))
         return paths
 
@@ -133,16 +134,12 @@ class Stage:
                 "provenance.json"]
 
 
-def write_config(out: Path, protocol: dict[str, Any], stage: str) -> Path:
-    """``config.json``: the protocol a stage ran, its hash and what differs from the paper's."""
-    from dppt.protocols import make_protocol
-
-    p = make_protocol(stage, protocol["profile"], **{k: v for k, v in protocol.items()
-                                                     if k != "profile"})
-    return write_json(out / "config.json", {"stage": stage, "hash": protocol_hash(p),
-                                            "reference": is_reference(p),
-                                            "changed": changed_knobs(p),
-                                            "protocol": protocol_dict(p)})
+def write_config(out: Path, protocol: Any, stage: str) -> Path:
+    """``config.json``: the protocol a stage ran, its hash and what differs from its profile."""
+    return write_json(out / "config.json", {"stage": stage, "hash": protocol_hash(protocol),
+                                            "reference": is_reference(protocol),
+                                            "changed": changed_knobs(protocol),
+                                            "protocol": protocol_dict(protocol)})
 
 
 def base_provenance(stage: Stage, protocol: Any, sweep: SweepResult) -> dict[str, Any]:
@@ -212,7 +209,8 @@ class BehaviorStage(Stage):
         summary = pd.DataFrame([{"behavior": r["behavior"],
                                  **{m: r.get(m) for m in self.metrics}} for r in records])
         provenance = base_provenance(self, protocol, sweep) | extra
-        return StageOutput(self.name, {"summary": summary}, provenance, _files(sweep))
+        return StageOutput(self.name, {"summary": summary}, provenance, _files(sweep),
+                           protocol=protocol)
 
 
 # ------------------------------------------------------------------------------- perception
@@ -256,7 +254,7 @@ class PerceptionStage(Stage):
                          "train_seconds": r.get("train_seconds")})
         provenance = base_provenance(self, protocol, sweep) | extra
         return StageOutput(self.name, {"summary": pd.DataFrame(rows).dropna(axis=1, how="all")},
-                           provenance, _files(sweep))
+                           provenance, _files(sweep), protocol=protocol)
 
 
 # --------------------------------------------------------------------------------- reaching
@@ -311,6 +309,7 @@ class ReachingStage(Stage):
             [*keys, "targets", "eval_reward"])
         first, ref_config = configs[0], sweep.trials[-1].config
         table = reaching.table1(evaluation, first.seed)
+        missing = "sb3_contrib" in protocol.variants and reaching.peers_missing()
         seconds: dict[str, float] = {}
         for config, s in zip(configs, sweep.seconds, strict=False):
             name = f"{config.algorithm}/{config.variant}"
@@ -324,9 +323,7 @@ class ReachingStage(Stage):
             "variants": sorted({c.variant for c in configs}, key=reaching.VARIANTS.index),
             "reward_types": sorted({c.reward_type for c in configs}, key=REWARD_TYPES.index),
             "seed": first.seed,
-            "skipped": ({"sb3_contrib": reaching.peers_missing()}
-                        if "sb3_contrib" in protocol.variants and reaching.peers_missing()
-                        else {}),
+            "skipped": {"sb3_contrib": missing} if missing else {},
             "trial_seeds": {t: reaching.trial_seed(first.seed, t)
                             for t in range(ref_config.trials)},
             **extra,
@@ -342,12 +339,12 @@ class ReachingStage(Stage):
                                                      first.n_targets)}
         return StageOutput(self.name, {"table1": table, "curves": curves,
                                        "evaluation": evaluation, "references": refs},
-                           provenance, payload=payload)
+                           provenance, payload=payload, protocol=protocol)
 
     def write(self, output: StageOutput, out: Path) -> list[Path]:
         from dppt.experiments.reaching import write_outputs
 
-        write_config(out, output.provenance["protocol"], self.name)
+        write_config(out, output.protocol, self.name)
         return write_outputs(out, output.payload)  # provenance.json is written last
 
     def expected_files(self, output: StageOutput) -> list[str]:
@@ -427,8 +424,8 @@ class RobotTasksStage(Stage):
             "duration_seconds": round(sweep.wall_seconds, 3),
             "paper_table2": robot_tasks.PAPER_TABLE2,
         }
-        return StageOutput(self.name, tables, provenance,
-                           payload=tables.get("curves"))
+        return StageOutput(self.name, tables, provenance, payload=tables.get("curves"),
+                           protocol=protocol)
 
     def write(self, output: StageOutput, out: Path) -> list[Path]:
         from dppt.experiments.robot_tasks import fig6
@@ -436,7 +433,7 @@ class RobotTasksStage(Stage):
         paths = [write_csv(out / f"{n}.csv", table) for n, table in output.tables.items()]
         if output.payload is not None:
             paths.append(fig6(output.payload, out / "fig6.png"))
-        paths.append(write_config(out, output.provenance["protocol"], self.name))
+        paths.append(write_config(out, output.protocol, self.name))
         paths.append(write_json(out / "provenance.json", output.provenance))
         return paths
 
