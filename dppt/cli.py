@@ -43,8 +43,10 @@ STAGE_COMMANDS: dict[str, tuple[str, str, dict[str, Any]]] = {
                     {}),
     "robot-diagnostics": ("robot_tasks", "which layer limits the robot tasks (the diagnosis "
                                          "part of robot-tasks)", {"parts": ("diagnosis",)}),
+    "regimes": ("regimes", "the regime map: placement x budget x step size on the robot tasks, "
+                           "training targets x step size on reaching", {}),
 }
-STAGE_NAMES = ("behavior", "perception", "reaching", "robot_tasks")
+STAGE_NAMES = ("behavior", "perception", "reaching", "robot_tasks", "regimes")
 BACKENDS = ("loky", "ray")
 
 
@@ -68,13 +70,15 @@ def add_knobs(parser: argparse.ArgumentParser, stage: str, fixed: Sequence[str] 
             continue
         annotation, choices = types[f.name], f.metadata.get("choices")
         default = f.default
-        shown = " ".join(default) if isinstance(default, tuple) else default
+        shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
         kwargs: dict[str, Any] = {"default": None, "dest": f.name,
                                   "help": f"{f.metadata.get('help', '')} [default: {shown}]"}
         if typing.get_origin(annotation) is tuple:
             kwargs.update(nargs="+", metavar=f.name.upper())
             if choices:
                 kwargs["choices"] = choices
+            else:
+                kwargs["type"] = typing.get_args(annotation)[0]
         else:
             kwargs["type"] = annotation
             if choices:
@@ -100,6 +104,8 @@ def _print_stage(stage: str, output: Any) -> None:
         from dppt.experiments.reaching import table1_markdown
 
         print(table1_markdown(output.tables["table1"], output.tables["references"]))
+    elif stage == "regimes":
+        print((output.out / "reading.md").read_text())
     else:
         from dppt.experiments.robot_diagnostics import summary
 

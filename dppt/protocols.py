@@ -38,6 +38,12 @@ ROBOT_TASKS = ("grasp", "throw")
 TRAIN_WORLDS = ("robot", "sim")
 ROBOT_PARTS = ("table2", "diagnosis")
 BASELINES = ("linear", "none")
+#: object placements (``dppt.sim.tasks.PLACEMENTS``): the task region's centre, a square of
+#: ±3 cm or ±10 cm around it, or the whole region
+PLACEMENTS = ("fixed", "pm3cm", "pm10cm", "whole_region")
+#: Table II's placement regimes: today's whole region, and the paper's (``paper_placement``)
+REGIMES = ("whole_region", "paper")
+REGIME_PARTS = ("robot", "reaching")
 PROFILE_NAMES = ("tiny", "quick", "paper")
 #: numeric knobs that may be 0 (every other size, rate and scale must be > 0)
 ZERO_ALLOWED = ("seed", "kl_weight", "smoothness_weight", "reps_ridge", "reps_kl_penalty",
@@ -97,7 +103,10 @@ class ReachingProtocol:
     trials: int = knob(10, "independent trials (paper: 3; the first 3 are the paper's protocol)")
     n_iterations: int = knob(15, "policy-search iterations (paper: 15)")
     n_episodes: int = knob(25, "episodes per iteration (paper: 25)")
-    n_targets: int = knob(25, "training targets per trial, and as many novel ones")
+    n_targets: int = knob(25, "targets drawn per trial: the training targets, and as many "
+                          "novel ones")
+    training_targets: int = knob(25, "distinct training targets (the first k of the n_targets "
+                                 "drawn; paper: unspecified, one per attempt)")
     seed: int = knob(0, "seed of the trials' targets and policies")
     ceiling_samples: int = knob(4000, "prior samples of the decoder-ceiling reference row")
     max_kl: float = knob(0.01, "TRPO's KL step size (rllab: 0.01)")
@@ -123,6 +132,10 @@ class RobotTasksProtocol:
                                                 PERCEPTION_VARIANTS)
     trained_in: tuple[str, ...] = knob(TRAIN_WORLDS, "worlds the policy is trained in",
                                        TRAIN_WORLDS)
+    regimes: tuple[str, ...] = knob(REGIMES, "object-placement regimes of Table II (the "
+                                    "whole task region; the paper's, paper_placement)", REGIMES)
+    paper_placement: str = knob("pm3cm", "the placement of the paper regime (docs/design.md "
+                                "§8)", PLACEMENTS)
     seeds: int = knob(3, "runs per configuration (paper: 1)")
     n_iterations: int = knob(15, "TRPO iterations (paper: 15)")
     n_attempts: int = knob(12, "attempts per iteration (paper: 12)")
@@ -135,8 +148,35 @@ class RobotTasksProtocol:
     diagnosis_budget_factor: int = knob(4, "diagnosis: the oracle's larger budget, x 15 iters")
 
 
+@dataclass(frozen=True)
+class RegimesProtocol:
+    """The regime map: where the paper's claims hold (beyond the paper).
+
+    The full network on the robot tasks over object placement x budget x TRPO step size, and
+    Table I's TRPO over the number of distinct training targets x step size. The sizes of one
+    run (attempts per iteration, episodes, targets) are those of the ``robot_tasks`` and
+    ``reaching`` protocols of the same profile; budgets are multiples of the paper's 15
+    iterations.
+    """
+
+    profile: str = knob("paper", "the profile whose sizes (and models) are the defaults",
+                        PROFILE_NAMES)
+    parts: tuple[str, ...] = knob(REGIME_PARTS, "the robot-task map and/or the reaching map",
+                                  REGIME_PARTS)
+    tasks: tuple[str, ...] = knob(ROBOT_TASKS, "robot tasks", ROBOT_TASKS)
+    placements: tuple[str, ...] = knob(PLACEMENTS, "object placements", PLACEMENTS)
+    budget_factors: tuple[int, ...] = knob((1, 2, 4), "budgets, in multiples of the paper's "
+                                           "15 iterations (x 12 attempts: 180, 360, 720)")
+    max_kls: tuple[float, ...] = knob((0.01, 0.05), "TRPO step sizes (rllab: 0.01)")
+    seeds: int = knob(3, "robot runs per cell")
+    n_eval: int = knob(36, "deterministic attempts per robot cell and budget (fresh scenes)")
+    training_targets: tuple[int, ...] = knob((1, 5, 25), "reaching: distinct training targets")
+    reaching_trials: int = knob(5, "reaching trials per cell")
+
+
 PROTOCOLS: dict[str, type] = {"behavior": BehaviorProtocol, "perception": PerceptionProtocol,
-                              "reaching": ReachingProtocol, "robot_tasks": RobotTasksProtocol}
+                              "reaching": ReachingProtocol, "robot_tasks": RobotTasksProtocol,
+                              "regimes": RegimesProtocol}
 
 #: the one profile registry: per profile and stage, the sizes that differ from the paper's
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {
@@ -146,14 +186,16 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         "perception": {"n_base": 20, "n_variants": 36, "epochs": 15, "n_fit": 60, "n_eval": 40},
         "reaching": {"trials": 3, "ceiling_samples": 2000},
         "robot_tasks": {"seeds": 1, "diagnosis_n_prior": 1000},
+        "regimes": {"seeds": 1, "reaching_trials": 3},
     },
     "tiny": {
         "behavior": {"n_trajectories": 400, "epochs": 4},
         "perception": {"n_base": 4, "n_variants": 4, "epochs": 2, "n_fit": 6, "n_eval": 3},
         "reaching": {"trials": 2, "n_iterations": 2, "n_episodes": 4, "n_targets": 4,
-                     "ceiling_samples": 50},
+                     "training_targets": 4, "ceiling_samples": 50},
         "robot_tasks": {"seeds": 1, "n_iterations": 2, "n_attempts": 4, "n_eval": 3,
                         "diagnosis_n_eval": 4, "diagnosis_n_prior": 50},
+        "regimes": {"seeds": 1, "n_eval": 3, "training_targets": (1, 2), "reaching_trials": 2},
     },
 }
 
@@ -188,11 +230,16 @@ def _coerce(name: str, value: Any, annotation: Any, choices: tuple[str, ...] | N
     wrong = ValueError(f"{name} must be {type_name(annotation)}"
                        + (f" among {choices}" if choices else "") + f", got {value!r}")
     if typing.get_origin(annotation) is tuple:
-        if isinstance(value, str):
+        (item,) = typing.get_args(annotation)[:1]
+        if isinstance(value, str):  # "a,b" from a notebook parameter or a config file
             value = [v.strip() for v in value.split(",") if v.strip()]
+            if item in (int, float):
+                try:
+                    value = [item(v) for v in value]
+                except ValueError:
+                    raise wrong from None
         if not isinstance(value, list | tuple) or not value:
             raise wrong
-        (item,) = typing.get_args(annotation)[:1]
         values = [_coerce(name, v, item, None) for v in value]
         if choices:
             bad = [v for v in values if v not in choices]
@@ -253,6 +300,9 @@ def make_protocol(stage: str, profile: str = "paper", **knobs: Any) -> Any:
         values[name] = _coerce(name, value, hints[name], fields[name].metadata.get("choices"))
     positive = [n for n, t in hints.items() if t in (int, float) and n not in ZERO_ALLOWED
                 and not values.get(n, fields[n].default) > 0]
+    positive += [n for n, t in hints.items() if typing.get_origin(t) is tuple
+                 and typing.get_args(t)[0] in (int, float) and n not in ZERO_ALLOWED
+                 and not all(v > 0 for v in values.get(n, fields[n].default))]
     if positive:
         raise ValueError(f"{positive[0]} must be > 0, got {values[positive[0]]!r}")
     return cls(**values)
@@ -284,9 +334,10 @@ def changed_knobs(protocol: Any) -> dict[str, Any]:
 
 
 __all__ = [
-    "BASELINES", "BEHAVIORS", "PERCEPTION_VARIANTS", "PROFILES", "PROTOCOLS",
-    "REACHING_ALGORITHMS", "REACHING_VARIANTS", "REWARD_TYPES", "ROBOT_PARTS", "ROBOT_TASKS",
-    "TRAIN_WORLDS", "BehaviorProtocol", "PerceptionProtocol", "ReachingProtocol",
-    "RobotTasksProtocol", "changed_knobs", "is_reference", "knob_names", "knob_types",
-    "make_protocol", "protocol_class", "protocol_dict", "protocol_hash",
+    "BASELINES", "BEHAVIORS", "PERCEPTION_VARIANTS", "PLACEMENTS", "PROFILES", "PROTOCOLS",
+    "REACHING_ALGORITHMS", "REACHING_VARIANTS", "REGIMES", "REGIME_PARTS", "REWARD_TYPES",
+    "ROBOT_PARTS", "ROBOT_TASKS", "TRAIN_WORLDS", "BehaviorProtocol", "PerceptionProtocol",
+    "ReachingProtocol", "RegimesProtocol", "RobotTasksProtocol", "changed_knobs",
+    "is_reference", "knob_names", "knob_types", "make_protocol", "protocol_class",
+    "protocol_dict", "protocol_hash",
 ]

@@ -8,14 +8,24 @@ import numpy as np
 import pytest
 import torch
 
-from dppt.behavior.blind import GraspBlindConfig, grasp_trajectories, throw_trajectories
+from dppt.behavior.blind import (
+    THROW_DEMONSTRATIONS,
+    THROW_TARGETS,
+    GraspBlindConfig,
+    ThrowBlindConfig,
+    demonstrate_throw,
+    grasp_trajectories,
+    throw_landings,
+    throw_trajectories,
+)
 from dppt.behavior.dataset import build_dataset
-from dppt.behavior.evaluate import within_limits
+from dppt.behavior.evaluate import evaluate_behavior, in_region, within_limits
 from dppt.behavior.model import behavior_model, checkpoint_stem, load_behavior, model_key
 from dppt.behavior.vae import TrajectoryVAE, VAEConfig, decode, reconstruct, train_vae
 from dppt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from dppt.protocols import make_protocol
 from dppt.sim import arm
+from dppt.sim.tasks import Throw
 from dppt.sim.tasks.throw import THROW_HOME
 
 TINY_VAE = VAEConfig(epochs=12, batch_size=50)
@@ -42,14 +52,27 @@ def test_blind_grasp_trajectories_respect_limits_and_reach_the_table(tasks, rng)
     assert inside.mean() > 0.95
 
 
-def test_blind_throws_respect_limits_and_spread(tasks, rng):
-    u = throw_trajectories(150, rng)
+def test_stored_throw_demonstrations_land_on_their_targets(tasks):
+    targets = np.array(THROW_TARGETS)
+    assert len(THROW_DEMONSTRATIONS) == len(targets) and in_region(targets, Throw.region).all()
+    land = throw_landings(np.array(THROW_DEMONSTRATIONS), tasks("throw", "sim"))
+    assert np.linalg.norm(land - targets, axis=1).max() < 0.02
+    # the scripted demonstrator regenerates what is stored
+    np.testing.assert_allclose(demonstrate_throw(THROW_TARGETS[0], tasks("throw", "sim")),
+                               THROW_DEMONSTRATIONS[0], atol=2e-3)
+
+
+def test_blind_throws_respect_limits_and_fill_the_region(tasks, rng):
+    u = throw_trajectories(300, rng)
     assert np.all(np.abs(u) <= arm.VMAX) and np.all(within_limits(u, THROW_HOME))
     task = tasks("throw", "sim")
     out = task.execute(u, task.make_scene(0))
     assert out.velocity_clipped == 0 and out.position_clipped == 0
-    land = out.extra["landing"]
-    assert np.ptp(land[:, 0]) > 0.5 and np.ptp(land[:, 1]) > 0.5  # a wide spread of landings
+    land = out.extra["landing"][:, :2]
+    x0, x1, y0, y1 = Throw.region
+    assert in_region(land, Throw.region).mean() >= 0.85
+    assert np.linalg.norm(land.mean(0) - [(x0 + x1) / 2, (y0 + y1) / 2]) < 0.05
+    assert np.ptp(land[:, 0]) > 0.5 * (x1 - x0) and np.ptp(land[:, 1]) > 0.5 * (y1 - y0)
 
 
 def test_dataset_cache_reused_and_rebuilt(cache):
@@ -183,3 +206,30 @@ def test_train_behavior_command_writes_the_report(cache, tmp_path, capsys):
     assert provenance["checkpoints"] == {"grasp": checkpoint_stem(spec).name}
     config = json.loads((out / "config.json").read_text())
     assert config["changed"]["n_trajectories"] == 60 and config["protocol"]["epochs"] == 2
+
+
+def _tiny_metrics(behavior, config=None, epochs=40):
+    ds = build_dataset(behavior, 300, seed=0, config=config, progress=False, use_cache=False)
+    model, _ = train_vae(ds.trajectories, dataclasses.replace(TINY_VAE, epochs=epochs),
+                         progress=False)
+    return evaluate_behavior(model, ds, n_prior=300, n_recon=30, n_targets=50)
+
+
+def test_centring_metrics_exist_and_can_fail(cache):
+    grasp = _tiny_metrics("grasp", epochs=12)
+    assert 0 <= grasp["prior_in_region_fraction"] <= 1
+    assert np.isfinite(grasp["zero_latent_offset_cm"]) and grasp["zero_latent_offset_cm"] >= 0
+    assert "prior_hit_fraction" not in grasp
+    throw = _tiny_metrics("throw")
+    for key in ("prior_in_region_fraction", "prior_hit_or_close_fraction", "prior_hit_fraction"):
+        assert 0 <= throw[key] <= 1
+    assert throw["prior_hit_fraction"] <= throw["prior_hit_or_close_fraction"]
+    # even a briefly trained VAE of these throws centres on the region (paper profile: <3 cm)
+    assert throw["zero_latent_offset_cm"] < 12 and throw["prior_in_region_fraction"] > 0.6
+    # a controller whose demonstrations all aim 0.35 rad further left lands beside the region
+    demos = np.array(THROW_DEMONSTRATIONS)
+    demos[:, 0] += 0.35
+    shifted = dataclasses.replace(ThrowBlindConfig(), demonstrations=tuple(map(tuple, demos)))
+    off = _tiny_metrics("throw", shifted)
+    assert off["zero_latent_offset_cm"] > throw["zero_latent_offset_cm"] + 15
+    assert off["prior_in_region_fraction"] < throw["prior_in_region_fraction"] - 0.3

@@ -88,7 +88,7 @@ def test_an_algorithm_edit_reruns_its_trials_only(package_copy, original_keys):
     assert keys["models"] == original_keys["models"]  # no VAE or f_p is retrained
     changed = {k for k in keys["trials"] if keys["trials"][k] != original_keys["trials"][k]}
     trpo = {k for k in keys["trials"]
-            if k.startswith(("reaching:TrialConfig:trpo/", "robot_tasks:"))
+            if k.startswith(("reaching:TrialConfig:trpo/", "robot_tasks:", "regimes:"))
             and "sb3_contrib" not in k}
     assert changed == trpo, sorted(changed ^ trpo)
     assert not any(k.startswith(("behavior:", "perception:")) for k in changed)

@@ -38,6 +38,8 @@ TAGS = {
                    "provenance"],
     "reaching": ["parameters", "table1", "fig5", "fig5_extended", "distance", "provenance"],
     "robot_tasks": ["parameters", "table2", "fig6", "success", "diagnosis", "provenance"],
+    "regimes": ["parameters", "robot_map", "robot_curves", "reaching_map", "reading",
+                "provenance"],
 }
 METADATA = {"kernelspec": {"display_name": "Python 3 (ipykernel)", "language": "python",
                            "name": "python3"},

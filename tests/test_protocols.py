@@ -42,7 +42,8 @@ def test_profiles_only_change_sizes():
     for profile, stages in PROFILES.items():
         for stage, overrides in stages.items():
             hints = dataclasses.fields(PROTOCOLS[stage])
-            sizes = {f.name for f in hints if f.type in ("int", int)} - {"seed"}
+            sizes = {f.name for f in hints
+                     if f.type in ("int", int, "tuple[int, ...]")} - {"seed"}
             assert set(overrides) <= sizes, (profile, stage, set(overrides) - sizes)
     tiny = make_protocol("reaching", "tiny")
     assert (tiny.trials, tiny.n_iterations, tiny.max_kl) == (2, 2, 0.01)

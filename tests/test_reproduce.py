@@ -335,11 +335,15 @@ EXPECTED_OUTPUTS = {
     "reaching": {"table1": "text/html", "fig5": "image/png", "distance": "text/html"},
     "robot_tasks": {"table2": "text/html", "fig6": "image/png", "success": "text/html",
                     "diagnosis": "text/html"},
+    "regimes": {"robot_map": "image/png", "reaching_map": "image/png",
+                "reading": "text/markdown"},
 }
 #: small tiny-profile runs of each stage (one behaviour, one perception variant)
 TINY_OPTIONS = {"behavior": {"behaviors": ["grasp"]}, "perception": {"variants": ["paper"]},
                 "robot_tasks": {"tasks": ["grasp"], "perception_variants": ["paper"],
-                                "trained_in": ["robot"]}}
+                                "trained_in": ["robot"]},
+                "regimes": {"tasks": ["grasp"], "placements": ["fixed", "whole_region"],
+                            "max_kls": [0.01]}}
 
 
 def tagged_outputs(nb, tag: str) -> list[dict]:

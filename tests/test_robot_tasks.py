@@ -19,7 +19,7 @@ from dppt.reproduce import run_stage
 from dppt.sim.tasks import make_task
 
 TABLE2 = {"parts": ["table2"], "tasks": ["throw"], "trained_in": ["robot"],
-          "perception_variants": ["paper"]}
+          "perception_variants": ["paper"], "regimes": ["paper"]}
 
 
 @pytest.fixture(scope="module")
@@ -90,8 +90,9 @@ def test_tiny_protocol_writes_documented_columns_and_is_reproducible(cache, tmp_
     assert {"task", "seed", "iteration", "mean_reward"} <= set(curves.columns)
     assert len(curves) == protocol.n_iterations
     table = pd.read_csv(tmp_path / "a" / "table2.csv")
-    assert {"task", "distractors", "perception_variant", "mean_reward", "std", "n_attempts",
-            "n_seeds"} <= set(table.columns)
+    assert {"regime", "task", "distractors", "perception_variant", "mean_reward", "std",
+            "n_attempts", "n_seeds"} <= set(table.columns)
+    assert set(table.regime) == {"paper"}
     assert sorted(table.distractors) == ["known", "none", "unknown"]
     assert set(table.n_attempts) == {protocol.n_eval}
     assert table.paper.tolist() == [1.58, 1.58, 0.83]
@@ -109,8 +110,9 @@ def test_plan_passes_the_protocol_knobs_to_the_runs():
     protocol = make_protocol("robot_tasks", "tiny", seeds=2, max_kl=0.02, baseline="none",
                              init_std=0.5)
     runs = rt.plan(protocol)
-    # per task and seed: paper and robust perception trained on the robot, paper trained in sim
-    assert len(runs) == 2 * 2 * 3
+    # per regime, task and seed: paper and robust perception trained on the robot, paper
+    # trained in sim
+    assert len(runs) == 2 * 2 * 2 * 3
     assert {(r.perception_variant, r.trained_in) for r in runs} == {
         ("paper", "robot"), ("robust", "robot"), ("paper", "sim")}
     assert {(r.n_iterations, r.n_attempts, r.n_eval) for r in runs} == {(2, 4, 3)}

@@ -13,6 +13,7 @@ the policy with ``GaussianMLPPolicy(..., seed=...)`` for bit-identical records.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -46,6 +47,7 @@ def train_policy(
     n_episodes: int = 25,
     seed: int = 0,
     progress: bool = False,
+    callback: Callable[[int, GaussianMLPPolicy], None] | None = None,
 ) -> tuple[pd.DataFrame, GaussianMLPPolicy]:
     """Run Algorithm 1; return one record per iteration and the trained policy.
 
@@ -56,6 +58,9 @@ def train_policy(
         n_iterations, n_episodes: the paper's 15 iterations of 25 episodes.
         seed: fixes every random draw (see module docstring).
         progress: show a tqdm bar.
+        callback: called as ``callback(iterations_done, policy)`` after every update, e.g. to
+            evaluate the policy at intermediate budgets; it must not draw from ``seed``'s
+            streams (evaluating μ(s) on scenes of their own does not), so the run is unchanged.
 
     Returns:
         A frame with ``iteration``, ``mean_reward``, ``std_reward`` (of the stochastic episodes)
@@ -78,6 +83,8 @@ def train_policy(
         info = algorithm.update(states, actions, rewards)  # train π' on the triples
         stats = {"iteration": iteration, "mean_reward": rewards.mean(), "std_reward": rewards.std()}
         records.append({**stats, **info})
+        if callback is not None:
+            callback(iteration + 1, algorithm.policy)
     return pd.DataFrame.from_records(records), algorithm.policy
 
 

@@ -1,15 +1,20 @@
 """Blind controllers: vision-free generators of the behaviour datasets (paper Sec. III-B).
 
 The paper devised, per behaviour, a controller that "randomly generates action trajectories
-irrespective of state" from a few demonstrated motions. Ours are parametric:
+irrespective of state", by "demonstrating several motion samples to the robot and deriving a
+general model which produces similar motions". Ours:
 
-- ``grasp`` (also serves ``reach``): from the home posture to a via point above a random table
-  point, down to a top-down grasp posture by command 13, held while the gripper closes (command
-  14), then lifted. Postures come from IK of the tool frame (hand pointing down), interpolated on
-  a precomputed grid; segments are minimum-jerk.
-- ``throw``: from the throwing posture, an aiming turn of the shoulder, then a swing of
-  shoulder, elbow and wrist whose velocity bells have random amplitudes, widths and timing
-  relative to the fixed release (command 10).
+- ``grasp`` (also serves ``reach``): parametric. From the home posture to a via point above a
+  random table point, down to a top-down grasp posture by command 13, held while the gripper
+  closes (command 14), then lifted. Postures come from IK of the tool frame (hand pointing down),
+  interpolated on a precomputed grid; segments are minimum-jerk.
+- ``throw``: demonstration-based. Nine recorded demonstrations (``THROW_DEMONSTRATIONS``) aim at
+  a 3 x 3 grid of targets inside the throw task's region; each is one parameter vector of a
+  swing from the throwing posture (an aiming turn of the shoulder, then velocity bells of
+  shoulder, elbow and wrist around the fixed release at command 10), found by a scripted
+  demonstrator searching in ``sim`` (:func:`record_throw_demonstrations` regenerates them). The
+  "similar motions" interpolate between neighbouring demonstrations at random and jitter every
+  parameter a little, so the landings fill the region and centre on it.
 
 Every trajectory is smooth, within the velocity limits and keeps the commanded path inside the
 safety layer's soft position limits *by construction* (samples that would not are redrawn), so
@@ -25,7 +30,8 @@ import numpy as np
 
 from dppt.sim import arm
 from dppt.sim.kinematics import Kinematics, waypoints_to_velocities
-from dppt.sim.tasks.base import TABLE_Z
+from dppt.sim.tasks import make_task
+from dppt.sim.tasks.base import PARK, TABLE_Z, Scene
 from dppt.sim.tasks.grasp import CLOSE_STEP, GRASP_HEIGHT
 from dppt.sim.tasks.throw import RELEASE_STEP, THROW_HOME
 
@@ -49,16 +55,59 @@ class GraspBlindConfig:
     grid_step: float = 0.02  #: IK grid resolution
 
 
+#: the parameters of one throw, in the order of a parameter vector: the shoulder-pan aiming turn
+#: (rad), the sin^2 velocity-bell amplitudes of elbow extension, shoulder lift (forward swing) and
+#: wrist flex (rad/s), the swing bell's width and peak time (commands)
+THROW_PARAMS = ("aim", "elbow", "lift", "wrist", "width", "centre")
+#: the demonstrator's nominal swing: elbow, moderate shoulder lift and a wrist flick peaking just
+#: before the release at command 10; each demonstration turns ``aim`` and scales the three
+#: amplitudes together (how hard it throws)
+THROW_NOMINAL = (0.0, 2.0, 0.6, 2.0, 4.5, RELEASE_STEP - 0.75)
+#: where the demonstrations aim: a 3 x 3 grid (x outer, y inner) over the middle 70 % of the throw
+#: task's region (x 0.8-1.2, y 0-0.6 m), so that the spread of the similar motions and the
+#: VAE prior's tails still land inside it
+THROW_TARGETS = tuple((x, y) for x in (0.86, 1.0, 1.14) for y in (0.09, 0.3, 0.51))
+#: the recorded demonstrations, one parameter vector (``THROW_PARAMS``) per target of
+#: ``THROW_TARGETS``: found by ``record_throw_demonstrations()`` in ``sim`` (each lands within
+#: a few mm of its target on the empty table); data, kept here so the dataset does not depend on
+#: re-running the search
+THROW_DEMONSTRATIONS = (
+    (-0.3624, 1.7787, 0.5336, 1.7787, 4.5, 9.25),
+    (-0.1291, 1.7844, 0.5353, 1.7844, 4.5, 9.25),
+    (0.0911, 1.8657, 0.5597, 1.8657, 4.5, 9.25),
+    (-0.3479, 2.0129, 0.6039, 2.0129, 4.5, 9.25),
+    (-0.1453, 2.017, 0.6051, 2.017, 4.5, 9.25),
+    (0.0481, 2.0871, 0.6261, 2.0871, 4.5, 9.25),
+    (-0.3357, 2.2338, 0.6701, 2.2338, 4.5, 9.25),
+    (-0.1576, 2.238, 0.6714, 2.238, 4.5, 9.25),
+    (0.0144, 2.2996, 0.6899, 2.2996, 4.5, 9.25),
+)
+
+
 @dataclass(frozen=True)
 class ThrowBlindConfig:
-    """Aim-and-swing motions from ``THROW_HOME``; amplitudes in rad/s, times in commands."""
+    """Throws similar to a few demonstrations (paper Sec. III-B); see :func:`throw_trajectories`.
 
-    aim: tuple[float, float] = (-0.55, 0.45)  #: shoulder-pan turn before the swing (rad)
-    elbow: tuple[float, float] = (2.2, 3.2)  #: elbow extension bell amplitude
-    lift: tuple[float, float] = (0.5, 1.8)  #: shoulder-lift bell amplitude (forward swing)
-    wrist: tuple[float, float] = (1.5, 3.0)  #: wrist-flex flick amplitude
-    width: tuple[float, float] = (3.0, 6.0)  #: bell width (commands)
-    centre: tuple[float, float] = (RELEASE_STEP - 2.0, RELEASE_STEP + 0.5)  #: bell peak time
+    The paper derived each blind controller from "several motion samples" demonstrated to the
+    robot. Here a scripted demonstrator (:func:`record_throw_demonstrations`) recorded one
+    throw per target of a grid inside the throw task's region; the controller produces motions
+    around them, so its landings fill the region and centre on it. Parameters follow
+    ``THROW_PARAMS``; amplitudes in rad/s, times in commands.
+    """
+
+    #: the demonstrations' targets (x, y) on the table, a row-major grid of ``grid`` points
+    targets: tuple[tuple[float, float], ...] = THROW_TARGETS
+    #: the demonstrated throws, one parameter vector per target
+    demonstrations: tuple[tuple[float, ...], ...] = THROW_DEMONSTRATIONS
+    grid: tuple[int, int] = (3, 3)  #: demonstrations per row (x) and per column (y)
+    #: standard deviation of the Gaussian jitter of each parameter around the interpolated
+    #: demonstration (about 1 cm of landing each). Small: the VAE scales each joint to unit
+    #: variance, so a joint that varies by jitter alone weighs as much as the aim and strength;
+    #: such jitter takes latent dimensions, and the decoder's average over the rest biases the
+    #: landings (demonstrations varying the elbow only, with lift and wrist jitter of 0.03 and
+    #: 0.05 rad/s and 0.1-command timing jitter: 1.7 cm reconstruction error against 1.1 cm,
+    #: paper profile; at the quick profile 2.4 cm and 1 of 2 seeds collapsed)
+    jitter: tuple[float, ...] = (0.01, 0.02, 0.01, 0.03, 0.03, 0.03)
     home: tuple[float, ...] = field(default_factory=lambda: tuple(THROW_HOME))
 
 
@@ -151,23 +200,105 @@ def _bell(t: np.ndarray, centre: np.ndarray, width: np.ndarray) -> np.ndarray:
     return np.where((phase > 0) & (phase < 1), np.sin(np.pi * phase) ** 2, 0.0)
 
 
+def throw_motion(params: np.ndarray) -> np.ndarray:
+    """The velocity commands ``[n, 20, 7]`` of throw parameter vectors ``[n, 6]``
+    (``THROW_PARAMS``): an aiming turn of the shoulder pan (a bell over commands 0.5-6.5), then
+    synchronous bells of shoulder lift and elbow and a slightly later, narrower wrist flick."""
+    p = np.atleast_2d(np.asarray(params, dtype=np.float64))
+    aim, elbow, lift, wrist, width, centre = p.T
+    m = len(p)
+    t = np.arange(arm.T) + 0.5
+    u = np.zeros((m, arm.T, arm.N_JOINTS))
+    aim_bell = _bell(t, np.full(m, 3.5), np.full(m, 6.0))
+    u[:, :, 0] = aim[:, None] * aim_bell / (aim_bell.sum(1, keepdims=True) * arm.DT_COMMAND)
+    swing = _bell(t, centre, width)
+    u[:, :, 3] = elbow[:, None] * swing
+    u[:, :, 1] = lift[:, None] * swing
+    u[:, :, 5] = wrist[:, None] * _bell(t, centre + 0.5, width * 0.8)
+    return u
+
+
+def throw_landings(params: np.ndarray, task=None) -> np.ndarray:
+    """Where throws ``[n, 6]`` first land ``[n, 2]``, executed in ``sim`` on the empty table."""
+    own = task is None
+    task = task or make_task("throw", "sim")
+    try:
+        out = task.execute(throw_motion(params), Scene(0, PARK.copy()))
+    finally:
+        if own:
+            task.close()
+    return out.extra["landing"][:, :2]
+
+
+def demonstrate_throw(target: tuple[float, float], task=None, iters: int = 10,
+                      tol: float = 1e-3) -> np.ndarray:
+    """The scripted demonstrator: the throw that lands on ``target``, found in ``sim``.
+
+    Varies two things of the ``THROW_NOMINAL`` swing, as a person aiming a throw would: the
+    aiming turn, and the swing's strength (one factor on the elbow, shoulder-lift and wrist
+    amplitudes), by Newton's method with finite-difference Jacobians (three throws per
+    iteration; converges in 2-4). Returns the parameter vector (rounded to 1e-4, as stored).
+    """
+    nominal = np.array(THROW_NOMINAL, dtype=np.float64)
+    strength = np.array([0.0, 1.0, 1.0, 1.0, 0.0, 0.0])  # which amplitudes the strength scales
+
+    def throw(aim_scale: np.ndarray) -> np.ndarray:
+        p = nominal * np.where(strength > 0, aim_scale[:, 1:2], 1.0)
+        p[:, 0] = aim_scale[:, 0]
+        return p
+
+    x = np.array([nominal[0], 1.0])
+    goal = np.asarray(target, dtype=np.float64)
+    step = 1e-2
+    for _ in range(iters):
+        probe = np.stack([x, x + [step, 0.0], x + [0.0, step]])
+        land = throw_landings(throw(probe), task)
+        err = goal - land[0]
+        if np.linalg.norm(err) < tol:
+            break
+        jac = (land[1:] - land[0]).T / step
+        x = x + np.linalg.solve(jac, err)
+    return np.round(throw(x[None])[0], 4)
+
+
+def record_throw_demonstrations(targets=THROW_TARGETS) -> tuple[tuple[float, ...], ...]:
+    """Re-run the demonstrator for every target: what ``THROW_DEMONSTRATIONS`` stores."""
+    with make_task("throw", "sim") as task:
+        return tuple(tuple(float(v) for v in demonstrate_throw(t, task)) for t in targets)
+
+
+def throw_parameters(n: int, rng: np.random.Generator,
+                     config: ThrowBlindConfig | None = None) -> np.ndarray:
+    """``n`` throw parameter vectors ``[n, 6]`` similar to the demonstrations.
+
+    A random point of the demonstrations' grid (uniform over its cells) gives a bilinear
+    interpolation of the four neighbouring demonstrations; every parameter is then jittered.
+    """
+    c = config or ThrowBlindConfig()
+    rows, cols = c.grid
+    demos = np.asarray(c.demonstrations, dtype=np.float64)
+    if demos.shape != (rows * cols, len(THROW_PARAMS)) or len(c.targets) != rows * cols:
+        raise ValueError(f"a ThrowBlindConfig needs {rows} x {cols} targets and demonstrations "
+                         f"of {len(THROW_PARAMS)} parameters, got {len(c.targets)} targets and "
+                         f"demonstrations of shape {demos.shape}")
+    demos = demos.reshape(rows, cols, -1)
+    gx, gy = rng.uniform(0, rows - 1, n), rng.uniform(0, cols - 1, n)
+    ix, iy = np.minimum(gx.astype(int), rows - 2), np.minimum(gy.astype(int), cols - 2)
+    fx, fy = (gx - ix)[:, None], (gy - iy)[:, None]
+    p = ((1 - fx) * (1 - fy) * demos[ix, iy] + fx * (1 - fy) * demos[ix + 1, iy]
+         + (1 - fx) * fy * demos[ix, iy + 1] + fx * fy * demos[ix + 1, iy + 1])
+    return p + rng.standard_normal(p.shape) * np.asarray(c.jitter)
+
+
 def throw_trajectories(n: int, rng: np.random.Generator,
                        config: ThrowBlindConfig | None = None) -> np.ndarray:
-    """``n`` blind throwing motions ``[n, 20, 7]`` (rad/s) from ``THROW_HOME``."""
+    """``n`` blind throwing motions ``[n, 20, 7]`` (rad/s) from ``THROW_HOME``, similar to the
+    demonstrations (:func:`throw_parameters`); samples outside the limits are redrawn."""
     c = config or ThrowBlindConfig()
     home = np.asarray(c.home)
-    t = np.arange(arm.T) + 0.5
     out = np.empty((0, arm.T, arm.N_JOINTS))
     while len(out) < n:
         m = 2 * (n - len(out)) + 8
-        u = np.zeros((m, arm.T, arm.N_JOINTS))
-        aim = rng.uniform(*c.aim, m)
-        aim_bell = _bell(t, np.full(m, 3.5), np.full(m, 6.0))
-        u[:, :, 0] = aim[:, None] * aim_bell / (aim_bell.sum(1, keepdims=True) * arm.DT_COMMAND)
-        centre, width = rng.uniform(*c.centre, m), rng.uniform(*c.width, m)
-        swing = _bell(t, centre, width)
-        u[:, :, 3] = rng.uniform(*c.elbow, m)[:, None] * swing
-        u[:, :, 1] = rng.uniform(*c.lift, m)[:, None] * swing
-        u[:, :, 5] = rng.uniform(*c.wrist, m)[:, None] * _bell(t, centre + 0.5, width * 0.8)
+        u = throw_motion(throw_parameters(m, rng, c))
         out = np.concatenate([out, u[_soft_ok(home, u)]])
     return out[:n]

@@ -2,9 +2,12 @@
 
 A VAE that reconstructs well is not enough: the policy explores the latent space around the
 prior, so decoded prior samples must be valid trajectories (inside the velocity and position
-limits before any clipping) and must reach every part of the task region (coverage). Outcomes
-are executed in ``sim``: the final tool position (``grasp``) or the ball's landing point
-(``throw``).
+limits before any clipping), must reach every part of the task region (coverage) and should
+centre on it: the policy starts near ``g_b(0)`` and mostly explores within the prior's bulk, so
+the outcome of ``g_b(0)`` should be near the region's centre and most prior outcomes inside the
+region. Outcomes are executed in ``sim``: the final tool position (``grasp``) or the ball's
+landing point (``throw``); for centring, the grasp outcome is the tool position when the gripper
+closes (where a grasp acts), and throws are also scored against objects placed in the region.
 """
 
 from __future__ import annotations
@@ -15,7 +18,8 @@ import torch
 from dppt.behavior.dataset import TrajectoryDataset, outcomes_of
 from dppt.behavior.vae import TrajectoryVAE, decode, kl_per_dim, reconstruct
 from dppt.sim import arm
-from dppt.sim.tasks import Grasp, Throw
+from dppt.sim.tasks import Grasp, Throw, make_task
+from dppt.sim.tasks.base import PARK, TABLE_Z, Scene
 from dppt.sim.tasks.throw import THROW_HOME
 
 
@@ -37,6 +41,42 @@ def within_limits(u: np.ndarray, q0: np.ndarray) -> np.ndarray:
     return ok_v & ok_q
 
 
+def region_centre(behavior: str) -> np.ndarray:
+    x0, x1, y0, y1 = task_region(behavior)
+    return np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+
+
+def in_region(points_xy: np.ndarray, region) -> np.ndarray:
+    """Which 2-D points lie inside ``region`` (x0, x1, y0, y1)."""
+    x0, x1, y0, y1 = region
+    p = np.asarray(points_xy)
+    return (p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1)
+
+
+def acting_points(behavior: str, trajectories: np.ndarray) -> np.ndarray:
+    """Where trajectories act, ``[n, 2]`` (x, y), executed in ``sim`` on the empty table: the tool
+    position when the gripper closes (``grasp`` task, command ``CLOSE_STEP``) or the ball's
+    first landing point (``throw``)."""
+    u = np.clip(trajectories, -arm.VMAX, arm.VMAX)
+    if behavior == "throw":
+        return outcomes_of("throw", u)[:, :2]
+    with make_task("grasp", "sim") as task:
+        return task.execute(u, Scene(0, PARK.copy())).extra["tool_at_close"][:, :2]
+
+
+def throw_rewards(trajectories: np.ndarray, seed: int = 0) -> np.ndarray:
+    """The throw task's reward of each trajectory in ``sim``, each against its own object placed
+    uniformly at random in the region (seeded): +2 hit, +1 landed within 20 cm, -1 otherwise."""
+    rng = np.random.default_rng([seed, 2017])
+    x0, x1, y0, y1 = Throw.region
+    n = len(trajectories)
+    objects = np.column_stack([rng.uniform(x0, x1, n), rng.uniform(y0, y1, n),
+                               np.full(n, TABLE_Z)])
+    scenes = [Scene(i, objects[i]) for i in range(n)]
+    with make_task("throw", "sim") as task:
+        return task.execute(np.clip(trajectories, -arm.VMAX, arm.VMAX), scenes).reward
+
+
 def coverage_cm(outcomes_xy: np.ndarray, region, n_targets: int = 200,
                 seed: int = 0) -> np.ndarray:
     """For random targets in ``region``: distance (cm) to the nearest outcome."""
@@ -49,7 +89,15 @@ def coverage_cm(outcomes_xy: np.ndarray, region, n_targets: int = 200,
 
 def evaluate_behavior(model: TrajectoryVAE, dataset: TrajectoryDataset, n_prior: int = 2000,
                       n_recon: int = 1000, n_targets: int = 200, seed: int = 0) -> dict:
-    """The behaviour metrics (docs/design.md §5), computed on held-out data and the prior."""
+    """The behaviour metrics (docs/design.md §5), computed on held-out data and the prior.
+
+    Besides reconstruction, validity, coverage and active units: ``zero_latent_offset_cm``, the
+    2-D distance (cm) from where ``g_b(0)`` acts (grasp: tool x-y at closing; throw: landing) to
+    the task region's centre; ``prior_in_region_fraction``, the share of the ``n_prior`` decoded
+    prior samples acting inside the region; and for ``throw``, with each prior sample thrown at
+    its own object placed uniformly in the region, ``prior_hit_or_close_fraction`` (reward >= 1)
+    and ``prior_hit_fraction`` (reward 2).
+    """
     behavior = dataset.behavior
     _, held = dataset.split()
     held = held[:n_recon]
@@ -67,6 +115,18 @@ def evaluate_behavior(model: TrajectoryVAE, dataset: TrajectoryDataset, n_prior:
     prior_out = outcomes_of(behavior, np.clip(prior, -arm.VMAX, arm.VMAX))
     cov = coverage_cm(prior_out[:, :2], task_region(behavior), n_targets, seed)
     data_cov = coverage_cm(dataset.outcomes[:n_prior, :2], task_region(behavior), n_targets, seed)
+    # centring: where g_b(0) acts, and the share of the prior acting inside the region
+    centre = region_centre(behavior)
+    zero = decode(model, np.zeros((1, model.config.latent_dim)))
+    zero_offset = 100 * float(np.linalg.norm(acting_points(behavior, zero)[0] - centre))
+    prior_act = prior_out[:, :2] if behavior == "throw" else acting_points(behavior, prior)
+    centring = {"zero_latent_offset_cm": zero_offset,
+                "prior_in_region_fraction": float(in_region(prior_act,
+                                                            task_region(behavior)).mean())}
+    if behavior == "throw":
+        reward = throw_rewards(prior, seed)
+        centring.update(prior_hit_or_close_fraction=float((reward >= 1).mean()),
+                        prior_hit_fraction=float((reward == 2).mean()))
 
     with torch.no_grad():
         mu, logvar = model.encode(torch.as_tensor(original, dtype=torch.float32))
@@ -82,6 +142,7 @@ def evaluate_behavior(model: TrajectoryVAE, dataset: TrajectoryDataset, n_prior:
         "coverage_cm_median": float(np.median(cov)),
         "coverage_cm_p90": float(np.percentile(cov, 90)),
         "dataset_coverage_cm_median": float(np.median(data_cov)),
+        **centring,
         "kl_per_dim": kl.tolist(),
         "active_units": int(active.sum()),
         "outcome": "final tool position" if behavior == "grasp" else "first landing point",

@@ -21,7 +21,10 @@ Choices the paper leaves open (docs/design.md §8 asks to write them down):
   ``Reach.region`` (:func:`normalise`), so the policy's inputs are O(1) like the N(0, I) prior.
 - **Targets**: per trial, 25 training targets uniform in ``Reach.region`` and 25 novel targets
   uniform in the same region, each at least ``NOVEL_MIN_DISTANCE`` (1 cm) from every training
-  target. Every iteration runs each training target once, in a fresh random order.
+  target. Every iteration runs each training target once, in a fresh random order. The number
+  of *distinct* training targets is a knob (``training_targets``: the first k of the 25, each
+  then repeated to fill the 25 episodes of an iteration; the novel targets stay the same), which
+  the paper leaves open and the regime map varies.
 - **Seeds**: a trial's targets and its seed (policy initialisation, episode order, action noise,
   REPS' v₀, CEM's samples) depend only on ``(seed, trial)``, so every algorithm and variant of
   trial k sees the same targets and starts from the same N(0, I) policy (common random numbers).
@@ -131,6 +134,7 @@ class TrialConfig:
     behavior: BehaviorModel = field(default_factory=lambda: behavior_model("grasp"))
     init_std: float = 1.0
     algo_kwargs: tuple[tuple[str, Any], ...] = ()
+    training_targets: int | None = None  #: distinct training targets (None: all n_targets)
 
     @property
     def key(self) -> dict[str, Any]:
@@ -172,9 +176,13 @@ def plan(protocol: ReachingProtocol) -> list[TrialConfig]:
     if not pairs:
         raise ValueError(f"no (algorithm, variant) pair to run for algorithms={p.algorithms} "
                          f"and variants={p.variants}: variants exist for {VARIANT_ALGORITHMS}")
+    if not 1 <= p.training_targets <= p.n_targets:
+        raise ValueError(f"training_targets must be between 1 and n_targets ({p.n_targets}), "
+                         f"got {p.training_targets}")
     behavior = behavior_model("grasp", p.profile)
+    k = None if p.training_targets == p.n_targets else p.training_targets
     return [TrialConfig(a, v, r, trial, p.seed, p.n_iterations, p.n_episodes, p.n_targets,
-                        behavior, p.init_std, algorithm_kwargs(p, a, v))
+                        behavior, p.init_std, algorithm_kwargs(p, a, v), training_targets=k)
             for a, v in pairs for r in p.reward_types for trial in range(p.trials)]
 
 
@@ -353,6 +361,7 @@ def run_trial(config: TrialConfig) -> TrialResult:
     c = config
     seed = trial_seed(c.seed, c.trial)
     training, novel = trial_targets(c.seed, c.trial, c.n_targets)
+    training = training[:c.training_targets]  # the first k: the same novel set for every k
     to_trajectory = trajectory_map(c)
     episodes = ReachEpisodes(_task(), training, c.reward_type, to_trajectory)
     with torch_threads(1):

@@ -18,6 +18,11 @@ perception variant, and a *sim-to-robot* row: the policy trained in ``sim`` (nom
 clean camera) and evaluated unchanged in ``robot`` (``trained_in = sim``), against the policy
 trained on the robot (``trained_in = robot``): what the policy layer absorbs.
 
+Placement regimes (``regime`` column): ``whole_region`` places the object uniformly over the
+task's region (``Task.region``), ``paper`` at the placement the paper's experiments most
+plausibly used (``RobotTasksProtocol.paper_placement``, ±3 cm around the region's centre; the
+argument is in docs/design.md §8).
+
 Choices: evaluation scenes are seeded apart from training scenes (``EVAL_SEED_OFFSET``) and are
 the same for every run of a seed, so conditions and variants are compared on identical object
 positions; the "paper" column of Table II is filled for the paper's configuration only
@@ -70,10 +75,14 @@ class RunConfig:
     max_kl: float = 0.01
     baseline: str = "linear"
     init_std: float = 1.0
+    placement: str = "whole_region"  #: where the object stands (``dppt.sim.tasks.PLACEMENTS``)
+    regime: str = "whole_region"  #: Table II's regime label of this placement
+    eval_iterations: tuple[int, ...] = ()  #: also evaluate after these many iterations
+    conditions: tuple[str, ...] = DISTRACTOR_FAMILIES  #: distractor conditions evaluated
 
     @property
     def key(self) -> dict[str, Any]:
-        return {"task": self.task, "seed": self.seed,
+        return {"regime": self.regime, "task": self.task, "seed": self.seed,
                 "perception_variant": self.perception_variant, "trained_in": self.trained_in}
 
     @property
@@ -128,10 +137,16 @@ class RunResult:
 
 
 def run(config: RunConfig) -> RunResult:
-    """Train the policy super-layer with faithful TRPO and evaluate the deterministic policy."""
+    """Train the policy super-layer with faithful TRPO and evaluate the deterministic policy.
+
+    The deterministic policy is evaluated after ``n_iterations`` and after each of
+    ``eval_iterations`` (the same run read at smaller budgets: evaluating does not touch the
+    training's random streams), on the same fresh scenes each time; column ``attempts``.
+    """
     start = time.perf_counter()
     c = config
-    train_task, eval_task = make_task(c.task, c.trained_in), make_task(c.task, "robot")
+    train_task = make_task(c.task, c.trained_in, placement=c.placement)
+    eval_task = make_task(c.task, "robot", placement=c.placement)
     behavior, _ = load_behavior(c.behavior_model, progress=False)
     perception = frozen_perception(c.perception_variant, c.perception_profile)
     seed = zlib.crc32(f"{c.task}/{c.seed}".encode()) % 2**31
@@ -141,15 +156,24 @@ def run(config: RunConfig) -> RunResult:
         network = DeepPredictivePolicy(perception, policy, behavior)
         episodes = RobotEpisodes(train_task, network)
         trpo = make_algorithm("trpo", policy, max_kl=c.max_kl, baseline=c.baseline)
-        record, policy = train_policy(episodes, trpo, c.n_iterations, c.n_attempts, seed=seed)
-        rows = []
-        for condition in DISTRACTOR_FAMILIES:
-            seeds = EVAL_SEED_OFFSET + 1000 * c.seed + np.arange(c.n_eval)
-            attempts = RobotEpisodes(eval_task, network, condition)
-            out = evaluate(policy.mean_action, attempts, eval_task.make_scenes(seeds, condition))
-            for i, scene in enumerate(attempts.scenes):
-                rows.append({"distractors": condition, "attempt": i, "scene_seed": scene.seed,
-                             "reward": out.reward[i], "success": bool(out.success[i])})
+        rows: list[dict[str, Any]] = []
+        checkpoints = set(c.eval_iterations) | {c.n_iterations}
+
+        def evaluate_at(done: int, policy: GaussianMLPPolicy) -> None:
+            if done not in checkpoints:
+                return
+            for condition in c.conditions:
+                seeds = EVAL_SEED_OFFSET + 1000 * c.seed + np.arange(c.n_eval)
+                attempts = RobotEpisodes(eval_task, network, condition)
+                out = evaluate(policy.mean_action, attempts,
+                               eval_task.make_scenes(seeds, condition))
+                for i, scene in enumerate(attempts.scenes):
+                    rows.append({"attempts": done * c.n_attempts, "distractors": condition,
+                                 "attempt": i, "scene_seed": scene.seed,
+                                 "reward": out.reward[i], "success": bool(out.success[i])})
+
+        record, policy = train_policy(episodes, trpo, c.n_iterations, c.n_attempts, seed=seed,
+                                      callback=evaluate_at)
     train_task.close()
     eval_task.close()
     key = pd.DataFrame([c.key])
@@ -159,35 +183,44 @@ def run(config: RunConfig) -> RunResult:
     return RunResult(c, curves, evaluation, time.perf_counter() - start)
 
 
+def regime_placement(regime: str, protocol: RobotTasksProtocol) -> str:
+    """The object placement of a Table II regime (``paper``: the protocol's paper_placement)."""
+    return protocol.paper_placement if regime == "paper" else "whole_region"
+
+
 def plan(protocol: RobotTasksProtocol) -> list[RunConfig]:
-    """The Table II runs of a protocol: task x seed x perception variant x training world.
+    """The Table II runs of a protocol: regime x task x seed x perception variant x world.
 
     The sim-to-robot row (``trained_in = sim``) uses the paper's perception only.
     """
     p = protocol
     runs = []
-    for task in p.tasks:
-        behavior = behavior_model(TASK_CLASSES[task].behaviour, p.profile)
-        for seed in range(p.seeds):
-            for variant in p.perception_variants:
-                for world in p.trained_in:
-                    if world == "sim" and variant != "paper":
-                        continue
-                    runs.append(RunConfig(task, seed, variant, world, p.n_iterations,
-                                          p.n_attempts, p.n_eval, behavior, p.profile,
-                                          p.max_kl, p.baseline, p.init_std))
+    for regime in p.regimes:
+        for task in p.tasks:
+            behavior = behavior_model(TASK_CLASSES[task].behaviour, p.profile)
+            for seed in range(p.seeds):
+                for variant in p.perception_variants:
+                    for world in p.trained_in:
+                        if world == "sim" and variant != "paper":
+                            continue
+                        runs.append(RunConfig(
+                            task, seed, variant, world, p.n_iterations, p.n_attempts,
+                            p.n_eval, behavior, p.profile, p.max_kl, p.baseline, p.init_std,
+                            placement=regime_placement(regime, p), regime=regime))
     return runs
 
 
 def table2(evaluation: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     """Table II: mean reward over attempts and seeds, std, bootstrap CI over seeds, paper value."""
-    keys = ["task", "distractors", "perception_variant", "trained_in"]
+    keys = ["regime", "task", "distractors", "perception_variant", "trained_in"]
     rows = []
     for group, frame in evaluation.groupby(keys, sort=False):
         per_seed = frame.groupby("seed")["reward"].mean().to_numpy()
-        low, high = (bootstrap_ci(per_seed, cell_rng(seed, group)) if len(per_seed) > 1
+        # the whole-region rows keep the bootstrap streams they had before regimes existed
+        stream = group[1:] if group[0] == "whole_region" else group
+        low, high = (bootstrap_ci(per_seed, cell_rng(seed, stream)) if len(per_seed) > 1
                      else (np.nan, np.nan))
-        task, distractors, variant, world = group
+        _, task, distractors, variant, world = group
         paper = (PAPER_TABLE2[task][DISTRACTOR_FAMILIES.index(distractors)]
                  if variant == "paper" and world == "robot" else np.nan)
         rows.append({**dict(zip(keys, group, strict=True)), "mean_reward": frame.reward.mean(),
@@ -198,7 +231,8 @@ def table2(evaluation: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
 
 
 def fig6(curves: pd.DataFrame, path: Path) -> Path:
-    """Fig. 6: reward of the stochastic policy per iteration (mean ± band over seeds)."""
+    """Fig. 6: reward of the stochastic policy per iteration (mean ± band over seeds), one line
+    per task and placement regime (solid: the whole region; dashed: the paper's regime)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -207,15 +241,20 @@ def fig6(curves: pd.DataFrame, path: Path) -> Path:
     from dppt.io import atomic_write
 
     main = curves[(curves.perception_variant == "paper") & (curves.trained_in == "robot")]
-    fig, ax = plt.subplots(figsize=(5, 3.4))
-    for task, frame in main.groupby("task"):
+    fig, ax = plt.subplots(figsize=(5.6, 3.6))
+    colours = {"grasp": "tab:blue", "throw": "tab:orange"}
+    for (regime, task), frame in main.groupby(["regime", "task"], sort=False):
         stats = frame.groupby("iteration")["mean_reward"].agg(["mean", "min", "max"])
-        ax.plot(stats.index + 1, stats["mean"], "-o", ms=3, label=f"{task} (TRPO)")
-        ax.fill_between(stats.index + 1, stats["min"], stats["max"], alpha=0.2)
+        style = "-o" if regime == "whole_region" else "--s"
+        label = f"{task}, {'whole region' if regime == 'whole_region' else 'paper regime'}"
+        ax.plot(stats.index + 1, stats["mean"], style, ms=3, color=colours.get(task),
+                label=label)
+        ax.fill_between(stats.index + 1, stats["min"], stats["max"], alpha=0.15,
+                        color=colours.get(task))
     ax.set_xlabel("iteration (12 attempts each)")
     ax.set_ylabel("mean reward (stochastic policy)")
     ax.set_title("Fig. 6: training on the robot (band: min-max over seeds)", fontsize=9)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7)
     fig.tight_layout()
     atomic_write(path, lambda p: fig.savefig(p, dpi=100, format="png"))
     plt.close(fig)

@@ -21,6 +21,7 @@ from pathlib import Path
 import pandas as pd
 
 from dppt.io import REPO_ROOT, atomic_write, in_checkout, workspace_root
+from dppt.reproduce.claims import read_claims, results_root
 from dppt.reproduce.tables import (
     behavior_summary,
     diagnosis_summary,
@@ -29,8 +30,24 @@ from dppt.reproduce.tables import (
     table2_beside_paper,
 )
 
-#: block name -> (stage, CSV files read, view of those frames)
+
+def evidence_links(evidence: str, base: str = "") -> str:
+    """A claim's evidence (``; ``-separated paths) as Markdown links, relative to ``base``."""
+    paths = [p for p in str(evidence).split("; ") if p]
+    return ", ".join(f"[{p.removeprefix('results/')}]({base}{p})" for p in paths)
+
+
+def claims_summary(claims: pd.DataFrame) -> pd.DataFrame:
+    """The claims table (``results/claims.csv``): claim | verdict | regime | evidence links."""
+    return pd.DataFrame({"verdict": list(claims.verdict), "regime": list(claims.regime),
+                         "evidence": [evidence_links(e) for e in claims.evidence]},
+                        index=pd.Index(list(claims.claim), name="claim"))
+
+
+#: block name -> (stage, CSV files read, view of those frames); the claims table is
+#: ``<results>/claims.csv``, beside the stage folders (computed from them if not written yet)
 BLOCKS: dict[str, tuple[str, tuple[str, ...], Callable[..., pd.DataFrame]]] = {
+    "claims": ("reaching", ("../claims.csv",), claims_summary),
     "table1": ("reaching", ("table1.csv", "references.csv"), table1_beside_paper),
     "table2": ("robot_tasks", ("table2.csv",), table2_beside_paper),
     "diagnosis": ("robot_tasks", ("diagnosis.csv",), diagnosis_summary),
@@ -64,8 +81,11 @@ def markdown(frame: pd.DataFrame) -> str:
 def block(name: str, stage_dirs: Mapping[str, Path]) -> str:
     """One generated block, from the CSVs of its stage."""
     stage, files, view = BLOCKS[name]
-    frames = [pd.read_csv(Path(stage_dirs[stage]) / f) for f in files]
-    frame = view(*frames)
+    if name == "claims":
+        results = results_root(stage_dirs) or Path(stage_dirs[stage]).parent
+        frame = view(read_claims(results, stage_dirs))
+    else:
+        frame = view(*[pd.read_csv(Path(stage_dirs[stage]) / f) for f in files])
     frame = frame[[str(i) not in TIMING_ROWS for i in frame.index]]
     return markdown(frame)
 
@@ -105,4 +125,5 @@ def update_readme(path: Path | None = None, stage_dirs: Mapping[str, Path] | Non
     return new != text
 
 
-__all__ = ["BLOCKS", "block", "markdown", "render", "update_readme"]
+__all__ = ["BLOCKS", "block", "claims_summary", "evidence_links", "markdown", "render",
+           "update_readme"]

@@ -15,8 +15,9 @@ kernel, including a parameter papermill injected that the notebook does not decl
 work.
 :func:`execute_notebook` runs a notebook with papermill into ``reports/<name>.ipynb`` and
 :func:`export_html` turns it into ``reports/<name>.html`` with the code hidden and every image
-embedded. :func:`write_index` writes one page with both tables beside the paper's values, every
-figure (linked relative to the page, or embedded), links to the reports and provenance.
+embedded. :func:`write_index` writes one page that opens with the claims table
+(:mod:`dppt.reproduce.claims`) and the regime map, then both tables beside the paper's values,
+every figure (linked relative to the page, or embedded), links to the reports and provenance.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import ast
 import base64
 import html
 import os
+import re
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -34,6 +36,7 @@ import pandas as pd
 
 import dppt.reproduce.tables as tables
 from dppt.io import REPO_ROOT, atomic_write, in_checkout, workspace_root
+from dppt.reproduce.claims import results_root
 from dppt.reproduce.runs import list_runs, read_json, relative, runs_dir
 from dppt.reproduce.stages import STAGES
 
@@ -230,6 +233,9 @@ td:first-child,th:first-child{text-align:left}.meta{color:#555;font-size:.92em}
 .missing{color:#a33}.grid{display:grid;grid-template-columns:repeat(2,minmax(0,1fr));gap:1em}
 figure{margin:.6em 0}figure img{width:100%;border:1px solid #eee}
 figcaption{color:#555;font-size:.85em}nav a{margin-right:1em}
+table.claims td{text-align:left;vertical-align:top}.verdict{font-weight:600;white-space:nowrap}
+.reproduced{background:#d8f0d8}.in-some-regimes{background:#fff0c2}
+.not-reproduced{background:#f7d4d4}.not-measured{background:#eee;color:#555}
 """
 
 
@@ -259,17 +265,117 @@ def _figures(stage_dir: Path, stage: str, pattern: str, caption: str, page_dir: 
     paths = sorted(stage_dir.glob(pattern))
     if not paths:
         return _missing(caption, stage, skipped)
-    cells = []
-    for path in paths:
-        label = f" ({path.stem.split('_')[0]})" if "*" in pattern else ""
-        if embed:
-            src = "data:image/png;base64," + base64.b64encode(path.read_bytes()).decode()
-        else:  # relative to the page: displays from disk in a checkout, keeps the page small
-            src = Path(os.path.relpath(path.resolve(), page_dir.resolve())).as_posix()
-        cells.append(f'<figure><img src="{html.escape(src)}" alt="{html.escape(path.name)}">'
-                     f"<figcaption>{html.escape(caption + label)}. <code>"
-                     f"{html.escape(relative(path))}</code></figcaption></figure>")
+    cells = [_figure(path, caption + (f" ({path.stem.split('_')[0]})" if "*" in pattern else ""),
+                     page_dir, embed) for path in paths]
     return "<div class='grid'>" + "".join(cells) + "</div>"
+
+
+def _href(path: Path, page_dir: Path) -> str:
+    """``path`` relative to the page (displays from disk in a checkout, keeps the page small)."""
+    return Path(os.path.relpath(Path(path).resolve(), page_dir.resolve())).as_posix()
+
+
+def _figure(path: Path, caption: str, page_dir: Path, embed: bool) -> str:
+    """One figure, linked relative to the page or embedded as base64."""
+    src = ("data:image/png;base64," + base64.b64encode(path.read_bytes()).decode() if embed
+           else _href(path, page_dir))
+    return (f'<figure><img src="{html.escape(src)}" alt="{html.escape(path.name)}">'
+            f"<figcaption>{html.escape(caption)}. <code>{html.escape(relative(path))}</code>"
+            "</figcaption></figure>")
+
+
+def _claims_section(results: Path | None, page_dir: Path) -> str:
+    """``<results>/claims.csv``: each claim, its verdict (colour-coded), where it holds, and
+    links to its evidence (relative to the page)."""
+    head = "<h2>The paper's claims, reproduced?</h2>"
+    path = None if results is None else results / "claims.csv"
+    if path is None or not path.exists():
+        return head + ("<p class='missing'>Claims table not available: "
+                       "<code>results/claims.csv</code> has not been written "
+                       "(<code>dppt.reproduce.claims.write_claims</code>).</p>")
+    frame = pd.read_csv(path, dtype=str, keep_default_na=False)
+    rows = []
+    for claim in frame.itertuples(index=False):
+        links = []
+        for item in (e for e in claim.evidence.split("; ") if e):
+            target, _, anchor = item.partition("#")
+            href = _href(results.parent / target, page_dir) + (f"#{anchor}" if anchor else "")
+            links.append(f'<a href="{html.escape(href)}">{html.escape(item)}</a>')
+        rows.append(f"<tr><td>{html.escape(claim.claim)}</td>"
+                    f"<td class='verdict {claim.verdict.replace(' ', '-')}'>"
+                    f"{html.escape(claim.verdict)}</td><td>{html.escape(claim.regime)}</td>"
+                    f"<td>{'<br>'.join(links)}</td></tr>")
+    return (head + "<table class='claims'><thead><tr><th>claim</th><th>verdict</th>"
+            "<th>regime</th><th>evidence</th></tr></thead><tbody>" + "".join(rows) +
+            "</tbody></table><p class='meta'>Each verdict is a rule on the measured numbers "
+            "(docs/design.md §8, <code>dppt/reproduce/claims.py</code>): "
+            f"<code>{html.escape(relative(path))}</code>.</p>")
+
+
+def _inline(text: str) -> str:
+    text = html.escape(text)
+    text = re.sub(r"`([^`]+)`", r"<code>\1</code>", text)
+    return re.sub(r"\*\*([^*]+)\*\*", r"<b>\1</b>", text)
+
+
+def markdown_html(text: str) -> str:
+    """Minimal Markdown as HTML: ``#`` headings, paragraphs, ``- `` bullets, `code`, **bold**."""
+    out: list[str] = []
+    kind, lines = "", []  # the block being read: "p" (paragraph) or "ul" (bullets)
+
+    def flush(kind: str, lines: list[str]) -> None:
+        if kind == "p":
+            out.append("<p>" + _inline(" ".join(lines)) + "</p>")
+        elif kind == "ul":
+            out.append("<ul>" + "".join(f"<li>{_inline(i)}</li>" for i in lines) + "</ul>")
+
+    for line in text.splitlines():
+        stripped = line.strip()
+        if not stripped or stripped.startswith("#"):
+            flush(kind, lines)
+            kind, lines = "", []
+            if stripped:
+                out.append(f"<h3>{_inline(stripped.lstrip('#').strip())}</h3>")
+        elif stripped.startswith(("- ", "* ")):
+            if kind != "ul":
+                flush(kind, lines)
+                kind, lines = "ul", []
+            lines.append(stripped[2:])
+        elif kind == "ul" and line[:1].isspace():  # a bullet's continuation line
+            lines[-1] += " " + stripped
+        else:
+            if kind != "p":
+                flush(kind, lines)
+                kind, lines = "p", []
+            lines.append(stripped)
+    flush(kind, lines)
+    return "".join(out)
+
+
+REGIME_FIGURES = (("robot_heatmap.png", "Robot tasks: mean reward per object placement, "
+                   "budget and TRPO step size"),
+                  ("reaching_heatmap.png", "Reaching (Table I's TRPO): novel-target reward per "
+                   "number of training targets and step size"))
+
+
+def _regimes_section(regimes_dir: Path | None, page_dir: Path, embed: bool,
+                     skipped: Mapping[str, str]) -> str:
+    """The regime map: its heatmaps, its reading (``reading.md``) and a link to its report."""
+    head = "<h2>In which regime does the paper's claim hold?</h2>"
+    figures = [(regimes_dir / name, caption) for name, caption in REGIME_FIGURES
+               if regimes_dir is not None and (regimes_dir / name).exists()]
+    reading = None if regimes_dir is None else regimes_dir / "reading.md"
+    report = ('<p>The full map: <a href="regimes.html">regimes.html</a>.</p>'
+              if (page_dir / "regimes.html").exists() else "")
+    if not figures and (reading is None or not reading.exists()):
+        return head + _missing("The regime map", "regimes", skipped) + report
+    parts = [head]
+    if reading is not None and reading.exists():
+        parts.append(markdown_html(reading.read_text(encoding="utf-8")))
+    if figures:
+        parts.append("<div class='grid'>" + "".join(
+            _figure(path, caption, page_dir, embed) for path, caption in figures) + "</div>")
+    return "".join(parts) + report
 
 
 def _seconds(value: Any) -> str:
@@ -280,18 +386,23 @@ def _seconds(value: Any) -> str:
 
 def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
                 run: Mapping[str, Any] | None = None, embed_images: bool = False,
-                runs: Path | None = None) -> Path:
+                runs: Path | None = None, results: Path | None = None) -> Path:
     """Write ``reports_dir/index.html`` from the stage outputs in ``stage_dirs``.
 
     ``stage_dirs`` maps a stage to its output folder (a single folder means
     ``<folder>/<stage>`` for every stage). ``runs`` (default ``<workspace>/runs``) is listed at the
     end: every ablation run on this machine, with the knobs it changed. A stage missing from
     ``stage_dirs`` is read from ``<workspace>/results/<stage>`` (:func:`dppt.io.workspace_root`).
+    ``results`` is the folder holding ``claims.csv`` and ``regimes/`` (default: the folder
+    holding the stage folders when they share one; none for ablations under ``runs/``).
 
-    Both tables beside the paper's values, every figure, links to the stage reports and
-    provenance. Figures are linked relative to the page (``../results/...``: they display when
-    the page is opened from disk in a checkout and keep the page small in git), or embedded as
-    base64 with ``embed_images`` for a page that stands alone. ``run`` is ``reproduce``'s record.
+    The page opens with the claims table (``<results>/claims.csv``, verdicts colour-coded,
+    evidence linked relative to the page) and the regime map (``regimes/*_heatmap.png``,
+    ``regimes/reading.md``, a link to ``regimes.html``); then both tables beside the paper's
+    values, every figure, links to the stage reports and provenance. Figures are linked
+    relative to the page (``../results/...``: they display when the page is opened from disk in
+    a checkout and keep the page small in git), or embedded as base64 with ``embed_images`` for
+    a page that stands alone. ``run`` is ``reproduce``'s record.
     """
     run = dict(run or {})
     skipped = run.get("skipped", {})
@@ -299,6 +410,8 @@ def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
         stage_dirs = {name: Path(stage_dirs) / name for name in STAGES}
     dirs = {name: Path(stage_dirs.get(name, workspace_root() / "results" / name))
             for name in STAGES}
+    results = Path(results) if results is not None else results_root(dirs)
+    regimes_dir = dirs.get("regimes") or (results / "regimes" if results else None)
 
     def figures(stage: str, pattern: str, caption: str) -> str:
         return _figures(dirs[stage], stage, pattern, caption, reports_dir, embed_images,
@@ -322,6 +435,8 @@ def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
              if (reports_dir / f"{s.notebook}.html").exists()]
     parts.append("<nav>Reports: " + (" ".join(links) or "none yet") + "</nav>")
     parts += [
+        _claims_section(results, reports_dir),
+        _regimes_section(regimes_dir, reports_dir, embed_images, skipped),
         "<h2>Table I: simulated reaching, deterministic policies</h2>",
         _table(dirs["reaching"] / "table1.csv", _with_references(dirs["reaching"]),
                "Mean reward over targets of the mean action after training, mean over trials "

@@ -276,6 +276,11 @@ def reproduce(profile: str = "paper", only: Sequence[str] | None = None, jobs: i
                                   "cached": output.sweep.cached,
                                   "out": relative(request.outs[name])}
         bar.update()
+    from dppt.reproduce.claims import results_root, write_claims
+
+    results = results_root(request.outs)
+    if results is not None:  # the claims table (dppt.reproduce.claims) from these results
+        record["claims"] = relative(write_claims(results, request.outs))
     if reports:
         from dppt.reproduce.report import execute_notebook, export_html, write_index
 
@@ -292,7 +297,7 @@ def reproduce(profile: str = "paper", only: Sequence[str] | None = None, jobs: i
                    "git_commit": git_commit(), "machine": machine()})
     if reports:
         write_json(request.reports_dir / "provenance.json", record)
-        write_index(request.outs, request.reports_dir, record)
+        write_index(request.outs, request.reports_dir, record, results=results)
         # the reference run in a checkout: the README's tables
         if in_checkout() and request.reports_dir == workspace_root() / "reports":
             from dppt.reproduce.readme import update_readme

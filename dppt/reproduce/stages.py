@@ -1,4 +1,4 @@
-"""The four stages of the reproduction: a protocol's trials, the models they load, the tables.
+"""The five stages of the reproduction: a protocol's trials, the models they load, the tables.
 
 Each stage turns one protocol (:mod:`dppt.protocols`) into independent trials and assembles
 their results into the stage's tables and figures:
@@ -15,7 +15,11 @@ their results into the stage's tables and figures:
 - ``robot_tasks``: one trial per (task, seed, perception variant, training world)
   (:func:`dppt.experiments.robot_tasks.run`) and per diagnosis measurement
   (:func:`dppt.experiments.robot_diagnostics.diagnose`) → ``curves.csv``, ``evaluation.csv``,
-  ``table2.csv``, ``diagnosis.csv``, ``fig6.png``.
+  ``table2.csv``, ``diagnosis.csv``, ``fig6.png``;
+- ``regimes``: one trial per robot cell (task, placement, step size, seed; every budget read
+  from one run) and per reaching cell (training targets, step size, trial)
+  (:mod:`dppt.experiments.regimes`) → ``robot.csv``, ``robot_curves.csv``, ``reaching.csv``,
+  ``robot_heatmap.png``, ``reaching_heatmap.png``, ``reading.md``.
 
 Every stage also writes ``config.json`` (the protocol, its hash and the knobs that differ from
 the paper's) and ``provenance.json`` (commit, protocol, machine, how many trials were cached,
@@ -183,7 +187,9 @@ class BehaviorStage(Stage):
     modules = ("dppt.behavior.results",)
     metrics = ("recon_tool_error_cm_median", "recon_tool_error_cm_p90", "prior_valid_fraction",
                "coverage_cm_median", "coverage_cm_p90", "dataset_coverage_cm_median",
-               "active_units", "n_trajectories", "epochs", "train_seconds")
+               "zero_latent_offset_cm", "prior_in_region_fraction",
+               "prior_hit_or_close_fraction", "prior_hit_fraction", "active_units",
+               "n_trajectories", "epochs", "train_seconds")
 
     def plan(self, protocol) -> list[Trial]:
         from dppt.behavior.model import behavior_model
@@ -443,9 +449,94 @@ class RobotTasksStage(Stage):
                 "config.json", "provenance.json"]
 
 
+# ---------------------------------------------------------------------------------- regimes
+class RegimesStage(Stage):
+    """The regime map (:mod:`dppt.experiments.regimes`): robot cells and reaching cells."""
+
+    name, title, notebook = "regimes", "In which regime does the paper's claim hold?", "regimes"
+    modules = ("dppt.experiments.regimes", "dppt.perception.model")
+
+    def plan(self, protocol) -> list[Trial]:
+        from dppt.experiments import reaching, regimes, robot_tasks
+
+        robot = regimes.robot_runs(protocol) if "robot" in protocol.parts else []
+        reach = regimes.reaching_trials(protocol) if "reaching" in protocol.parts else []
+        robot_code = trial_code("dppt.experiments.robot_tasks", "trpo")
+        reach_code = trial_code("dppt.experiments.reaching", "trpo")
+        return ([Trial(self.name, robot_tasks.run, c, code=robot_code) for c in robot] +
+                [Trial(self.name, reaching.run_trial, c, code=reach_code) for c in reach])
+
+    def train_models(self, trials, progress=False):
+        from dppt.behavior.model import load_behavior
+        from dppt.experiments import robot_tasks
+        from dppt.perception.model import load_perception
+
+        for spec in dict.fromkeys(_behavior_spec(t.config) for t in trials):
+            load_behavior(spec, progress=progress)
+        for variant, profile in dict.fromkeys(
+                (t.config.perception_variant, t.config.perception_profile) for t in trials
+                if isinstance(t.config, robot_tasks.RunConfig)):
+            load_perception(variant, profile, progress)
+
+    def dependencies(self, trials):
+        from dppt.experiments import robot_tasks
+
+        vaes = {s: vae_key(s) for s in dict.fromkeys(_behavior_spec(t.config) for t in trials)}
+        perception = {(c.perception_variant, c.perception_profile): perception_dependency(
+            c.perception_variant, c.perception_profile) for c in (t.config for t in trials)
+            if isinstance(c, robot_tasks.RunConfig)}
+        trials = [replace(t, deps={"vae": vaes[_behavior_spec(t.config)]} | (
+            {"perception": perception[(t.config.perception_variant,
+                                       t.config.perception_profile)]}
+            if isinstance(t.config, robot_tasks.RunConfig) else {})) for t in trials]
+        return trials, {"behavior_checkpoints": {s.behavior: k for s, k in vaes.items()},
+                        "perception": {v: k for (v, _), k in perception.items()}}
+
+    def assemble(self, sweep, protocol, extra) -> StageOutput:
+        from dppt.experiments import regimes, robot_tasks
+
+        runs = [r for r in sweep.results if isinstance(r, robot_tasks.RunResult)]
+        reach = [r for r in sweep.results if not isinstance(r, robot_tasks.RunResult)]
+        tables: dict[str, pd.DataFrame] = {}
+        if runs:
+            tables["robot"] = regimes.robot_table(runs)
+            tables["robot_curves"] = regimes.robot_curves(runs)
+        if reach:
+            tables["reaching"] = regimes.reaching_table(reach)
+        provenance = {
+            "experiment": "regime map (beyond the paper)",
+            **base_provenance(self, protocol, sweep), **extra,
+            "duration_seconds": round(sweep.wall_seconds, 3),
+            "paper": {"table2_none": regimes.PAPER_ROBOT, "table1_trpo_novel_continuous":
+                      regimes.PAPER_REACHING},
+        }
+        return StageOutput(self.name, tables, provenance, protocol=protocol)
+
+    def write(self, output: StageOutput, out: Path) -> list[Path]:
+        from dppt.experiments.regimes import write_outputs
+
+        paths = [write_csv(out / f"{n}.csv", table) for n, table in output.tables.items()]
+        paths += write_outputs(out, output.tables)
+        paths.append(write_config(out, output.protocol, self.name))
+        paths.append(write_json(out / "provenance.json", output.provenance))
+        return paths
+
+    def expected_files(self, output: StageOutput) -> list[str]:
+        figures = {"robot": "robot_heatmap.png", "reaching": "reaching_heatmap.png"}
+        return [*(f"{n}.csv" for n in output.tables),
+                *(figures[n] for n in output.tables if n in figures), "reading.md",
+                "config.json", "provenance.json"]
+
+
+def _behavior_spec(config: Any) -> Any:
+    """The behaviour model a robot run or reaching trial loads."""
+    return getattr(config, "behavior_model", None) or config.behavior
+
+
 #: every stage, in dependency order
 STAGES: dict[str, Stage] = {s.name: s for s in (BehaviorStage(), PerceptionStage(),
-                                                ReachingStage(), RobotTasksStage())}
+                                                ReachingStage(), RobotTasksStage(),
+                                                RegimesStage())}
 
 
 def get_stage(name: Any) -> Stage:

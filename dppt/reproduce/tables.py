@@ -66,7 +66,8 @@ def table1_beside_paper(table1: pd.DataFrame, references: pd.DataFrame | None = 
 
 
 def table2_beside_paper(table2: pd.DataFrame) -> pd.DataFrame:
-    """Table II: rows task (perception, training world), columns distractors x (ours, paper).
+    """Table II: rows task (regime, perception, training world), columns distractors x (ours,
+    paper). The whole-region rows come first, then the paper regime's (object within ±3 cm).
 
     "ours" is the mean reward of the deterministic policy over attempts and seeds, with the
     bootstrap 95 % interval over seeds when there are several seeds (± std of the attempts when
@@ -76,8 +77,12 @@ def table2_beside_paper(table2: pd.DataFrame) -> pd.DataFrame:
         [(c, who) for c in CONDITIONS for who in ("ours", "paper")], names=["distractors", ""])
     order = {t: i for i, t in enumerate(TASK_NAMES)}
     rows, index = [], []
-    groups = table2.groupby(["task", "perception_variant", "trained_in"], sort=False)
-    for (task, variant, world), frame in sorted(groups, key=lambda g: order.get(g[0][0], 9)):
+    if "regime" not in table2:
+        table2 = table2.assign(regime="whole_region")
+    regimes = {r: i for i, r in enumerate(dict.fromkeys(table2.regime))}
+    groups = table2.groupby(["regime", "task", "perception_variant", "trained_in"], sort=False)
+    for (regime, task, variant, world), frame in sorted(
+            groups, key=lambda g: (regimes[g[0][0]], order.get(g[0][1], 9))):
         row = []
         for condition in CONDITIONS:
             hit = frame[frame.distractors == condition]
@@ -89,7 +94,9 @@ def table2_beside_paper(table2: pd.DataFrame) -> pd.DataFrame:
                     else f"{h.mean_reward:.2f} ± {h.at['std']:.2f}")
             row += [ours, _number(h.paper)]
         rows.append(row)
-        notes = [n for n, default in ((f"{variant} perception", "paper perception"),
+        notes = [n for n, default in ((f"{regime.replace('_', ' ')} regime",
+                                       "whole region regime"),
+                                      (f"{variant} perception", "paper perception"),
                                       (f"trained in {world}", "trained in robot"))
                  if n != default]
         index.append(TASK_NAMES.get(task, task) + (f" ({', '.join(notes)})" if notes else ""))
@@ -117,6 +124,9 @@ def behavior_summary(summary: pd.DataFrame) -> pd.DataFrame:
              "prior_valid_fraction": "prior samples within limits (fraction)",
              "coverage_cm_median": "coverage of training outcomes, median (cm)",
              "coverage_cm_p90": "coverage of training outcomes, p90 (cm)",
+             "zero_latent_offset_cm": "g_b(0)'s outcome to the region's centre (cm)",
+             "prior_in_region_fraction": "prior outcomes inside the task region (fraction)",
+             "prior_hit_or_close_fraction": "prior throws hitting or landing close (fraction)",
              "active_units": "active latent units (of 5)",
              "n_trajectories": "training trajectories", "train_seconds": "training seconds"}
     frame = summary.set_index("behavior")[[c for c in names if c in summary]]

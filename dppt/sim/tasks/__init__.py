@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
-from dppt.sim.tasks.base import DISTRACTOR_FAMILIES, Observation, Outcome, Scene, Task
+from dppt.sim.tasks.base import (
+    DISTRACTOR_FAMILIES,
+    PLACEMENTS,
+    Observation,
+    Outcome,
+    Scene,
+    Task,
+)
 from dppt.sim.tasks.grasp import Grasp
 from dppt.sim.tasks.reach import Reach, discretise
 from dppt.sim.tasks.throw import Throw
@@ -17,5 +24,5 @@ def make_task(name: str, world: str | None = None, **kwargs) -> Task:
     return TASKS[name](world, **kwargs)
 
 
-__all__ = ["DISTRACTOR_FAMILIES", "TASKS", "Grasp", "Observation", "Outcome", "Reach", "Scene",
-           "Task", "Throw", "discretise", "make_task"]
+__all__ = ["DISTRACTOR_FAMILIES", "PLACEMENTS", "TASKS", "Grasp", "Observation", "Outcome",
+           "Reach", "Scene", "Task", "Throw", "discretise", "make_task"]

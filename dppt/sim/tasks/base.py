@@ -31,6 +31,11 @@ DISTRACTOR_FAMILIES = ("none", "known", "unknown")
 #: faster rollouts than resting on the floor) and out of view
 PARK = np.array([-0.8, -0.9, -3.0])
 DISTANCE_UNIT = 0.1  #: rewards measure distances in decimetres (docs/design.md §4)
+#: object placements (docs/design.md §4): the whole task region, a square of ± half-width
+#: around its centre (clipped to the region), or the centre itself. The paper does not say how
+#: widely its object was placed; the regime study measures what the spread does.
+PLACEMENTS: dict[str, float | None] = {"fixed": 0.0, "pm3cm": 0.03, "pm10cm": 0.10,
+                                       "whole_region": None}
 
 
 @dataclass(frozen=True)
@@ -80,8 +85,9 @@ class Task:
     default_world: ClassVar[str] = "sim"
 
     def __init__(self, world: str | WorldConfig | None = None, nthread: int | None = None,
-                 distance_unit: float = DISTANCE_UNIT) -> None:
+                 distance_unit: float = DISTANCE_UNIT, placement: str = "whole_region") -> None:
         world = world if world is not None else self.default_world
+        self.placement = check_choice("placement", placement, tuple(PLACEMENTS))
         if isinstance(world, str):
             world = WorldConfig(check_choice("world", world, ("sim", "robot")))
         self.world = world
@@ -104,8 +110,20 @@ class Task:
         s = self.model.sensor(name)
         return slice(int(s.adr[0]), int(s.adr[0] + s.dim[0]))
 
-    def sample_object(self, rng: np.random.Generator) -> np.ndarray:
+    def placement_box(self) -> tuple[float, float, float, float]:
+        """Where :meth:`sample_object` puts the object: the region, or a square of the
+        placement's half-width around the region's centre (within the region)."""
         x0, x1, y0, y1 = self.region
+        half = PLACEMENTS[self.placement]
+        if half is None:
+            return self.region
+        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+        return (max(x0, cx - half), min(x1, cx + half), max(y0, cy - half), min(y1, cy + half))
+
+    def sample_object(self, rng: np.random.Generator) -> np.ndarray:
+        """The object's base position, uniform over :meth:`placement_box`. Every placement
+        draws the same two numbers, so the rest of a scene (distractors) is the same."""
+        x0, x1, y0, y1 = self.placement_box()
         return np.array([rng.uniform(x0, x1), rng.uniform(y0, y1), TABLE_Z])
 
     def make_scene(self, seed: int, distractors: str = "none") -> Scene:

@@ -31,7 +31,7 @@ THROW_HOME = np.array([0.25, -0.35, 0.0, -1.9, 0.0, -0.6, 0.0])
 class Throw(Task):
     name = "throw"
     behaviour = "throw"
-    region = (0.8, 1.2, 0.0, 0.6)  #: where the blind throws land densely (dppt.behavior)
+    region = (0.8, 1.2, 0.0, 0.6)  #: where the object stands; the demonstrated throws aim here
     home = THROW_HOME
     default_world = "robot"
 

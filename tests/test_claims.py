@@ -1,0 +1,354 @@
+"""The claims table: every verdict is a rule on measured numbers, each rule can fail."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from dppt.io import REPO_ROOT
+from dppt.reproduce.claims import (
+    CLAIMS,
+    COLUMNS,
+    VERDICTS,
+    claims,
+    read_claims,
+    results_root,
+    write_claims,
+)
+
+TASKS = ("grasp", "throw")
+
+
+# ---------------------------------------------------------------------------------- fixtures
+def write(results: Path, stage: str, name: str, rows: list[dict]) -> None:
+    (results / stage).mkdir(parents=True, exist_ok=True)
+    pd.DataFrame(rows).to_csv(results / stage / name, index=False)
+
+
+def curves(results: Path, area: dict[str, dict[str, float]]) -> None:
+    """``reaching/curves.csv`` whose faithful curves are flat at ``area[reward][algorithm]``
+    (a corrected REPS above everything, which the rule must ignore)."""
+    rows = [{"algorithm": algo, "variant": "faithful", "reward_type": reward, "trial": trial,
+             "iteration": it, "mean_reward": value}
+            for reward, scores in area.items() for algo, value in scores.items()
+            for trial, it in itertools.product(range(2), range(3))]
+    rows += [{"algorithm": "reps", "variant": "corrected", "reward_type": r, "trial": 0,
+              "iteration": 0, "mean_reward": 9.0} for r in area]
+    write(results, "reaching", "curves.csv", rows)
+
+
+def table1(results: Path, training: float = 0.41, novel: float = 0.37,
+           flat: float | None = -1.05, half: float = 0.02) -> None:
+    """``reaching/table1.csv``: faithful TRPO (continuous) and the no_behavior variant."""
+    rows = []
+    for variant, scores in (("faithful", {"training": training, "novel": novel}),
+                            ("no_behavior", {"training": flat, "novel": flat})):
+        for targets, value in scores.items():
+            if value is None:
+                continue
+            paper = {"training": 0.57, "novel": 0.55}[targets] if variant == "faithful" else None
+            rows.append({"algorithm": "trpo", "variant": variant, "reward_type": "continuous",
+                         "targets": targets, "eval_reward": "continuous", "mean_reward": value,
+                         "ci_low": value - half, "ci_high": value + half, "n_trials": 10,
+                         "paper": paper})
+            rows.append({**rows[-1], "eval_reward": "discrete", "mean_reward": 0.9,
+                         "ci_low": 0.9, "ci_high": 0.9, "paper": None})
+    write(results, "reaching", "table1.csv", rows)
+
+
+def table2(results: Path, scores: dict[tuple, float], half: float = 0.05,
+           regime_column: bool = True) -> None:
+    """``robot_tasks/table2.csv`` from ``{(regime, task, distractors, trained_in): mean}``
+    (paper perception), plus robust-perception rows the rules must ignore."""
+    rows = []
+    for (regime, task, distractors, world), value in scores.items():
+        row = {"regime": regime, "task": task, "distractors": distractors,
+               "perception_variant": "paper", "trained_in": world, "mean_reward": value,
+               "std": 0.5, "ci_low": value - half, "ci_high": value + half,
+               "success_rate": 0.5, "n_attempts": 36, "n_seeds": 3, "paper": None}
+        rows += [row, {**row, "perception_variant": "robust", "mean_reward": 5.0,
+                       "ci_low": 5.0, "ci_high": 5.0}]
+    frame = pd.DataFrame(rows)
+    if not regime_column:
+        frame = frame.drop(columns="regime")
+    (results / "robot_tasks").mkdir(parents=True, exist_ok=True)
+    frame.to_csv(results / "robot_tasks" / "table2.csv", index=False)
+
+
+def conditions(none: dict[str, float], known: dict[str, float] | None = None,
+               unknown: dict[str, float] | None = None, regime: str = "whole_region",
+               sim: dict[str, float] | None = None) -> dict[tuple, float]:
+    """Table II scores of one regime: per task, none / known / unknown (robot-trained) and
+    none (sim-trained)."""
+    out = {}
+    for task, value in none.items():
+        out[(regime, task, "none", "robot")] = value
+        out[(regime, task, "known", "robot")] = (known or none)[task]
+        out[(regime, task, "unknown", "robot")] = (unknown or none)[task]
+        if sim is not None:
+            out[(regime, task, "none", "sim")] = sim[task]
+    return out
+
+
+def diagnosis(results: Path, ceiling: dict[str, float], sim_chosen: float = 9.0) -> None:
+    rows = []
+    for task, value in ceiling.items():
+        rows.append({"task": task, "measure": "behaviour_ceiling", "seed": 0, "layer":
+                     "behaviour", "detail": "best of 50 prior samples, chosen by robot "
+                     "executions", "mean_reward": value, "success_rate": 0.5})
+        rows.append({**rows[-1], "detail": "best of 50 prior samples, chosen by sim executions",
+                     "mean_reward": sim_chosen})
+        rows.append({**rows[-1], "measure": "oracle_trpo", "layer": "policy search",
+                     "detail": "TRPO on the true object position", "mean_reward": sim_chosen})
+    write(results, "robot_tasks", "diagnosis.csv", rows)
+
+
+def robot_grid(results: Path, cells: dict[tuple, dict[str, float]]) -> None:
+    """``regimes/robot.csv`` from ``{(placement, attempts, max_kl): {task: seed mean}}``
+    (two seeds per cell, ±0.1 around the mean)."""
+    rows = [{"task": task, "placement": placement, "attempts": attempts, "max_kl": kl,
+             "seed": seed, "mean_reward": value + (0.1 if seed else -0.1), "success_rate": 0.5}
+            for (placement, attempts, kl), scores in cells.items()
+            for task, value in scores.items() for seed in (0, 1)]
+    write(results, "regimes", "robot.csv", rows)
+
+
+def reaching_grid(results: Path, cells: dict[tuple, float]) -> None:
+    rows = [{"n_targets": n, "max_kl": kl, "trial": trial, "novel_continuous": value + d,
+             "training_continuous": value}
+            for (n, kl), value in cells.items() for trial, d in enumerate((-0.01, 0.01))]
+    write(results, "regimes", "reaching.csv", rows)
+
+
+def verdict(results: Path, index: int) -> pd.Series:
+    return claims(results).iloc[index]
+
+
+# ------------------------------------------------------------------------------------ shape
+def test_no_results_measure_nothing(tmp_path):
+    frame = claims(tmp_path)
+    assert list(frame.columns) == list(COLUMNS)
+    assert len(frame) == len(CLAIMS) == 7
+    assert set(frame.verdict) == {"not measured"}
+    assert (frame.regime.str.startswith("none measured")).all()
+
+
+def test_committed_claims_are_the_committed_results():
+    committed = REPO_ROOT / "results" / "claims.csv"
+    if not committed.exists():
+        pytest.skip("no results/claims.csv")
+    ours = claims(REPO_ROOT / "results")
+    pd.testing.assert_frame_equal(read_claims(REPO_ROOT / "results"), ours)
+    assert set(ours.verdict) <= set(VERDICTS)
+    for evidence in ours.evidence:
+        for item in filter(None, evidence.split("; ")):
+            assert (REPO_ROOT / item.partition("#")[0]).exists(), item
+
+
+def test_write_claims_round_trips_and_evidence_is_relative(tmp_path):
+    results = tmp_path / "results"
+    table1(results)
+    path = write_claims(results)
+    assert path == results / "claims.csv"
+    assert not list(results.glob(".claims*")), "written atomically, no temp file left"
+    frame = read_claims(results)
+    pd.testing.assert_frame_equal(frame, claims(results))
+    row = frame.iloc[6]
+    assert row.evidence.startswith("results/reaching/table1.csv#L")
+    line = int(row.evidence.split("#L")[1].split("-")[0])
+    text = (results / "reaching" / "table1.csv").read_text().splitlines()[line - 1]
+    assert text.startswith("trpo,faithful,continuous,novel,continuous")
+
+
+def test_results_root():
+    assert results_root({"reaching": Path("r/reaching"), "robot_tasks": Path("r/robot_tasks")}
+                        ) == Path("r")
+    assert results_root({"reaching": Path("runs/reaching/ab12")}) is None
+    assert results_root({"reaching": Path("a/reaching"), "behavior": Path("b/behavior")}) is None
+
+
+# ------------------------------------------------------------------------------ claim rules
+@pytest.mark.parametrize("area, expected", [
+    ({"continuous": {"trpo": 0.3, "reps": 0.1, "vpg": 0.0, "cem": -1},
+      "discrete": {"trpo": 0.2, "reps": 0.1, "vpg": 0.0, "cem": -1}}, "reproduced"),
+    ({"continuous": {"trpo": 0.3, "reps": 0.1}, "discrete": {"trpo": 0.0, "reps": 0.1}},
+     "in some regimes"),
+    ({"continuous": {"trpo": 0.0, "reps": 0.1}, "discrete": {"trpo": 0.0, "vpg": 0.1}},
+     "not reproduced"),
+    ({"continuous": {"trpo": 0.3}}, "not measured"),
+])
+def test_trpo_fastest(tmp_path, area, expected):
+    curves(tmp_path, area)
+    row = verdict(tmp_path, 0)
+    assert row.verdict == expected
+    if expected == "in some regimes":
+        assert row.regime.startswith("reward continuous")
+
+
+def test_table1_values(tmp_path):
+    table1(tmp_path, training=0.55, novel=0.52)  # within 0.05 of 0.57 and of 0.55
+    assert verdict(tmp_path, 1).verdict == "reproduced"
+    table1(tmp_path, training=0.50, novel=0.47, half=0.1)  # paper values inside the CIs
+    assert verdict(tmp_path, 1).verdict == "reproduced"
+    table1(tmp_path, training=0.57, novel=0.40)  # one target set only: not enough
+    row = verdict(tmp_path, 1)
+    assert row.verdict == "not reproduced"
+    assert "regime map not measured" in row.regime
+    reaching_grid(tmp_path, {(1, 0.01): 0.45, (25, 0.05): 0.52})
+    row = verdict(tmp_path, 1)
+    assert row.verdict == "not reproduced" and "best regime cell: 25 training targets" in row.regime
+    reaching_grid(tmp_path, {(1, 0.01): 0.60, (5, 0.05): 0.58, (25, 0.01): 0.40})
+    row = verdict(tmp_path, 1)
+    assert row.verdict == "in some regimes"
+    assert row.regime.startswith("1 training targets, KL 0.01: novel 0.60")
+    assert "2 of 3 cells" in row.regime
+    assert f"{tmp_path.name}/regimes/reaching.csv" in row.evidence
+
+
+def test_robot_tasks_learn(tmp_path):
+    low = {"grasp": 0.4, "throw": -0.5}
+    high = {"grasp": 1.2, "throw": 1.6}
+    table2(tmp_path, conditions(high), regime_column=False)  # old file: all whole region
+    assert verdict(tmp_path, 2).verdict == "reproduced"
+    table2(tmp_path, conditions(low) | conditions(high, regime="paper"))
+    assert verdict(tmp_path, 2).verdict == "in some regimes"
+    assert verdict(tmp_path, 2).regime.startswith("paper placement")
+    table2(tmp_path, conditions(low) | conditions({"grasp": 1.2, "throw": 0.9}, regime="paper"))
+    row = verdict(tmp_path, 2)
+    assert row.verdict == "not reproduced" and "regime map" not in row.regime
+    robot_grid(tmp_path, {("fixed", 180, 0.05): high, ("pm3cm", 180, 0.01): high,
+                          ("pm3cm", 180, 0.05): high, ("pm10cm", 180, 0.05): low,
+                          ("whole_region", 720, 0.05): high})
+    row = verdict(tmp_path, 2)
+    assert row.verdict == "in some regimes"
+    assert row.regime.startswith("placement ±3 cm, KL 0.01, 180 attempts"), row.regime
+    robot_grid(tmp_path, {("fixed", 180, 0.05): {"grasp": 1.2, "throw": 0.8},
+                          ("pm10cm", 720, 0.05): high, ("pm3cm", 360, 0.05): high})
+    row = verdict(tmp_path, 2)
+    assert row.verdict == "not reproduced"
+    assert "only with more attempts: placement ±3 cm, KL 0.05, 360 attempts" in row.regime
+
+
+def test_known_distractors(tmp_path):
+    none = {"grasp": 1.0, "throw": 1.5}
+    table2(tmp_path, conditions(none, known={"grasp": 0.9, "throw": 1.6}))
+    assert verdict(tmp_path, 3).verdict == "reproduced"
+    table2(tmp_path, conditions(none, known={"grasp": 0.9, "throw": 1.6})
+           | conditions(none, known={"grasp": 0.5, "throw": 0.5}, regime="paper"))
+    assert verdict(tmp_path, 3).verdict == "in some regimes"
+    assert verdict(tmp_path, 3).regime.startswith("whole region (")
+    table2(tmp_path, conditions(none, known={"grasp": 0.5, "throw": 1.5}))
+    assert verdict(tmp_path, 3).verdict == "in some regimes"  # throwing only
+    table2(tmp_path, conditions(none, known={"grasp": 0.5, "throw": 1.0}))
+    assert verdict(tmp_path, 3).verdict == "not reproduced"
+    table2(tmp_path, conditions(none, known={"grasp": 0.5, "throw": 1.0}), half=0.3)
+    assert verdict(tmp_path, 3).verdict == "reproduced", "overlapping intervals agree"
+
+
+def test_unknown_distractors(tmp_path):
+    none = {"grasp": 1.13, "throw": 1.58}
+    table2(tmp_path, conditions(none, unknown={"grasp": 0.61, "throw": 0.83}))
+    row = verdict(tmp_path, 4)
+    assert row.verdict == "reproduced" and "-46%" in row.regime and "-47%" in row.regime
+    table2(tmp_path, conditions(none, unknown={"grasp": 0.61, "throw": 0.83})
+           | conditions(none, regime="paper"))
+    assert verdict(tmp_path, 4).verdict == "in some regimes"
+    table2(tmp_path, conditions(none, unknown={"grasp": 1.1, "throw": 0.83}))
+    assert verdict(tmp_path, 4).verdict == "in some regimes"
+    table2(tmp_path, conditions(none, unknown={"grasp": 1.0, "throw": 1.5}))
+    assert verdict(tmp_path, 4).verdict == "not reproduced"
+    table2(tmp_path, conditions({"grasp": 0.4, "throw": -0.5},
+                                unknown={"grasp": 0.1, "throw": -0.9}))
+    assert verdict(tmp_path, 4).verdict == "not measured"
+    # a regime where only one task learned cannot support "both tasks"
+    table2(tmp_path, conditions({"grasp": 1.13, "throw": 0.2},
+                                unknown={"grasp": 0.5, "throw": 0.0}))
+    assert verdict(tmp_path, 4).verdict == "in some regimes"
+
+
+def test_sim_transfer(tmp_path):
+    robot = {"grasp": 1.0, "throw": 1.5}
+    table2(tmp_path, conditions(robot, sim={"grasp": 0.9, "throw": 1.4}))
+    diagnosis(tmp_path, {"grasp": 1.4, "throw": 2.0})
+    assert verdict(tmp_path, 5).verdict == "reproduced"
+    diagnosis(tmp_path, {"grasp": 0.8, "throw": 2.0}, sim_chosen=5.0)  # sim-chosen ignored
+    assert verdict(tmp_path, 5).verdict == "in some regimes"
+    diagnosis(tmp_path, {"grasp": 0.8, "throw": 0.9})
+    table2(tmp_path, conditions(robot, sim={"grasp": 0.5, "throw": 0.5}))
+    assert verdict(tmp_path, 5).verdict == "not reproduced"
+    (tmp_path / "robot_tasks" / "diagnosis.csv").unlink()
+    table2(tmp_path, conditions(robot, sim={"grasp": 0.9, "throw": 1.4}))
+    assert verdict(tmp_path, 5).verdict == "in some regimes", "half the claim measured"
+    table2(tmp_path, conditions(robot))
+    assert verdict(tmp_path, 5).verdict == "not measured"
+
+
+def test_behaviour_layer(tmp_path):
+    table1(tmp_path, novel=0.37, flat=-1.0)
+    assert verdict(tmp_path, 6).verdict == "reproduced"
+    table1(tmp_path, novel=0.37, flat=0.36)
+    assert verdict(tmp_path, 6).verdict == "not reproduced"
+    table1(tmp_path, novel=0.37, flat=None)
+    assert verdict(tmp_path, 6).verdict == "not measured"
+
+
+# ------------------------------------------------------------------------- README and index
+def test_readme_block_reads_claims_csv(tmp_path):
+    from dppt.reproduce.readme import block
+
+    results = tmp_path / "results"
+    dirs = {s: results / s for s in ("reaching", "robot_tasks", "behavior", "perception")}
+    table1(results)
+    computed = block("claims", dirs)  # no claims.csv yet: computed from the results
+    assert "[reaching/table1.csv#L4-L8](results/reaching/table1.csv#L4-L8)" in computed
+    write_claims(results)
+    assert block("claims", dirs) == computed
+    frame = pd.read_csv(results / "claims.csv")
+    frame.loc[0, "verdict"] = "reproduced"
+    frame.to_csv(results / "claims.csv", index=False)
+    assert block("claims", dirs) != computed
+
+
+def test_index_opens_with_claims_and_regimes(tmp_path):
+    from dppt.reproduce.report import markdown_html, write_index
+
+    results, reports = tmp_path / "results", tmp_path / "reports"
+    table1(results)
+    write_claims(results)
+    (results / "regimes").mkdir()
+    for name in ("robot_heatmap.png", "reaching_heatmap.png"):
+        (results / "regimes" / name).write_bytes(b"\x89PNG")
+    (results / "regimes" / "reading.md").write_text(
+        "# Reading\n\n- **grasping**: `pm3cm`\n  continues\n- throwing < 1\n\nA paragraph.\n")
+    reports.mkdir()
+    (reports / "regimes.html").write_text("<html></html>")
+    page = write_index(results, reports, runs=tmp_path / "runs").read_text()
+    claims_at = page.index("<table class='claims'>")
+    regimes_at = page.index("<h2>In which regime does the paper's claim hold?</h2>")
+    assert claims_at < regimes_at < page.index("<h2>Table I")
+    assert "class='verdict reproduced'" in page and "class='verdict not-measured'" in page
+    assert 'href="../results/reaching/table1.csv#L' in page
+    assert 'src="../results/regimes/robot_heatmap.png"' in page
+    assert page.index("robot_heatmap.png") < page.index("reaching_heatmap.png")
+    assert "<li><b>grasping</b>: <code>pm3cm</code> continues</li><li>throwing &lt; 1</li>" \
+        in page and "<p>A paragraph.</p>" in page
+    assert '<a href="regimes.html">' in page
+    embedded = write_index(results, reports, embed_images=True, runs=tmp_path / "runs")
+    assert "data:image/png;base64," in embedded.read_text()
+    assert markdown_html("a\nb\n\n- c") == "<p>a b</p><ul><li>c</li></ul>"
+
+
+def test_index_without_claims_or_regimes(tmp_path):
+    from dppt.reproduce.report import write_index
+
+    page = write_index(tmp_path / "results", tmp_path / "reports",
+                       runs=tmp_path / "runs").read_text()
+    assert "Claims table not available" in page
+    assert "In which regime does the paper's claim hold?" in page
+    assert "regime map not available" in page
+    ablation = write_index({"reaching": tmp_path / "runs" / "reaching" / "ab12"},
+                           tmp_path / "reports", runs=tmp_path / "runs").read_text()
+    assert "Claims table not available" in ablation
