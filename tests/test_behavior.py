@@ -233,3 +233,9 @@ def test_centring_metrics_exist_and_can_fail(cache):
     off = _tiny_metrics("throw", shifted)
     assert off["zero_latent_offset_cm"] > throw["zero_latent_offset_cm"] + 15
     assert off["prior_in_region_fraction"] < throw["prior_in_region_fraction"] - 0.3
+    # the same figures on the robot: measured there (not copied), and shifted the same way
+    for m in (grasp, throw, off):
+        assert 0 <= m["prior_in_region_fraction_robot"] <= 1
+        assert np.isfinite(m["zero_latent_offset_cm_robot"])
+    assert throw["zero_latent_offset_cm_robot"] != throw["zero_latent_offset_cm"]
+    assert off["zero_latent_offset_cm_robot"] > throw["zero_latent_offset_cm_robot"] + 15

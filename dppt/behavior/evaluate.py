@@ -53,15 +53,16 @@ def in_region(points_xy: np.ndarray, region) -> np.ndarray:
     return (p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1)
 
 
-def acting_points(behavior: str, trajectories: np.ndarray) -> np.ndarray:
-    """Where trajectories act, ``[n, 2]`` (x, y), executed in ``sim`` on the empty table: the tool
-    position when the gripper closes (``grasp`` task, command ``CLOSE_STEP``) or the ball's
+def acting_points(behavior: str, trajectories: np.ndarray, world: str = "sim") -> np.ndarray:
+    """Where trajectories act, ``[n, 2]`` (x, y), executed in ``world`` on the empty table: the
+    tool position when the gripper closes (``grasp`` task, command ``CLOSE_STEP``) or the ball's
     first landing point (``throw``)."""
     u = np.clip(trajectories, -arm.VMAX, arm.VMAX)
-    if behavior == "throw":
+    if behavior == "throw" and world == "sim":
         return outcomes_of("throw", u)[:, :2]
-    with make_task("grasp", "sim") as task:
-        return task.execute(u, Scene(0, PARK.copy())).extra["tool_at_close"][:, :2]
+    with make_task(behavior, world) as task:
+        out = task.execute(u, Scene(0, PARK.copy()))
+    return out.extra["landing" if behavior == "throw" else "tool_at_close"][:, :2]
 
 
 def throw_rewards(trajectories: np.ndarray, seed: int = 0) -> np.ndarray:
@@ -94,9 +95,10 @@ def evaluate_behavior(model: TrajectoryVAE, dataset: TrajectoryDataset, n_prior:
     Besides reconstruction, validity, coverage and active units: ``zero_latent_offset_cm``, the
     2-D distance (cm) from where ``g_b(0)`` acts (grasp: tool x-y at closing; throw: landing) to
     the task region's centre; ``prior_in_region_fraction``, the share of the ``n_prior`` decoded
-    prior samples acting inside the region; and for ``throw``, with each prior sample thrown at
-    its own object placed uniformly in the region, ``prior_hit_or_close_fraction`` (reward >= 1)
-    and ``prior_hit_fraction`` (reward 2).
+    prior samples acting inside the region (both executed in ``sim``, the behaviour's world, and
+    again in ``robot``, the policy's: ``..._robot``); and for ``throw``, with each prior sample
+    thrown at its own object placed uniformly in the region, ``prior_hit_or_close_fraction``
+    (reward >= 1) and ``prior_hit_fraction`` (reward 2).
     """
     behavior = dataset.behavior
     _, held = dataset.split()
@@ -123,6 +125,12 @@ def evaluate_behavior(model: TrajectoryVAE, dataset: TrajectoryDataset, n_prior:
     centring = {"zero_latent_offset_cm": zero_offset,
                 "prior_in_region_fraction": float(in_region(prior_act,
                                                             task_region(behavior)).mean())}
+    # the same on the robot, where the policy acts: what the sim-to-robot gap does to centring
+    robot_zero, *robot_prior = acting_points(behavior, np.concatenate([zero, prior]), "robot")
+    centring.update(
+        zero_latent_offset_cm_robot=100 * float(np.linalg.norm(robot_zero - centre)),
+        prior_in_region_fraction_robot=float(in_region(np.asarray(robot_prior),
+                                                       task_region(behavior)).mean()))
     if behavior == "throw":
         reward = throw_rewards(prior, seed)
         centring.update(prior_hit_or_close_fraction=float((reward >= 1).mean()),

@@ -26,6 +26,8 @@ from dppt.reproduce.tables import (
     behavior_summary,
     diagnosis_summary,
     perception_summary,
+    regimes_reaching_summary,
+    regimes_robot_summary,
     table1_beside_paper,
     table2_beside_paper,
 )
@@ -53,6 +55,8 @@ BLOCKS: dict[str, tuple[str, tuple[str, ...], Callable[..., pd.DataFrame]]] = {
     "diagnosis": ("robot_tasks", ("diagnosis.csv",), diagnosis_summary),
     "behavior": ("behavior", ("summary.csv",), behavior_summary),
     "perception": ("perception", ("summary.csv",), perception_summary),
+    "regimes_robot": ("regimes", ("robot.csv",), regimes_robot_summary),
+    "regimes_reaching": ("regimes", ("reaching.csv",), regimes_reaching_summary),
 }
 #: rows left out of the README (they vary from run to run; the index and reports show them)
 TIMING_ROWS = ("training seconds",)

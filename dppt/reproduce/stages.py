@@ -188,6 +188,7 @@ class BehaviorStage(Stage):
     metrics = ("recon_tool_error_cm_median", "recon_tool_error_cm_p90", "prior_valid_fraction",
                "coverage_cm_median", "coverage_cm_p90", "dataset_coverage_cm_median",
                "zero_latent_offset_cm", "prior_in_region_fraction",
+               "zero_latent_offset_cm_robot", "prior_in_region_fraction_robot",
                "prior_hit_or_close_fraction", "prior_hit_fraction", "active_units",
                "n_trajectories", "epochs", "train_seconds")
 
@@ -381,7 +382,7 @@ class RobotTasksStage(Stage):
         from dppt.experiments import robot_tasks
         from dppt.perception.model import load_perception
 
-        for spec in dict.fromkeys(t.config.behavior_model for t in trials):
+        for spec in dict.fromkeys(_behavior_spec(t.config) for t in trials):
             load_behavior(spec, progress=progress)
         for variant, profile in dict.fromkeys(
                 (t.config.perception_variant, t.config.perception_profile) for t in trials
@@ -450,8 +451,9 @@ class RobotTasksStage(Stage):
 
 
 # ---------------------------------------------------------------------------------- regimes
-class RegimesStage(Stage):
-    """The regime map (:mod:`dppt.experiments.regimes`): robot cells and reaching cells."""
+class RegimesStage(RobotTasksStage):
+    """The regime map (:mod:`dppt.experiments.regimes`): robot cells and reaching cells (the
+    models they load are trained as for the robot tasks)."""
 
     name, title, notebook = "regimes", "In which regime does the paper's claim hold?", "regimes"
     modules = ("dppt.experiments.regimes", "dppt.perception.model")
@@ -465,18 +467,6 @@ class RegimesStage(Stage):
         reach_code = trial_code("dppt.experiments.reaching", "trpo")
         return ([Trial(self.name, robot_tasks.run, c, code=robot_code) for c in robot] +
                 [Trial(self.name, reaching.run_trial, c, code=reach_code) for c in reach])
-
-    def train_models(self, trials, progress=False):
-        from dppt.behavior.model import load_behavior
-        from dppt.experiments import robot_tasks
-        from dppt.perception.model import load_perception
-
-        for spec in dict.fromkeys(_behavior_spec(t.config) for t in trials):
-            load_behavior(spec, progress=progress)
-        for variant, profile in dict.fromkeys(
-                (t.config.perception_variant, t.config.perception_profile) for t in trials
-                if isinstance(t.config, robot_tasks.RunConfig)):
-            load_perception(variant, profile, progress)
 
     def dependencies(self, trials):
         from dppt.experiments import robot_tasks

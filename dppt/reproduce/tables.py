@@ -126,6 +126,8 @@ def behavior_summary(summary: pd.DataFrame) -> pd.DataFrame:
              "coverage_cm_p90": "coverage of training outcomes, p90 (cm)",
              "zero_latent_offset_cm": "g_b(0)'s outcome to the region's centre (cm)",
              "prior_in_region_fraction": "prior outcomes inside the task region (fraction)",
+             "zero_latent_offset_cm_robot": "the same on the robot: g_b(0)'s offset (cm)",
+             "prior_in_region_fraction_robot": "the same on the robot: prior inside (fraction)",
              "prior_hit_or_close_fraction": "prior throws hitting or landing close (fraction)",
              "active_units": "active latent units (of 5)",
              "n_trajectories": "training trajectories", "train_seconds": "training seconds"}
@@ -149,3 +151,47 @@ def _fmt(value: Any) -> str:
             return ""
         return f"{value:.0f}" if abs(value) >= 100 else f"{value:.3g}"
     return str(value)
+
+
+#: labels of the regime map's placements (``dppt.sim.tasks.PLACEMENTS``)
+PLACEMENT_NAMES = {"fixed": "fixed", "pm3cm": "±3 cm", "pm10cm": "±10 cm",
+                   "whole_region": "whole region"}
+#: the paper's values the regime map is read against (Table II without distractors; Table I
+#: TRPO, novel targets, continuous)
+PAPER_NONE = {"throw": 1.58, "grasp": 1.13}
+PAPER_TRPO_NOVEL = 0.55
+
+
+def regimes_robot_summary(robot: pd.DataFrame) -> pd.DataFrame:
+    """The robot regime map (``results/regimes/robot.csv``): seed-mean reward of the
+    deterministic policy per task and placement (rows) and step size x attempts (columns)."""
+    means = robot.groupby(["task", "placement", "max_kl", "attempts"])["mean_reward"].mean()
+    kls, budgets = sorted(set(robot.max_kl)), sorted(set(robot.attempts))
+    columns = pd.MultiIndex.from_tuples([(f"KL {k:g}", f"{b} attempts") for k in kls
+                                         for b in budgets])
+    rows, index = [], []
+    for task in (t for t in TASK_NAMES if t in set(robot.task)):
+        for placement in (p for p in PLACEMENT_NAMES if p in set(robot.placement)):
+            rows.append([_number(means.get((task, placement, k, b))) for k in kls
+                         for b in budgets])
+            index.append((f"{TASK_NAMES[task]} (paper {PAPER_NONE[task]:.2f})",
+                          PLACEMENT_NAMES[placement]))
+    return pd.DataFrame(rows, index=pd.MultiIndex.from_tuples(index, names=["task",
+                                                                          "placement"]),
+                        columns=columns)
+
+
+def regimes_reaching_summary(reach: pd.DataFrame) -> pd.DataFrame:
+    """The reaching regime map (``results/regimes/reaching.csv``): Table I's TRPO, trial-mean
+    continuous reward on novel and training targets per distinct training targets x step size."""
+    kls = sorted(set(reach.max_kl))
+    means = reach.groupby(["n_targets", "max_kl"])[["novel_continuous",
+                                                    "training_continuous"]].mean()
+    columns = pd.MultiIndex.from_tuples([(f"KL {k:g}", t) for k in kls
+                                         for t in ("novel", "training")])
+    rows = [[_number(means.loc[(n, k), f"{t}_continuous"]) for k in kls
+             for t in ("novel", "training")] for n in sorted(set(reach.n_targets))]
+    return pd.DataFrame(rows, index=pd.Index([str(n) for n in sorted(set(reach.n_targets))],
+                                             name=f"training targets (paper novel: "
+                                                  f"{PAPER_TRPO_NOVEL:.2f})"),
+                        columns=columns)
