@@ -96,6 +96,20 @@ def _grade(holds: int, total: int, complete: bool = True) -> str:
     return "in some regimes" if holds else "not reproduced"
 
 
+def _where(verdict: str, partial: str) -> str:
+    """Where a verdict holds: ``all measured``, ``none measured``, or ``partial`` between."""
+    return {"reproduced": "all measured", "not reproduced": "none measured"}.get(verdict, partial)
+
+
+def _regime_verdict(src: Sources, passing: list[str], regimes: list[str], good: int
+                    ) -> tuple[str, str]:
+    """Verdict and where for a per-regime rule: ``passing`` of ``regimes`` hold for every task;
+    ``good`` (task, regime) pairs hold at all (some task in some regime: ``in some regimes``)."""
+    verdict = _grade(len(passing), len(regimes)) if passing or not good else "in some regimes"
+    return verdict, _where(verdict, ", ".join(_regime_name(src, r) for r in passing)
+                           or "some tasks")
+
+
 # ------------------------------------------------------------------------------ table II rows
 def _table2(src: Sources) -> pd.DataFrame | None:
     """``robot_tasks/table2.csv`` with a ``regime`` column (``whole_region`` where it has none)."""
@@ -175,8 +189,7 @@ def claim_trpo_fastest(src: Sources) -> dict[str, str]:
         return _row(claim, "not measured", "none measured (no TRPO and second algorithm)",
                     [src.evidence("reaching", "curves.csv")])
     verdict = _grade(len(wins), len(REWARD_TYPES))
-    where = {"reproduced": "all measured", "not reproduced": "none measured"}.get(
-        verdict, "reward " + " and ".join(wins))
+    where = _where(verdict, "reward " + " and ".join(wins))
     return _row(claim, verdict, f"{where} (faithful variant, mean reward over the curve; "
                 f"{'; '.join(notes)})",
                 [src.evidence("reaching", "curves.csv"), src.evidence("reaching", "fig5.png")])
@@ -317,9 +330,9 @@ def _paired(src: Sources, compare: str, trained_in: str = "robot",
 
 
 def _by_regime(src: Sources, pairs: list, holds: Callable, describe: Callable
-               ) -> tuple[list[str], list[str], int, int]:
-    """Regimes where the rule holds for every task, notes per regime, and the counts of
-    (regime, task) pairs that hold / that were measured."""
+               ) -> tuple[list[str], list[str], int]:
+    """Regimes where the rule holds for every task, notes per regime, and the count of
+    (regime, task) pairs that hold."""
     regimes = list(dict.fromkeys(p[0] for p in pairs))
     passing, notes, good = [], [], 0
     for regime in regimes:
@@ -330,7 +343,7 @@ def _by_regime(src: Sources, pairs: list, holds: Callable, describe: Callable
             passing.append(regime)
         notes.append(f"{_regime_name(src, regime)}: " + ", ".join(
             f"{TASK_LABELS.get(p[1], p[1])} {describe(p)}" for p in mine))
-    return passing, notes, good, len(pairs)
+    return passing, notes, good
 
 
 def _pair_evidence(src: Sources, pairs: list) -> list[str]:
@@ -359,12 +372,10 @@ def claim_known_distractors(src: Sources) -> dict[str, str]:
         return bool(abs(known.mean_reward - none.mean_reward) <= KNOWN_TOLERANCE
                     or (known.ci_low <= none.ci_high and none.ci_low <= known.ci_high))
 
-    passing, notes, good, total = _by_regime(
+    passing, notes, good = _by_regime(
         src, pairs, holds, lambda p: _signed(p[3].mean_reward - p[2].mean_reward))
-    regimes = list(dict.fromkeys(p[0] for p in pairs))
-    verdict = _grade(len(passing), len(regimes)) if passing or not good else "in some regimes"
-    where = {"reproduced": "all measured", "not reproduced": "none measured"}.get(
-        verdict, ", ".join(_regime_name(src, r) for r in passing) or "some tasks")
+    verdict, where = _regime_verdict(src, passing, list(dict.fromkeys(p[0] for p in pairs)),
+                                     good)
     return _row(claim, verdict, f"{where} (known minus none: {'; '.join(notes)})",
                 _pair_evidence(src, pairs))
 
@@ -393,12 +404,10 @@ def claim_unknown_distractors(src: Sources) -> dict[str, str]:
     def drop(p: tuple) -> float:
         return (p[2].mean_reward - p[3].mean_reward) / p[2].mean_reward
 
-    passing, notes, good, _ = _by_regime(
+    passing, notes, good = _by_regime(
         src, learned, lambda p: drop(p) >= UNKNOWN_MIN_DROP, lambda p: f"{-drop(p):+.0%}")
-    regimes = list(dict.fromkeys(p[0] for p in learned))
-    verdict = _grade(len(passing), len(regimes)) if passing or not good else "in some regimes"
-    where = {"reproduced": "all measured", "not reproduced": "none measured"}.get(
-        verdict, ", ".join(_regime_name(src, r) for r in passing) or "some tasks")
+    verdict, where = _regime_verdict(src, passing, list(dict.fromkeys(p[0] for p in learned)),
+                                     good)
     return _row(claim, verdict, f"{where} (unknown vs none, where none > {UNKNOWN_MIN_NONE}: "
                 f"{'; '.join(notes)})", _pair_evidence(src, learned))
 
@@ -440,13 +449,12 @@ def claim_sim_transfer(src: Sources) -> dict[str, str]:
         parts += len(regimes) * len(ROBOT_TASKS)
         good += sum(abs(p[3].mean_reward - p[2].mean_reward) <= TRANSFER_TOLERANCE
                     for p in pairs)
-        _, policy, _, _ = _by_regime(src, pairs, lambda p: True,
+        _, policy, _ = _by_regime(src, pairs, lambda p: True,
                                      lambda p: _signed(p[3].mean_reward - p[2].mean_reward))
         notes.append("sim-trained minus robot-trained policy: " + "; ".join(policy))
         evidence += _pair_evidence(src, pairs)
     verdict = _grade(good, parts, complete)
-    where = {"reproduced": "all measured", "not reproduced": "none measured"}.get(
-        verdict, f"{good} of {parts} parts")
+    where = _where(verdict, f"{good} of {parts} parts")
     return _row(claim, verdict, f"{where} ({'; '.join(notes)})", evidence)
 
 

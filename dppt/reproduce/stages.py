@@ -394,13 +394,13 @@ class RobotTasksStage(Stage):
 
         checkpoints, perception = {}, {}
         for t in trials:
-            c = t.config
-            if c.behavior_model not in checkpoints:
-                checkpoints[c.behavior_model] = vae_key(c.behavior_model)
+            c, spec = t.config, _behavior_spec(t.config)
+            if spec not in checkpoints:
+                checkpoints[spec] = vae_key(spec)
             if isinstance(c, robot_tasks.RunConfig) and c.perception_variant not in perception:
                 perception[c.perception_variant] = perception_dependency(
                     c.perception_variant, c.perception_profile)
-        trials = [replace(t, deps={"vae": checkpoints[t.config.behavior_model]} | (
+        trials = [replace(t, deps={"vae": checkpoints[_behavior_spec(t.config)]} | (
             {"perception": perception[t.config.perception_variant]}
             if isinstance(t.config, robot_tasks.RunConfig) else {})) for t in trials]
         return trials, {"behavior_checkpoints": {s.behavior: k for s, k in checkpoints.items()},
@@ -467,20 +467,6 @@ class RegimesStage(RobotTasksStage):
         reach_code = trial_code("dppt.experiments.reaching", "trpo")
         return ([Trial(self.name, robot_tasks.run, c, code=robot_code) for c in robot] +
                 [Trial(self.name, reaching.run_trial, c, code=reach_code) for c in reach])
-
-    def dependencies(self, trials):
-        from dppt.experiments import robot_tasks
-
-        vaes = {s: vae_key(s) for s in dict.fromkeys(_behavior_spec(t.config) for t in trials)}
-        perception = {(c.perception_variant, c.perception_profile): perception_dependency(
-            c.perception_variant, c.perception_profile) for c in (t.config for t in trials)
-            if isinstance(c, robot_tasks.RunConfig)}
-        trials = [replace(t, deps={"vae": vaes[_behavior_spec(t.config)]} | (
-            {"perception": perception[(t.config.perception_variant,
-                                       t.config.perception_profile)]}
-            if isinstance(t.config, robot_tasks.RunConfig) else {})) for t in trials]
-        return trials, {"behavior_checkpoints": {s.behavior: k for s, k in vaes.items()},
-                        "perception": {v: k for (v, _), k in perception.items()}}
 
     def assemble(self, sweep, protocol, extra) -> StageOutput:
         from dppt.experiments import regimes, robot_tasks

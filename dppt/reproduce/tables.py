@@ -153,29 +153,22 @@ def _fmt(value: Any) -> str:
     return str(value)
 
 
-#: labels of the regime map's placements (``dppt.sim.tasks.PLACEMENTS``)
-PLACEMENT_NAMES = {"fixed": "fixed", "pm3cm": "±3 cm", "pm10cm": "±10 cm",
-                   "whole_region": "whole region"}
-#: the paper's values the regime map is read against (Table II without distractors; Table I
-#: TRPO, novel targets, continuous)
-PAPER_NONE = {"throw": 1.58, "grasp": 1.13}
-PAPER_TRPO_NOVEL = 0.55
-
-
 def regimes_robot_summary(robot: pd.DataFrame) -> pd.DataFrame:
     """The robot regime map (``results/regimes/robot.csv``): seed-mean reward of the
     deterministic policy per task and placement (rows) and step size x attempts (columns)."""
+    from dppt.experiments.regimes import PAPER_ROBOT, PLACEMENT_LABELS
+
     means = robot.groupby(["task", "placement", "max_kl", "attempts"])["mean_reward"].mean()
     kls, budgets = sorted(set(robot.max_kl)), sorted(set(robot.attempts))
     columns = pd.MultiIndex.from_tuples([(f"KL {k:g}", f"{b} attempts") for k in kls
                                          for b in budgets])
     rows, index = [], []
     for task in (t for t in TASK_NAMES if t in set(robot.task)):
-        for placement in (p for p in PLACEMENT_NAMES if p in set(robot.placement)):
+        for placement in (p for p in PLACEMENT_LABELS if p in set(robot.placement)):
             rows.append([_number(means.get((task, placement, k, b))) for k in kls
                          for b in budgets])
-            index.append((f"{TASK_NAMES[task]} (paper {PAPER_NONE[task]:.2f})",
-                          PLACEMENT_NAMES[placement]))
+            index.append((f"{TASK_NAMES[task]} (paper {PAPER_ROBOT[task]:.2f})",
+                          PLACEMENT_LABELS[placement]))
     return pd.DataFrame(rows, index=pd.MultiIndex.from_tuples(index, names=["task",
                                                                           "placement"]),
                         columns=columns)
@@ -184,6 +177,8 @@ def regimes_robot_summary(robot: pd.DataFrame) -> pd.DataFrame:
 def regimes_reaching_summary(reach: pd.DataFrame) -> pd.DataFrame:
     """The reaching regime map (``results/regimes/reaching.csv``): Table I's TRPO, trial-mean
     continuous reward on novel and training targets per distinct training targets x step size."""
+    from dppt.experiments.regimes import PAPER_REACHING
+
     kls = sorted(set(reach.max_kl))
     means = reach.groupby(["n_targets", "max_kl"])[["novel_continuous",
                                                     "training_continuous"]].mean()
@@ -193,5 +188,5 @@ def regimes_reaching_summary(reach: pd.DataFrame) -> pd.DataFrame:
              for t in ("novel", "training")] for n in sorted(set(reach.n_targets))]
     return pd.DataFrame(rows, index=pd.Index([str(n) for n in sorted(set(reach.n_targets))],
                                              name=f"training targets (paper novel: "
-                                                  f"{PAPER_TRPO_NOVEL:.2f})"),
+                                                  f"{PAPER_REACHING:.2f})"),
                         columns=columns)
