@@ -90,6 +90,17 @@ def test_paper_regime_runs_use_the_paper_placement():
                                                       regimes=["paper"])))
 
 
+@pytest.mark.parametrize("knobs", [{"max_kl": 0.05}, {"baseline": "none"}, {"init_std": 0.5}])
+def test_each_reaching_knob_changes_the_result(knobs):
+    run = {"algorithms": ["trpo"], "variants": ["faithful"], "reward_types": ["continuous"],
+           "trials": 1}
+    default, = reaching.plan(make_protocol("reaching", "tiny", **run))
+    changed, = reaching.plan(make_protocol("reaching", "tiny", **run, **knobs))
+    a, b = reaching.run_trial(default), reaching.run_trial(changed)
+    assert not np.allclose(a.curves.policy_std, b.curves.policy_std), knobs
+    assert not np.allclose(a.evaluation.mean_reward, b.evaluation.mean_reward), knobs
+
+
 def test_training_targets_knob_reaches_the_trials():
     knobs = {"algorithms": ["trpo"], "variants": ["faithful"], "reward_types": ["continuous"],
              "trials": 1}
