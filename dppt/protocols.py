@@ -31,12 +31,17 @@ from typing import Any
 #: names the protocols select from (the modules that implement them import these)
 BEHAVIORS = ("grasp", "throw")
 PERCEPTION_VARIANTS = ("paper", "robust")
-REACHING_ALGORITHMS = ("trpo", "vpg", "reps", "cem")
-REACHING_VARIANTS = ("faithful", "corrected", "sb3_contrib", "no_behavior")
+#: the paper's four algorithms, and the data-efficient ones beyond it (the ``plus`` variant)
+PAPER_ALGORITHMS = ("trpo", "vpg", "reps", "cem")
+PLUS_ALGORITHMS = ("trpo_replay",)
+REACHING_ALGORITHMS = PAPER_ALGORITHMS + PLUS_ALGORITHMS
+REACHING_VARIANTS = ("faithful", "corrected", "sb3_contrib", "no_behavior", "plus")
+#: the policy searches of Table II: faithful TRPO (the paper's) and the plus algorithms
+POLICY_SEARCHES = ("trpo", *PLUS_ALGORITHMS)
 REWARD_TYPES = ("continuous", "discrete")
 ROBOT_TASKS = ("grasp", "throw")
 TRAIN_WORLDS = ("robot", "sim")
-ROBOT_PARTS = ("table2", "diagnosis")
+ROBOT_PARTS = ("table2", "diagnosis", "efficiency")
 BASELINES = ("linear", "none")
 #: object placements (``dppt.sim.tasks.PLACEMENTS``): the task region's centre, a square of
 #: ±3 cm or ±10 cm around it, or the whole region
@@ -125,8 +130,8 @@ class RobotTasksProtocol:
 
     profile: str = knob("paper", "the profile whose sizes (and models) are the defaults",
                         PROFILE_NAMES)
-    parts: tuple[str, ...] = knob(ROBOT_PARTS, "Table II runs and/or the layer diagnosis",
-                                  ROBOT_PARTS)
+    parts: tuple[str, ...] = knob(ROBOT_PARTS, "Table II runs, the layer diagnosis and/or the "
+                                  "data-efficiency runs", ROBOT_PARTS)
     tasks: tuple[str, ...] = knob(ROBOT_TASKS, "tasks", ROBOT_TASKS)
     perception_variants: tuple[str, ...] = knob(PERCEPTION_VARIANTS, "perception variants",
                                                 PERCEPTION_VARIANTS)
@@ -136,6 +141,9 @@ class RobotTasksProtocol:
                                     "whole task region; the paper's, paper_placement)", REGIMES)
     paper_placement: str = knob("pm3cm", "the placement of the paper regime (docs/design.md "
                                 "§8)", PLACEMENTS)
+    policy_searches: tuple[str, ...] = knob(POLICY_SEARCHES, "policy searches of Table II "
+                                            "(trpo: the paper's; the others: beyond it)",
+                                            POLICY_SEARCHES)
     seeds: int = knob(3, "runs per configuration (paper: 1)")
     n_iterations: int = knob(15, "TRPO iterations (paper: 15)")
     n_attempts: int = knob(12, "attempts per iteration (paper: 12)")
@@ -146,6 +154,10 @@ class RobotTasksProtocol:
     diagnosis_n_eval: int = knob(36, "diagnosis: fresh scenes each measurement is scored on")
     diagnosis_n_prior: int = knob(3000, "diagnosis: prior samples of the behaviour ceiling")
     diagnosis_budget_factor: int = knob(4, "diagnosis: the oracle's larger budget, x 15 iters")
+    efficiency_budget_factor: int = knob(4, "data efficiency: the runs' budget, x 15 iterations "
+                                         "(x 12 attempts: 720)")
+    efficiency_every: int = knob(5, "data efficiency: evaluate every this many iterations")
+    efficiency_n_eval: int = knob(36, "data efficiency: fresh scenes per evaluation")
 
 
 @dataclass(frozen=True)
@@ -194,7 +206,9 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         "reaching": {"trials": 2, "n_iterations": 2, "n_episodes": 4, "n_targets": 4,
                      "training_targets": 4, "ceiling_samples": 50},
         "robot_tasks": {"seeds": 1, "n_iterations": 2, "n_attempts": 4, "n_eval": 3,
-                        "diagnosis_n_eval": 4, "diagnosis_n_prior": 50},
+                        "diagnosis_n_eval": 4, "diagnosis_n_prior": 50,
+                        "efficiency_budget_factor": 2, "efficiency_every": 1,
+                        "efficiency_n_eval": 3},
         "regimes": {"seeds": 1, "n_eval": 3, "training_targets": (1, 2), "reaching_trials": 2},
     },
 }
@@ -335,7 +349,8 @@ def changed_knobs(protocol: Any) -> dict[str, Any]:
 
 __all__ = [
     "BASELINES", "BEHAVIORS", "PERCEPTION_VARIANTS", "PLACEMENTS", "PROFILES", "PROTOCOLS",
-    "REACHING_ALGORITHMS", "REACHING_VARIANTS", "REGIMES", "REGIME_PARTS", "REWARD_TYPES",
+    "PAPER_ALGORITHMS", "PLUS_ALGORITHMS", "POLICY_SEARCHES", "REACHING_ALGORITHMS",
+    "REACHING_VARIANTS", "REGIMES", "REGIME_PARTS", "REWARD_TYPES",
     "ROBOT_PARTS", "ROBOT_TASKS", "TRAIN_WORLDS", "BehaviorProtocol", "PerceptionProtocol",
     "ReachingProtocol", "RegimesProtocol", "RobotTasksProtocol", "changed_knobs",
     "is_reference", "knob_names", "knob_types", "make_protocol", "protocol_class",

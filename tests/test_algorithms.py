@@ -18,6 +18,8 @@ VARIANTS = [
     ("reps", CORRECTED["reps"]),
     ("cem", {}),
     ("cem", CORRECTED["cem"]),
+    ("trpo_replay", {}),
+    ("trpo_replay", {"std_rule": "trust_region"}),
 ]
 
 
@@ -28,8 +30,8 @@ def batch(algo, n=25, seed=0):
     return states, actions, bandit.step(actions)
 
 
-def test_registry_knows_the_four_algorithms():
-    assert set(ALGORITHMS) == {"trpo", "vpg", "reps", "cem"}
+def test_registry_knows_the_paper_algorithms_and_the_plus_ones():
+    assert set(ALGORITHMS) == {"trpo", "vpg", "reps", "cem", "trpo_replay"}
     for name in ALGORITHMS:
         assert make_algorithm(name.upper(), GaussianMLPPolicy(2)).name == name
     with pytest.raises(ValueError, match=r"name must be one of .*got 'ppo'"):
@@ -82,6 +84,8 @@ def test_non_finite_update_restores_parameters_and_state(name, kwargs, monkeypat
     for key in ("eta", "v", "std", "iteration"):
         if key in state:
             assert np.array_equal(getattr(algo, key), state[key])
+    if "buffer" in state:  # the failed batch is not kept among the past attempts
+        assert len(algo.buffer) == len(state["buffer"]) == 1
     if name == "vpg":
         for p in algo.optimizer.state.values():
             assert p["step"] == 1

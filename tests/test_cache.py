@@ -27,7 +27,8 @@ for name, stage in STAGES.items():
         c = t.config
         label = "/".join(str(getattr(c, f, "")) for f in
                          ("algorithm", "variant", "reward_type", "trial", "task", "measure",
-                          "seed", "perception_variant", "trained_in", "variant"))
+                          "seed", "perception_variant", "trained_in", "variant", "regime",
+                          "policy_search", "part"))
         keys["trials"][f"{name}:{type(c).__name__}:{label}"] = t.key
 for b in ("grasp", "throw"):
     keys["models"][f"vae/{b}"] = model_key(behavior_model(b, "tiny"))
@@ -87,11 +88,23 @@ def test_an_algorithm_edit_reruns_its_trials_only(package_copy, original_keys):
         keys = keys_of(package_copy)
     assert keys["models"] == original_keys["models"]  # no VAE or f_p is retrained
     changed = {k for k in keys["trials"] if keys["trials"][k] != original_keys["trials"][k]}
+    # trpo_replay builds on trpo.py (TRPO's step), so its trials re-run too
     trpo = {k for k in keys["trials"]
-            if k.startswith(("reaching:TrialConfig:trpo/", "robot_tasks:", "regimes:"))
+            if k.startswith(("reaching:TrialConfig:trpo/", "reaching:TrialConfig:trpo_replay/",
+                             "robot_tasks:", "regimes:"))
             and "sb3_contrib" not in k}
     assert changed == trpo, sorted(changed ^ trpo)
     assert not any(k.startswith(("behavior:", "perception:")) for k in changed)
+
+
+def test_a_plus_algorithm_edit_reruns_its_own_trials_only(package_copy, original_keys):
+    with edited(package_copy, "dppt/algos/trpo_replay.py", "EDITED = 1"):
+        keys = keys_of(package_copy)
+    assert keys["models"] == original_keys["models"]
+    changed = {k for k in keys["trials"] if keys["trials"][k] != original_keys["trials"][k]}
+    assert changed and all("trpo_replay" in k for k in changed), sorted(changed)
+    assert any(k.startswith("reaching:") for k in changed)
+    assert any(k.startswith("robot_tasks:") for k in changed)
 
 
 def test_a_report_edit_changes_no_key(package_copy, original_keys):

@@ -37,7 +37,8 @@ TAGS = {
     "perception": ["parameters", "perception_summary", "error_by_task", "fig7", "dataset",
                    "provenance"],
     "reaching": ["parameters", "table1", "fig5", "fig5_extended", "distance", "provenance"],
-    "robot_tasks": ["parameters", "table2", "fig6", "success", "diagnosis", "provenance"],
+    "robot_tasks": ["parameters", "table2", "fig6", "success", "diagnosis", "efficiency",
+                    "provenance"],
     "regimes": ["parameters", "robot_map", "robot_curves", "reaching_map", "reading",
                 "provenance"],
 }

@@ -19,7 +19,7 @@ from dppt.reproduce import run_stage
 from dppt.sim.tasks import make_task
 
 TABLE2 = {"parts": ["table2"], "tasks": ["throw"], "trained_in": ["robot"],
-          "perception_variants": ["paper"], "regimes": ["paper"]}
+          "perception_variants": ["paper"], "regimes": ["paper"], "policy_searches": ["trpo"]}
 
 
 @pytest.fixture(scope="module")
@@ -110,13 +110,21 @@ def test_plan_passes_the_protocol_knobs_to_the_runs():
     protocol = make_protocol("robot_tasks", "tiny", seeds=2, max_kl=0.02, baseline="none",
                              init_std=0.5)
     runs = rt.plan(protocol)
+    trpo = [r for r in runs if r.policy_search == "trpo"]
+    plus = [r for r in runs if r.policy_search == "trpo_replay"]
     # per regime, task and seed: paper and robust perception trained on the robot, paper
-    # trained in sim
-    assert len(runs) == 2 * 2 * 2 * 3
-    assert {(r.perception_variant, r.trained_in) for r in runs} == {
+    # trained in sim; the plus search trained on the robot only
+    assert len(trpo) == 2 * 2 * 2 * 3 and len(plus) == 2 * 2 * 2 * 2
+    assert {(r.perception_variant, r.trained_in) for r in trpo} == {
         ("paper", "robot"), ("robust", "robot"), ("paper", "sim")}
+    assert {r.trained_in for r in plus} == {"robot"}
     assert {(r.n_iterations, r.n_attempts, r.n_eval) for r in runs} == {(2, 4, 3)}
-    assert {(r.max_kl, r.baseline, r.init_std) for r in runs} == {(0.02, "none", 0.5)}
+    assert {(r.max_kl, r.baseline, r.init_std) for r in trpo} == {(0.02, "none", 0.5)}
+    # TRPO's knobs do not reach the plus search (its runs keep their keys), σ₀ does
+    assert {(r.max_kl, r.baseline, r.init_std) for r in plus} == {(0.01, "linear", 0.5)}
+    assert plus == [r for r in rt.plan(make_protocol("robot_tasks", "tiny", seeds=2,
+                                                     init_std=0.5))
+                    if r.policy_search == "trpo_replay"]
     assert {r.task: r.behavior_model.behavior for r in runs} == {"grasp": "grasp",
                                                                 "throw": "throw"}
 
@@ -188,3 +196,43 @@ def test_behaviour_ceiling_choice_aims_at_the_object(cache):
     unchosen = sim.execute(u[:6], scenes).extra["landing_distance_m"]
     sim.close()
     assert np.median(chosen) < 0.5 * np.median(unchosen)
+
+
+def test_efficiency_runs_score_the_policy_at_every_checkpoint(cache, tmp_path):
+    protocol = make_protocol("robot_tasks", "tiny", parts=["efficiency"], tasks=["grasp"])
+    runs = rt.efficiency_plan(protocol)
+    n = protocol.n_iterations * protocol.efficiency_budget_factor
+    assert [r.policy_search for r in runs] == ["trpo", "trpo_replay"]
+    assert {(r.n_iterations, r.eval_iterations, r.conditions, r.regime, r.part)
+            for r in runs} == {(n, tuple(range(1, n)), ("none",), "whole_region",
+                                "efficiency")}
+    result = run_stage("robot_tasks", "tiny", tmp_path, progress=False, parts=["efficiency"],
+                       tasks=["grasp"])
+    curve = pd.read_csv(tmp_path / "efficiency.csv")
+    assert list(curve.columns) == ["task", "policy_search", "seed", "attempts", "mean_reward",
+                                   "success_rate", "n_eval"]
+    per_search = n * protocol.seeds  # every iteration is a checkpoint at tiny scale
+    assert len(curve) == 2 * per_search
+    assert sorted(curve.attempts.unique()) == [k * protocol.n_attempts for k in range(1, n + 1)]
+    assert set(curve.n_eval) == {protocol.efficiency_n_eval}
+    summary = pd.read_csv(tmp_path / "efficiency_summary.csv")
+    assert list(summary.policy_search) == ["trpo", "trpo_replay"]
+    assert set(summary.paper) == {1.13} and set(summary.max_attempts) == {n * 4}
+    assert (tmp_path / "efficiency.png").stat().st_size > 1000
+    assert not (tmp_path / "table2.csv").exists() and "table2" not in result.tables
+
+
+def test_attempts_to_paper_is_the_first_budget_whose_seed_mean_reaches_the_score():
+    rows = [("grasp", "trpo", seed, attempts, reward)
+            for seed, rewards in ((0, (0.2, 1.0, 1.2, 1.3)), (1, (0.4, 1.4, 0.9, 1.5)))
+            for attempts, reward in zip((60, 120, 180, 240), rewards, strict=True)]
+    rows += [("throw", "trpo", 0, a, 0.5) for a in (60, 120)]
+    curve = pd.DataFrame(rows, columns=["task", "policy_search", "seed", "attempts",
+                                        "mean_reward"])
+    summary = rt.attempts_to_paper(curve).set_index("task")
+    grasp, throw = summary.loc["grasp"], summary.loc["throw"]
+    assert grasp.attempts_to_paper == 120  # means 0.3, 1.2, 1.05, 1.4 against 1.13
+    assert grasp.seeds_reaching == 2 and grasp.median_seed_attempts == 150  # 180 and 120
+    assert grasp.at_180 == pytest.approx(1.05) and grasp.best_mean_reward == pytest.approx(1.4)
+    assert np.isnan(throw.attempts_to_paper) and throw.seeds_reaching == 0
+    assert throw.max_attempts == 120

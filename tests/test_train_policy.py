@@ -19,7 +19,7 @@ class CountingBandit(LinearBandit):
         return super().reset(n, rng)
 
 
-@pytest.mark.parametrize("name", ["trpo", "vpg", "reps", "cem"])
+@pytest.mark.parametrize("name", ["trpo", "vpg", "reps", "cem", "trpo_replay"])
 def test_record_has_one_row_per_iteration_with_diagnostics(name):
     bandit = CountingBandit(2, seed=0)
     record, policy = train_policy(bandit, name, n_iterations=3, n_episodes=10, seed=0)
@@ -31,13 +31,15 @@ def test_record_has_one_row_per_iteration_with_diagnostics(name):
         "vpg": {"loss_before", "loss_after", "grad_norm"},
         "reps": {"eta", "dual_before", "dual_after", "weight_entropy", "weights_kl"},
         "cem": {"n_elites", "elite_std", "sample_std"},
+        "trpo_replay": {"surrogate_before", "accepted", "buffer", "effective_attempts"},
     }[name]
     assert common | specific <= set(record.columns)
     assert record[["mean_reward", "std_reward", "kl", "policy_std"]].notna().all().all()
     assert isinstance(policy, GaussianMLPPolicy)
 
 
-@pytest.mark.parametrize("name, kwargs", [("trpo", {}), ("cem", {}), ("reps", CORRECTED["reps"])])
+@pytest.mark.parametrize("name, kwargs", [("trpo", {}), ("cem", {}), ("reps", CORRECTED["reps"]),
+                                          ("trpo_replay", {})])
 def test_same_seed_gives_identical_records(name, kwargs):
     def run(seed):
         algo = make_algorithm(name, GaussianMLPPolicy(2, seed=seed), **kwargs)
@@ -69,7 +71,8 @@ def test_bad_arguments_raise_value_errors():
         train_policy(LinearBandit(2), "trpo", n_iterations=0)
     with pytest.raises(ValueError, match="n_episodes must be a positive integer"):
         train_policy(LinearBandit(2), "trpo", n_episodes=2.5)
-    with pytest.raises(ValueError, match=r"name must be one of \['cem', 'reps', 'trpo', 'vpg'\]"):
+    names = r"\['cem', 'reps', 'trpo', 'trpo_replay', 'vpg'\]"
+    with pytest.raises(ValueError, match=rf"name must be one of {names}"):
         train_policy(LinearBandit(2), "ppo")
 
 

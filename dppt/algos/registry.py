@@ -12,10 +12,12 @@ from dppt.algos.base import Algorithm
 from dppt.algos.cem import CEM
 from dppt.algos.reps import REPS
 from dppt.algos.trpo import TRPO
+from dppt.algos.trpo_replay import ReplayTRPO
 from dppt.algos.vpg import VPG
 from dppt.policy.gaussian_mlp import GaussianMLPPolicy
 
-ALGORITHMS: dict[str, type[Algorithm]] = {"trpo": TRPO, "vpg": VPG, "reps": REPS, "cem": CEM}
+ALGORITHMS: dict[str, type[Algorithm]] = {"trpo": TRPO, "vpg": VPG, "reps": REPS, "cem": CEM,
+                                          "trpo_replay": ReplayTRPO}
 
 #: Keyword arguments of the corrected variants (the defaults are the faithful ones).
 CORRECTED: dict[str, dict[str, Any]] = {

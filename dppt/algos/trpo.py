@@ -76,6 +76,10 @@ class TRPO(Algorithm):
         self.backtrack_ratio, self.max_backtracks = backtrack_ratio, max_backtracks
         self.baseline = make_baseline(baseline)
 
+    def trained_parameters(self) -> list[nn.Parameter]:
+        """The parameters the natural-gradient step moves (all of the policy's)."""
+        return list(self.policy.parameters())
+
     def surrogate_and_kl(
         self, s: Tensor, a: Tensor, adv: Tensor, old: tuple[Tensor, Tensor, Tensor]
     ) -> tuple[Tensor, Tensor]:
@@ -87,7 +91,7 @@ class TRPO(Algorithm):
 
     def kl_hvp(self, s: Tensor) -> Callable[[Tensor], Tensor]:
         """``v ↦ H v + damping·v``, H the exact Hessian of mean KL(π_current‖π_θ) at θ = current."""
-        params = list(self.policy.parameters())
+        params = self.trained_parameters()
         with torch.no_grad():
             old_mean, old_log_std = self.policy(s)
         kl = gaussian_kl(old_mean, old_log_std, *self.policy(s)).mean()
@@ -102,8 +106,12 @@ class TRPO(Algorithm):
     def _update(self, states: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> dict:
         adv = centered_advantages(rewards, self.baseline.predict(states))
         self.baseline.fit(states, rewards)
+        return self.step(states, actions, adv)
+
+    def step(self, states: np.ndarray, actions: np.ndarray, adv: np.ndarray) -> dict:
+        """Steps 2-4 of the module docstring on the advantages ``adv`` of ``(states, actions)``."""
         s, a, adv = (self.policy.as_tensor(x) for x in (states, actions, adv))
-        params = list(self.policy.parameters())
+        params = self.trained_parameters()
         with torch.no_grad():
             old = (*self.policy(s), self.policy.log_prob(s, a))
 

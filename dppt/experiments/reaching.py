@@ -46,7 +46,10 @@ Variants (``variant`` column):
 - ``no_behavior``: the ablation the paper argues but never shows: faithful TRPO directly over the
   140-D trajectory space, without the behaviour layer. The action ``a ∈ R^140`` is the trajectory
   ``u = a.reshape(20, 7) · scale``, ``scale`` the behaviour data's per-joint velocity std (the VAE's
-  input scaling), so the initial N(0, I) policy explores velocities of the data's magnitude.
+  input scaling), so the initial N(0, I) policy explores velocities of the data's magnitude;
+- ``plus``: the data-efficient algorithms beyond the paper (``PLUS_ALGORITHMS``: ``trpo_replay``),
+  each with its own default configuration, fixed on reaching trials of another seed
+  (docs/design.md §7) and not touched by the protocol's TRPO knobs.
 
 Beyond the paper the ``paper`` profile runs 10 trials (the first 3 are exactly the 3-trial
 protocol's). Outputs (:func:`write_outputs`) under ``results/reaching/``: ``curves.csv`` (Fig. 5),
@@ -77,7 +80,13 @@ from dppt.behavior.vae import decode
 from dppt.io import atomic_write, write_csv, write_json
 from dppt.network import evaluate as evaluate_policy
 from dppt.policy import GaussianMLPPolicy
-from dppt.protocols import REACHING_ALGORITHMS, REACHING_VARIANTS, ReachingProtocol
+from dppt.protocols import (
+    PAPER_ALGORITHMS,
+    PLUS_ALGORITHMS,
+    REACHING_ALGORITHMS,
+    REACHING_VARIANTS,
+    ReachingProtocol,
+)
 from dppt.sim import arm
 from dppt.sim.tasks import make_task
 from dppt.sim.tasks.base import TABLE_Z, Outcome, Scene, Task
@@ -89,10 +98,11 @@ ALGORITHMS = REACHING_ALGORITHMS
 VARIANTS = REACHING_VARIANTS
 #: the algorithms each variant exists for
 VARIANT_ALGORITHMS: dict[str, tuple[str, ...]] = {
-    "faithful": ALGORITHMS,
-    "corrected": tuple(a for a in ALGORITHMS if a in CORRECTED),
+    "faithful": PAPER_ALGORITHMS,
+    "corrected": tuple(a for a in PAPER_ALGORITHMS if a in CORRECTED),
     "sb3_contrib": ("trpo",),
     "no_behavior": ("trpo",),
+    "plus": PLUS_ALGORITHMS,
 }
 TARGET_SETS = ("training", "novel")
 NOVEL_MIN_DISTANCE = 0.01  #: m; novel targets keep this far from every training target
@@ -531,8 +541,10 @@ def table1_markdown(table: pd.DataFrame, refs: pd.DataFrame | None = None) -> st
             "target (behaviour coverage).\n\n" + "\n".join(lines) + "\n")
 
 
-STYLES = {"faithful": "-", "corrected": "--", "sb3_contrib": ":", "no_behavior": "-."}
-COLOURS = {"trpo": "tab:blue", "vpg": "tab:green", "reps": "tab:orange", "cem": "tab:red"}
+STYLES = {"faithful": "-", "corrected": "--", "sb3_contrib": ":", "no_behavior": "-.",
+          "plus": "-"}
+COLOURS = {"trpo": "tab:blue", "vpg": "tab:green", "reps": "tab:orange", "cem": "tab:red",
+           "trpo_replay": "tab:purple"}
 
 
 def fig5(curves: pd.DataFrame, path: str | Path, variants: Sequence[str] = VARIANTS,

@@ -92,7 +92,8 @@ def robot_table(runs: list[RunResult]) -> pd.DataFrame:
 
 def robot_curves(runs: list[RunResult]) -> pd.DataFrame:
     """``robot_curves.csv``: the stochastic policy's reward per training iteration."""
-    return pd.concat([r.curves.drop(columns=["regime", "perception_variant", "trained_in"])
+    return pd.concat([r.curves.drop(columns=["regime", "perception_variant", "trained_in",
+                                             "policy_search"])
                       .assign(placement=r.config.placement, max_kl=r.config.max_kl)
                       for r in runs], ignore_index=True)
 

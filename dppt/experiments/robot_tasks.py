@@ -72,18 +72,22 @@ class RunConfig:
     n_eval: int = 12
     behavior: BehaviorModel | None = None  #: None: the paper profile's model of the task
     perception_profile: str = "paper"
-    max_kl: float = 0.01
-    baseline: str = "linear"
+    max_kl: float = 0.01  #: faithful TRPO's step size (plus searches use their own defaults)
+    baseline: str = "linear"  #: faithful TRPO's baseline (likewise)
     init_std: float = 1.0
     placement: str = "whole_region"  #: where the object stands (``dppt.sim.tasks.PLACEMENTS``)
     regime: str = "whole_region"  #: Table II's regime label of this placement
     eval_iterations: tuple[int, ...] = ()  #: also evaluate after these many iterations
     conditions: tuple[str, ...] = DISTRACTOR_FAMILIES  #: distractor conditions evaluated
+    #: ``trpo`` (faithful, with the knobs above) or a plus algorithm with its own defaults
+    policy_search: str = "trpo"
+    part: str = "table2"  #: the output the run feeds (``table2`` or ``efficiency``)
 
     @property
     def key(self) -> dict[str, Any]:
         return {"regime": self.regime, "task": self.task, "seed": self.seed,
-                "perception_variant": self.perception_variant, "trained_in": self.trained_in}
+                "perception_variant": self.perception_variant, "trained_in": self.trained_in,
+                "policy_search": self.policy_search}
 
     @property
     def behavior_model(self) -> BehaviorModel:
@@ -137,7 +141,7 @@ class RunResult:
 
 
 def run(config: RunConfig) -> RunResult:
-    """Train the policy super-layer with faithful TRPO and evaluate the deterministic policy.
+    """Train the policy super-layer (faithful TRPO or ``policy_search``) and evaluate μ(s).
 
     The deterministic policy is evaluated after ``n_iterations`` and after each of
     ``eval_iterations`` (the same run read at smaller budgets: evaluating does not touch the
@@ -155,7 +159,8 @@ def run(config: RunConfig) -> RunResult:
                                    seed=seed)
         network = DeepPredictivePolicy(perception, policy, behavior)
         episodes = RobotEpisodes(train_task, network)
-        trpo = make_algorithm("trpo", policy, max_kl=c.max_kl, baseline=c.baseline)
+        algorithm = (make_algorithm("trpo", policy, max_kl=c.max_kl, baseline=c.baseline)
+                     if c.policy_search == "trpo" else make_algorithm(c.policy_search, policy))
         rows: list[dict[str, Any]] = []
         checkpoints = set(c.eval_iterations) | {c.n_iterations}
 
@@ -172,7 +177,7 @@ def run(config: RunConfig) -> RunResult:
                                  "attempt": i, "scene_seed": scene.seed,
                                  "reward": out.reward[i], "success": bool(out.success[i])})
 
-        record, policy = train_policy(episodes, trpo, c.n_iterations, c.n_attempts, seed=seed,
+        record, policy = train_policy(episodes, algorithm, c.n_iterations, c.n_attempts, seed=seed,
                                       callback=evaluate_at)
     train_task.close()
     eval_task.close()
@@ -189,40 +194,68 @@ def regime_placement(regime: str, protocol: RobotTasksProtocol) -> str:
 
 
 def plan(protocol: RobotTasksProtocol) -> list[RunConfig]:
-    """The Table II runs of a protocol: regime x task x seed x perception variant x world.
+    """The Table II runs: policy search x regime x task x seed x perception variant x world.
 
-    The sim-to-robot row (``trained_in = sim``) uses the paper's perception only.
+    The sim-to-robot row (``trained_in = sim``) uses the paper's perception and faithful TRPO
+    only; the plus policy searches are trained on the robot.
     """
     p = protocol
     runs = []
-    for regime in p.regimes:
-        for task in p.tasks:
-            behavior = behavior_model(TASK_CLASSES[task].behaviour, p.profile)
-            for seed in range(p.seeds):
-                for variant in p.perception_variants:
-                    for world in p.trained_in:
-                        if world == "sim" and variant != "paper":
-                            continue
-                        runs.append(RunConfig(
-                            task, seed, variant, world, p.n_iterations, p.n_attempts,
-                            p.n_eval, behavior, p.profile, p.max_kl, p.baseline, p.init_std,
-                            placement=regime_placement(regime, p), regime=regime))
+    for search in p.policy_searches:
+        for regime in p.regimes:
+            for task in p.tasks:
+                behavior = behavior_model(TASK_CLASSES[task].behaviour, p.profile)
+                for seed in range(p.seeds):
+                    for variant in p.perception_variants:
+                        for world in p.trained_in:
+                            if world == "sim" and (variant != "paper" or search != "trpo"):
+                                continue
+                            runs.append(RunConfig(
+                                task, seed, variant, world, p.n_iterations, p.n_attempts,
+                                p.n_eval, behavior, p.profile, *trpo_knobs(p, search),
+                                p.init_std, placement=regime_placement(regime, p),
+                                regime=regime, policy_search=search))
     return runs
+
+
+def trpo_knobs(protocol: RobotTasksProtocol, search: str) -> tuple[float, str]:
+    """Faithful TRPO's ``(max_kl, baseline)`` for a run of ``search``: the protocol's for
+    ``trpo``; the fields' defaults for a plus search, which does not use them (so an ablation
+    of TRPO's knobs re-runs no plus run)."""
+    if search == "trpo":
+        return protocol.max_kl, protocol.baseline
+    return RunConfig.max_kl, RunConfig.baseline
+
+
+def efficiency_plan(protocol: RobotTasksProtocol) -> list[RunConfig]:
+    """The data-efficiency runs: policy search x task x seed over the whole region, paper
+    perception, trained on the robot, ``efficiency_budget_factor`` x the paper's iterations,
+    the deterministic policy scored on ``efficiency_n_eval`` fresh scenes without distractors
+    every ``efficiency_every`` iterations."""
+    p = protocol
+    n = p.n_iterations * p.efficiency_budget_factor
+    checkpoints = tuple(range(p.efficiency_every, n, p.efficiency_every))
+    return [RunConfig(task, seed, "paper", "robot", n, p.n_attempts, p.efficiency_n_eval,
+                      behavior_model(TASK_CLASSES[task].behaviour, p.profile), p.profile,
+                      *trpo_knobs(p, search), p.init_std, eval_iterations=checkpoints,
+                      conditions=("none",), policy_search=search, part="efficiency")
+            for search in p.policy_searches for task in p.tasks for seed in range(p.seeds)]
 
 
 def table2(evaluation: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     """Table II: mean reward over attempts and seeds, std, bootstrap CI over seeds, paper value."""
-    keys = ["regime", "task", "distractors", "perception_variant", "trained_in"]
+    keys = ["regime", "task", "distractors", "perception_variant", "trained_in", "policy_search"]
     rows = []
     for group, frame in evaluation.groupby(keys, sort=False):
         per_seed = frame.groupby("seed")["reward"].mean().to_numpy()
-        # the whole-region rows keep the bootstrap streams they had before regimes existed
-        stream = group[1:] if group[0] == "whole_region" else group
+        # faithful rows keep the bootstrap streams they had before regimes and plus rows existed
+        stream = group[:-1] if group[-1] == "trpo" else group
+        stream = stream[1:] if group[0] == "whole_region" else stream
         low, high = (bootstrap_ci(per_seed, cell_rng(seed, stream)) if len(per_seed) > 1
                      else (np.nan, np.nan))
-        _, task, distractors, variant, world = group
+        _, task, distractors, variant, world, search = group
         paper = (PAPER_TABLE2[task][DISTRACTOR_FAMILIES.index(distractors)]
-                 if variant == "paper" and world == "robot" else np.nan)
+                 if variant == "paper" and world == "robot" and search == "trpo" else np.nan)
         rows.append({**dict(zip(keys, group, strict=True)), "mean_reward": frame.reward.mean(),
                      "std": frame.reward.std(ddof=0), "ci_low": low, "ci_high": high,
                      "success_rate": frame.success.mean(), "n_attempts": len(frame),
@@ -230,32 +263,113 @@ def table2(evaluation: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def fig6(curves: pd.DataFrame, path: Path) -> Path:
-    """Fig. 6: reward of the stochastic policy per iteration (mean ± band over seeds), one line
-    per task and placement regime (solid: the whole region; dashed: the paper's regime)."""
+def efficiency(evaluation: pd.DataFrame) -> pd.DataFrame:
+    """Mean reward of μ(s) per (task, policy search, seed, attempts) of the efficiency runs."""
+    keys = ["task", "policy_search", "seed", "attempts"]
+    return (evaluation.groupby(keys, sort=False)
+            .agg(mean_reward=("reward", "mean"), success_rate=("success", "mean"),
+                 n_eval=("reward", "size")).reset_index())
+
+
+def attempts_to_paper(curve: pd.DataFrame) -> pd.DataFrame:
+    """Attempts each policy search needs to reach the paper's no-distractor Table II score.
+
+    Per (task, policy search): the first evaluated budget at which the mean over seeds reaches
+    ``PAPER_TABLE2[task][0]`` (1.13 grasping, 1.58 throwing), and per seed the first budget at
+    which that seed does; NaN where it is not reached within the runs' budget (``max_attempts``).
+    """
+    rows = []
+    for (task, search), frame in curve.groupby(["task", "policy_search"], sort=False):
+        target = PAPER_TABLE2[task][0]
+        mean = frame.groupby("attempts")["mean_reward"].mean()
+        reached = mean.index[mean.to_numpy() >= target]
+        per_seed = [frame[(frame.seed == s) & (frame.mean_reward >= target)].attempts.min()
+                    for s in sorted(frame.seed.unique())]
+        rows.append({"task": task, "policy_search": search, "paper": target,
+                     "attempts_to_paper": reached.min() if len(reached) else np.nan,
+                     "seeds_reaching": int(np.sum(np.isfinite(per_seed))),
+                     "n_seeds": len(per_seed),
+                     "median_seed_attempts": float(np.median(per_seed)) if per_seed else np.nan,
+                     "best_mean_reward": mean.max(), "at_180": mean.get(180, np.nan),
+                     "max_attempts": mean.index.max()})
+    return pd.DataFrame(rows)
+
+
+def _search_label(search: str) -> str:
+    return "faithful TRPO" if search == "trpo" else search
+
+
+SEARCH_COLOURS = {"trpo": "tab:blue", "trpo_replay": "tab:purple"}
+
+
+def _task_panels(tasks: list[str], sharey: bool = False) -> tuple[Any, Any]:
+    """A figure with one panel per task (Agg backend)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5.2 * len(tasks), 3.6), squeeze=False,
+                             sharey=sharey)
+    return fig, axes[0]
+
+
+def _save_panels(fig: Any, axes: Any, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
     from dppt.io import atomic_write
 
-    main = curves[(curves.perception_variant == "paper") & (curves.trained_in == "robot")]
-    fig, ax = plt.subplots(figsize=(5.6, 3.6))
-    colours = {"grasp": "tab:blue", "throw": "tab:orange"}
-    for (regime, task), frame in main.groupby(["regime", "task"], sort=False):
-        stats = frame.groupby("iteration")["mean_reward"].agg(["mean", "min", "max"])
-        style = "-o" if regime == "whole_region" else "--s"
-        label = f"{task}, {'whole region' if regime == 'whole_region' else 'paper regime'}"
-        ax.plot(stats.index + 1, stats["mean"], style, ms=3, color=colours.get(task),
-                label=label)
-        ax.fill_between(stats.index + 1, stats["min"], stats["max"], alpha=0.15,
-                        color=colours.get(task))
-    ax.set_xlabel("iteration (12 attempts each)")
-    ax.set_ylabel("mean reward (stochastic policy)")
-    ax.set_title("Fig. 6: training on the robot (band: min-max over seeds)", fontsize=9)
-    ax.legend(fontsize=7)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
     fig.tight_layout()
     atomic_write(path, lambda p: fig.savefig(p, dpi=100, format="png"))
     plt.close(fig)
     return path
+
+
+def efficiency_figure(curve: pd.DataFrame, path: Path) -> Path:
+    """Data efficiency: μ(s)'s reward against attempts on the whole region (mean and min-max
+    over seeds), the paper's Table II score as a dashed line, and where each search reaches it."""
+    tasks = list(dict.fromkeys(curve.task))
+    fig, axes = _task_panels(tasks)
+    for ax, task in zip(axes, tasks, strict=True):
+        target = PAPER_TABLE2[task][0]
+        for search, frame in curve[curve.task == task].groupby("policy_search", sort=False):
+            stats = frame.groupby("attempts")["mean_reward"].agg(["mean", "min", "max"])
+            colour = SEARCH_COLOURS.get(search)
+            ax.plot(stats.index, stats["mean"], "-o", ms=3, color=colour,
+                    label=_search_label(search))
+            ax.fill_between(stats.index, stats["min"], stats["max"], alpha=0.15, color=colour)
+            reached = stats.index[stats["mean"].to_numpy() >= target]
+            if len(reached):
+                ax.axvline(reached.min(), color=colour, lw=0.8, ls=":")
+        ax.axhline(target, color="k", ls="--", lw=1, label=f"paper's Table II ({target})")
+        ax.axvline(180, color="grey", lw=0.6)
+        ax.set(title=f"{task}: whole region, no distractors", xlabel="attempts on the robot",
+               ylabel="reward of μ(s) (fresh scenes)")
+    return _save_panels(fig, axes, path)
+
+
+def fig6(curves: pd.DataFrame, path: Path, attempts_per_iteration: int = 12) -> Path:
+    """Fig. 6: reward of the stochastic policy against attempts (mean ± min-max band over
+    seeds), one panel per task, one line per policy search and placement regime (solid: the
+    whole region; dashed: the paper's regime)."""
+    main = curves[(curves.perception_variant == "paper") & (curves.trained_in == "robot")]
+    tasks = list(dict.fromkeys(main.task))
+    fig, axes = _task_panels(tasks, sharey=True)
+    for ax, task in zip(axes, tasks, strict=True):
+        panel = main[main.task == task]
+        for (search, regime), frame in panel.groupby(["policy_search", "regime"], sort=False):
+            stats = frame.groupby("iteration")["mean_reward"].agg(["mean", "min", "max"])
+            attempts = (stats.index + 1) * attempts_per_iteration
+            style = "-o" if regime == "whole_region" else "--s"
+            colour = SEARCH_COLOURS.get(search)
+            where = "whole region" if regime == "whole_region" else "paper regime"
+            ax.plot(attempts, stats["mean"], style, ms=3, color=colour,
+                    label=f"{_search_label(search)}, {where}")
+            ax.fill_between(attempts, stats["min"], stats["max"], alpha=0.12, color=colour)
+        ax.set(title=f"Fig. 6, {task}: training on the robot (band: min-max over seeds)",
+               xlabel="attempts", ylabel="mean reward (stochastic policy)")
+        ax.title.set_fontsize(9)
+    return _save_panels(fig, axes, path)

@@ -20,6 +20,15 @@ def linear_features(states: np.ndarray) -> np.ndarray:
     return np.concatenate([s, s**2, np.ones((len(s), 1))], axis=1)
 
 
+def ridge_fit(features: np.ndarray, targets: np.ndarray, ridge: float) -> np.ndarray:
+    """Coefficients ``c`` minimising ``‖F c - y‖² + ridge ‖c_{:-1}‖²``: a ridge that leaves the
+    last (constant) feature of :func:`linear_features` unpenalised, for the data-efficient
+    algorithms' value fits over every past attempt (``dppt.algos.awr``, ``trpo_replay``)."""
+    penalty = ridge * np.eye(features.shape[1])
+    penalty[-1, -1] = 1e-10
+    return np.linalg.solve(features.T @ features + penalty, features.T @ np.asarray(targets))
+
+
 class LinearFeatureBaseline:
     """Ridge regression of episode returns on :func:`linear_features` (rllab defaults)."""
 

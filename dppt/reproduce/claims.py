@@ -112,10 +112,14 @@ def _regime_verdict(src: Sources, passing: list[str], regimes: list[str], good: 
 
 # ------------------------------------------------------------------------------ table II rows
 def _table2(src: Sources) -> pd.DataFrame | None:
-    """``robot_tasks/table2.csv`` with a ``regime`` column (``whole_region`` where it has none)."""
+    """``robot_tasks/table2.csv``'s faithful-TRPO rows (the paper's method; the plus policy
+    searches are beyond the claims) with a ``regime`` column (``whole_region`` where it has
+    none)."""
     table = src.read("robot_tasks", "table2.csv")
     if table is None:
         return None
+    if "policy_search" in table:
+        table = table[table.policy_search == "trpo"]
     if "regime" not in table:
         table = table.assign(regime="whole_region")
     return table

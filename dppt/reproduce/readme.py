@@ -25,6 +25,7 @@ from dppt.reproduce.claims import read_claims, results_root
 from dppt.reproduce.tables import (
     behavior_summary,
     diagnosis_summary,
+    efficiency_summary,
     perception_summary,
     regimes_reaching_summary,
     regimes_robot_summary,
@@ -53,6 +54,7 @@ BLOCKS: dict[str, tuple[str, tuple[str, ...], Callable[..., pd.DataFrame]]] = {
     "table1": ("reaching", ("table1.csv", "references.csv"), table1_beside_paper),
     "table2": ("robot_tasks", ("table2.csv",), table2_beside_paper),
     "diagnosis": ("robot_tasks", ("diagnosis.csv",), diagnosis_summary),
+    "efficiency": ("robot_tasks", ("efficiency_summary.csv",), efficiency_summary),
     "behavior": ("behavior", ("summary.csv",), behavior_summary),
     "perception": ("perception", ("summary.csv",), perception_summary),
     "regimes_robot": ("regimes", ("robot.csv",), regimes_robot_summary),

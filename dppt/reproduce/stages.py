@@ -12,10 +12,11 @@ their results into the stage's tables and figures:
   (:func:`dppt.experiments.reaching.run_trial`) plus one for Table I's reference rows →
   ``curves.csv``, ``evaluation.csv``, ``table1.csv``, ``table1.md``, ``references.csv``,
   ``targets.csv``, ``fig5.png``, ``fig5_extended.png``;
-- ``robot_tasks``: one trial per (task, seed, perception variant, training world)
-  (:func:`dppt.experiments.robot_tasks.run`) and per diagnosis measurement
-  (:func:`dppt.experiments.robot_diagnostics.diagnose`) → ``curves.csv``, ``evaluation.csv``,
-  ``table2.csv``, ``diagnosis.csv``, ``fig6.png``;
+- ``robot_tasks``: one trial per (policy search, regime, task, seed, perception variant,
+  training world) (:func:`dppt.experiments.robot_tasks.run`), per data-efficiency run and per
+  diagnosis measurement (:func:`dppt.experiments.robot_diagnostics.diagnose`) → ``curves.csv``,
+  ``evaluation.csv``, ``table2.csv``, ``diagnosis.csv``, ``fig6.png``, ``efficiency.csv``,
+  ``efficiency_summary.csv``, ``efficiency.png``;
 - ``regimes``: one trial per robot cell (task, placement, step size, seed; every budget read
   from one run) and per reaching cell (training targets, step size, trial)
   (:mod:`dppt.experiments.regimes`) → ``robot.csv``, ``robot_curves.csv``, ``reaching.csv``,
@@ -46,7 +47,7 @@ from typing import Any
 
 import pandas as pd
 
-from dppt.fingerprint import code_fingerprint
+from dppt.fingerprint import code_fingerprint, imports
 from dppt.io import (
     atomic_write,
     config_hash,
@@ -60,14 +61,17 @@ from dppt.protocols import changed_knobs, is_reference, protocol_dict, protocol_
 from dppt.reproduce.sweep import SweepResult, Trial
 
 #: the algorithm modules: a trial's code fingerprint includes only the one it trains with
-ALGORITHM_MODULES = ("dppt.algos.trpo", "dppt.algos.vpg", "dppt.algos.reps", "dppt.algos.cem")
+ALGORITHM_MODULES = ("dppt.algos.trpo", "dppt.algos.vpg", "dppt.algos.reps", "dppt.algos.cem",
+                     "dppt.algos.trpo_replay")
 PEERS_MODULE = "dppt.experiments.peers"
 
 
 def trial_code(module: str, algorithm: str | None = None, peers: bool = False) -> str:
-    """Fingerprint of a trial's code: ``module``'s closure, with one algorithm (or none)."""
-    roots = [module] + ([f"dppt.algos.{algorithm}"] if algorithm else []) + (
-        [PEERS_MODULE] if peers else [])
+    """Fingerprint of a trial's code: ``module``'s closure, with one algorithm (or none) and the
+    algorithm modules that one builds on (``trpo_replay`` imports ``trpo``)."""
+    algos = [f"dppt.algos.{algorithm}"] if algorithm else []
+    algos += [m for a in algos for m in imports(a) if m in ALGORITHM_MODULES]
+    roots = [module, *algos] + ([PEERS_MODULE] if peers else [])
     return code_fingerprint(roots, exclude=(*ALGORITHM_MODULES, PEERS_MODULE))
 
 
@@ -369,11 +373,14 @@ class RobotTasksStage(Stage):
         from dppt.experiments import robot_diagnostics, robot_tasks
 
         runs = robot_tasks.plan(protocol) if "table2" in protocol.parts else []
+        if "efficiency" in protocol.parts:
+            runs += robot_tasks.efficiency_plan(protocol)
         diagnosis = (robot_diagnostics.plan(protocol) if "diagnosis" in protocol.parts
                      else [])
-        run_code = trial_code("dppt.experiments.robot_tasks", "trpo")
         diagnosis_code = trial_code("dppt.experiments.robot_diagnostics", "trpo")
-        return ([Trial(self.name, robot_tasks.run, c, code=run_code) for c in runs] +
+        return ([Trial(self.name, robot_tasks.run, c,
+                       code=trial_code("dppt.experiments.robot_tasks", c.policy_search))
+                 for c in runs] +
                 [Trial(self.name, robot_diagnostics.diagnose, c, code=diagnosis_code)
                  for c in diagnosis])
 
@@ -409,9 +416,11 @@ class RobotTasksStage(Stage):
     def assemble(self, sweep, protocol, extra) -> StageOutput:
         from dppt.experiments import robot_tasks
 
-        runs = [r for r in sweep.results if isinstance(r, robot_tasks.RunResult)]
+        every = [r for r in sweep.results if isinstance(r, robot_tasks.RunResult)]
         seconds = [s for r, s in zip(sweep.results, sweep.seconds, strict=True)
                    if isinstance(r, robot_tasks.RunResult)]
+        runs = [r for r in every if r.config.part == "table2"]
+        efficient = [r for r in every if r.config.part == "efficiency"]
         diagnoses = [r for r in sweep.results if isinstance(r, pd.DataFrame)]
         tables: dict[str, pd.DataFrame] = {}
         if runs:
@@ -419,9 +428,14 @@ class RobotTasksStage(Stage):
             evaluation = pd.concat([r.evaluation for r in runs], ignore_index=True)
             tables = {"table2": robot_tasks.table2(evaluation), "curves": curves,
                       "evaluation": evaluation}
+        if efficient:  # attempts to the paper's score (beyond the paper)
+            curve = robot_tasks.efficiency(
+                pd.concat([r.evaluation for r in efficient], ignore_index=True))
+            tables["efficiency"] = curve
+            tables["efficiency_summary"] = robot_tasks.attempts_to_paper(curve)
         if diagnoses:  # which layer limits Table II (dppt.experiments.robot_diagnostics)
             tables["diagnosis"] = pd.concat(diagnoses, ignore_index=True)
-        configs = [r.config for r in runs]
+        configs = [r.config for r in every]
         provenance = {
             "experiment": "robot tasks (paper Sec. IV-C, Fig. 6, Table II)",
             **base_provenance(self, protocol, sweep), **extra,
@@ -435,11 +449,13 @@ class RobotTasksStage(Stage):
                            protocol=protocol)
 
     def write(self, output: StageOutput, out: Path) -> list[Path]:
-        from dppt.experiments.robot_tasks import fig6
+        from dppt.experiments.robot_tasks import efficiency_figure, fig6
 
         paths = [write_csv(out / f"{n}.csv", table) for n, table in output.tables.items()]
         if output.payload is not None:
-            paths.append(fig6(output.payload, out / "fig6.png"))
+            paths.append(fig6(output.payload, out / "fig6.png", output.protocol.n_attempts))
+        if "efficiency" in output.tables:
+            paths.append(efficiency_figure(output.tables["efficiency"], out / "efficiency.png"))
         paths.append(write_config(out, output.protocol, self.name))
         paths.append(write_json(out / "provenance.json", output.provenance))
         return paths
@@ -447,6 +463,7 @@ class RobotTasksStage(Stage):
     def expected_files(self, output: StageOutput) -> list[str]:
         return [*(f"{n}.csv" for n in output.tables),
                 *(["fig6.png"] if output.payload is not None else []),
+                *(["efficiency.png"] if "efficiency" in output.tables else []),
                 "config.json", "provenance.json"]
 
 

@@ -66,8 +66,9 @@ def table1_beside_paper(table1: pd.DataFrame, references: pd.DataFrame | None = 
 
 
 def table2_beside_paper(table2: pd.DataFrame) -> pd.DataFrame:
-    """Table II: rows task (regime, perception, training world), columns distractors x (ours,
-    paper). The whole-region rows come first, then the paper regime's (object within ±3 cm).
+    """Table II: rows task (regime, policy search, perception, training world), columns
+    distractors x (ours, paper). The whole-region rows come first, then the paper regime's
+    (object within ±3 cm); within a regime faithful TRPO's rows, then the plus searches'.
 
     "ours" is the mean reward of the deterministic policy over attempts and seeds, with the
     bootstrap 95 % interval over seeds when there are several seeds (± std of the attempts when
@@ -79,10 +80,14 @@ def table2_beside_paper(table2: pd.DataFrame) -> pd.DataFrame:
     rows, index = [], []
     if "regime" not in table2:
         table2 = table2.assign(regime="whole_region")
+    if "policy_search" not in table2:
+        table2 = table2.assign(policy_search="trpo")
     regimes = {r: i for i, r in enumerate(dict.fromkeys(table2.regime))}
-    groups = table2.groupby(["regime", "task", "perception_variant", "trained_in"], sort=False)
-    for (regime, task, variant, world), frame in sorted(
-            groups, key=lambda g: (regimes[g[0][0]], order.get(g[0][1], 9))):
+    searches = {r: i for i, r in enumerate(dict.fromkeys(table2.policy_search))}
+    groups = table2.groupby(["regime", "policy_search", "task", "perception_variant",
+                             "trained_in"], sort=False)
+    for (regime, search, task, variant, world), frame in sorted(
+            groups, key=lambda g: (regimes[g[0][0]], searches[g[0][1]], order.get(g[0][2], 9))):
         row = []
         for condition in CONDITIONS:
             hit = frame[frame.distractors == condition]
@@ -96,11 +101,27 @@ def table2_beside_paper(table2: pd.DataFrame) -> pd.DataFrame:
         rows.append(row)
         notes = [n for n, default in ((f"{regime.replace('_', ' ')} regime",
                                        "whole region regime"),
+                                      (search, "trpo"),
                                       (f"{variant} perception", "paper perception"),
                                       (f"trained in {world}", "trained in robot"))
                  if n != default]
         index.append(TASK_NAMES.get(task, task) + (f" ({', '.join(notes)})" if notes else ""))
     return pd.DataFrame(rows, index=pd.Index(index, name="task"), columns=columns)
+
+
+def efficiency_summary(summary: pd.DataFrame) -> pd.DataFrame:
+    """Attempts to the paper's Table II score on the whole region, per task and policy search
+    (``efficiency_summary.csv``): ``> max`` where the runs' budget does not reach it."""
+    rows, index = [], []
+    for r in summary.itertuples():
+        reached = (f"{int(r.attempts_to_paper)}" if pd.notna(r.attempts_to_paper)
+                   else f"> {int(r.max_attempts)}")
+        rows.append([_number(r.paper), reached, f"{r.seeds_reaching} of {r.n_seeds}",
+                     _number(r.at_180), _number(r.best_mean_reward)])
+        index.append(f"{TASK_NAMES.get(r.task, r.task)}, {r.policy_search}")
+    return pd.DataFrame(rows, index=pd.Index(index, name="task, policy search"),
+                        columns=["paper's score", "attempts to reach it (mean of seeds)",
+                                 "seeds reaching it", "score at 180 attempts", "best score"])
 
 
 def diagnosis_summary(diagnosis: pd.DataFrame) -> pd.DataFrame:

@@ -1,0 +1,63 @@
+"""The paper's rows do not move when algorithms are added: tiny Table I and Table II (and their
+per-trial files) against the tables stored before the plus algorithms existed
+(tests/data/faithful_tiny/README.md)."""
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from dppt.experiments import reaching
+from dppt.experiments import robot_tasks as rt
+from dppt.reproduce import run_stage
+
+STORED = Path(__file__).parent / "data" / "faithful_tiny"
+
+
+@pytest.fixture(scope="module")
+def outputs(tmp_path_factory):
+    cache, out = tmp_path_factory.mktemp("cache"), tmp_path_factory.mktemp("out")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DPPT_CACHE", str(cache))
+        reaching._behavior.cache_clear()
+        rt.frozen_perception.cache_clear()
+        run_stage("reaching", "tiny", out / "reaching", progress=False,
+                  algorithms=["trpo", "vpg", "reps", "cem", "trpo_replay"],
+                  variants=["faithful", "corrected", "plus"])
+        run_stage("robot_tasks", "tiny", out / "robot_tasks", progress=False,
+                  parts=["table2"])
+        reaching._behavior.cache_clear()
+        rt.frozen_perception.cache_clear()
+    return out
+
+
+def faithful(path: Path) -> pd.DataFrame:
+    """Today's file as text, without the plus rows and the column that only they need."""
+    frame = pd.read_csv(path, dtype=str, keep_default_na=False)
+    if "policy_search" in frame:
+        frame = frame[frame.policy_search == "trpo"].drop(columns="policy_search")
+    if "variant" in frame:
+        frame = frame[frame.variant != "plus"]
+    return frame.reset_index(drop=True)
+
+
+@pytest.mark.parametrize("stage, name", [
+    ("reaching", "table1.csv"), ("reaching", "evaluation.csv"), ("reaching", "curves.csv"),
+    ("robot_tasks", "table2.csv"), ("robot_tasks", "evaluation.csv"),
+    ("robot_tasks", "curves.csv")])
+def test_faithful_rows_are_bit_identical_to_the_stored_ones(outputs, stage, name):
+    stored = pd.read_csv(STORED / stage / name, dtype=str, keep_default_na=False)
+    today = faithful(outputs / stage / name)
+    assert len(stored) > 0
+    pd.testing.assert_frame_equal(today, stored, check_exact=True)
+
+
+def test_the_plus_rows_are_there_beside_them(outputs):
+    table1 = pd.read_csv(outputs / "reaching" / "table1.csv")
+    plus = table1[table1.variant == "plus"]
+    assert set(plus.algorithm) == {"trpo_replay"} and plus.paper.isna().all()
+    table2 = pd.read_csv(outputs / "robot_tasks" / "table2.csv")
+    replay = table2[table2.policy_search == "trpo_replay"]
+    # both regimes, both tasks, every distractor condition, both perceptions, robot-trained
+    assert len(replay) == 2 * 2 * 3 * 2 and set(replay.trained_in) == {"robot"}
+    assert replay.paper.isna().all()
