@@ -32,6 +32,7 @@ positions; the "paper" column of Table II is filled for the paper's configuratio
 from __future__ import annotations
 
 import functools
+import itertools
 import time
 import zlib
 from dataclasses import dataclass
@@ -200,22 +201,15 @@ def plan(protocol: RobotTasksProtocol) -> list[RunConfig]:
     only; the plus policy searches are trained on the robot.
     """
     p = protocol
-    runs = []
-    for search in p.policy_searches:
-        for regime in p.regimes:
-            for task in p.tasks:
-                behavior = behavior_model(TASK_CLASSES[task].behaviour, p.profile)
-                for seed in range(p.seeds):
-                    for variant in p.perception_variants:
-                        for world in p.trained_in:
-                            if world == "sim" and (variant != "paper" or search != "trpo"):
-                                continue
-                            runs.append(RunConfig(
-                                task, seed, variant, world, p.n_iterations, p.n_attempts,
-                                p.n_eval, behavior, p.profile, *trpo_knobs(p, search),
-                                p.init_std, placement=regime_placement(regime, p),
-                                regime=regime, policy_search=search))
-    return runs
+    behaviors = {t: behavior_model(TASK_CLASSES[t].behaviour, p.profile) for t in p.tasks}
+    cells = itertools.product(p.policy_searches, p.regimes, p.tasks, range(p.seeds),
+                              p.perception_variants, p.trained_in)
+    return [RunConfig(task, seed, variant, world, p.n_iterations, p.n_attempts, p.n_eval,
+                      behaviors[task], p.profile, *trpo_knobs(p, search), p.init_std,
+                      placement=regime_placement(regime, p), regime=regime,
+                      policy_search=search)
+            for search, regime, task, seed, variant, world in cells
+            if world != "sim" or (variant == "paper" and search == "trpo")]
 
 
 def trpo_knobs(protocol: RobotTasksProtocol, search: str) -> tuple[float, str]:

@@ -22,8 +22,9 @@ def linear_features(states: np.ndarray) -> np.ndarray:
 
 def ridge_fit(features: np.ndarray, targets: np.ndarray, ridge: float) -> np.ndarray:
     """Coefficients ``c`` minimising ``‖F c - y‖² + ridge ‖c_{:-1}‖²``: a ridge that leaves the
-    last (constant) feature of :func:`linear_features` unpenalised, for the data-efficient
-    algorithms' value fits over every past attempt (``dppt.algos.awr``, ``trpo_replay``)."""
+    last (constant) feature of :func:`linear_features` unpenalised (up to 1e-10, which keeps
+    the solve well-posed), for the value fit of ``dppt.algos.trpo_replay`` over every past
+    attempt."""
     penalty = ridge * np.eye(features.shape[1])
     penalty[-1, -1] = 1e-10
     return np.linalg.solve(features.T @ features + penalty, features.T @ np.asarray(targets))
