@@ -8,6 +8,8 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
+# trials in parallel, one per core (results do not depend on it: docs/design.md §10)
+JOBS ?= $(shell nproc 2>/dev/null || echo 1)
 
 # nbstripout keeps notebooks/*.ipynb in git without outputs (.gitattributes: filter=nbstripout).
 # Besides its defaults (outputs, execution counts, metadata.widgets, cell execution/collapsed/
@@ -40,7 +42,7 @@ test: $(BIN)/dppt
 	$(BIN)/python -m pytest
 
 reproduce: $(BIN)/dppt
-	$(BIN)/dppt reproduce --profile paper
+	$(BIN)/dppt reproduce --profile paper --jobs $(JOBS)
 
 bench: $(BIN)/dppt
 	$(BIN)/dppt bench --out results/bench.json

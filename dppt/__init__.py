@@ -11,4 +11,14 @@ if "mujoco" in sys.modules and "MUJOCO_GL" not in os.environ:
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 
+# Denormal floats are flushed to zero for the whole process, before any thread pool exists
+# (OpenMP, MuJoCo and renderer threads inherit the setting when they are created; set later, it
+# would reach this thread only). The spatial soft-argmax at temperature 0.05 drives most softmax
+# weights of a response map into the denormal range, which x86 computes in microcode:
+# perception training ran at 200 instead of 456 images/s on the paper dataset, with identical
+# losses, and the tiny-profile tables came out byte-identical (docs/design.md §10).
+import torch as _torch  # noqa: E402
+
+_torch.set_flush_denormal(True)
+
 __version__ = "0.1.0"

@@ -4,18 +4,24 @@ the same run (docs/design.md §10), never a timed unit test.
 - ``rollout_ratio``: episodes/s of a task's batched ``execute`` (safety layer, control schedule,
   initial states, scoring) over episodes/s of one bare ``mujoco.rollout`` call on the same model,
   controls and threads.
-- ``render_ratio`` / ``render_ms``: observations/s of the task camera pipeline (render, crop,
-  resize, centre, noise) over bare ``mujoco.Renderer`` 640x480 frames/s of the same scene.
+- ``render_ratio`` / ``render_ms``: observations/s of the task camera pipeline (render of the
+  550x350 crop, resize, noise, centre) over bare ``mujoco.Renderer`` frames/s of the paper's
+  50° 640x480 frame of the same scene; ``render_pipeline_ratio`` over bare frames/s of the
+  550x350 crop camera itself (the pipeline's own overhead).
 - ``sim_gap_cm``: mean end-effector distance between ``sim`` and ``robot`` after the same
   blind-ish trajectories; ``clipped_fraction`` and ``joint_limit_violations`` over them.
 - ``trpo_update_ms``: one TRPO update on a 25-episode batch, 16-D state, 5-D action (with the
   bare forward+backward of the same policy beside it).
 - ``perception_train_ratio``: training images/s of the real spatial-autoencoder loop over a bare
   forward+backward+step of the same network on in-memory tensors, same batch size.
+- ``perception_train_speedup``: images/s of that loop under bf16 autocast + channels-last over
+  float32, same batches, same run (None where the CPU has no native bf16).
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import time
 from typing import Any
 
@@ -23,9 +29,11 @@ import mujoco
 import numpy as np
 
 from dppt.algos.benchmarks import policy_forward_backward_ms, trpo_update_ms
+from dppt.hardware import resolve
 from dppt.io import git_commit, machine
-from dppt.perception.train import measure_train_ratio
+from dppt.perception.train import measure_precision_speedup, measure_train_ratio
 from dppt.sim import arm
+from dppt.sim.camera import CAMERA, FRAME_FOVY, FRAME_H, FRAME_W, HEIGHT, WIDTH
 from dppt.sim.execution import CONTROL_FIELDS, Executor
 from dppt.sim.kinematics import Kinematics
 from dppt.sim.scripted import blindish_reaches
@@ -72,25 +80,40 @@ def bench_rollout(n: int, repeats: int = 3, seed: int = 0) -> dict[str, float]:
 
 
 def bench_render(n: int, seed: int = 0) -> dict[str, float]:
+    """Observation cost against two bare renderers of the same scene: the paper's 640x480
+    frame (``render_ratio``, what the pipeline once rendered and cropped) and the lean camera's
+    own 550x350 render (``render_pipeline_ratio``: the pipeline's overhead alone)."""
     task = make_task("grasp", "robot")
     scene = task.make_scene(seed, "known")
     task.observe(scene)
     data = mujoco.MjData(task.model)
     task.place(data, scene)
-    renderer = mujoco.Renderer(task.model, 480, 640)
+    cam = task.model.camera(CAMERA).id
+    frame_model = copy.copy(task.model)
+    frame_model.cam_fovy[cam] = FRAME_FOVY
+    frame = mujoco.Renderer(frame_model, FRAME_H, FRAME_W)
+    crop = mujoco.Renderer(task.model, HEIGHT, WIDTH)
 
-    def bare() -> None:
+    def bare(renderer: mujoco.Renderer) -> None:
         for _ in range(n):
-            renderer.update_scene(data, camera="overhead")
+            renderer.update_scene(data, camera=CAMERA)
             renderer.render()
 
-    bare()
-    t_obs, t_bare = _best_pair(lambda: [task.observe(scene) for _ in range(n)], bare, 5)
-    t_obs, t_bare = t_obs / n, t_bare / n
-    renderer.close()
+    def observe() -> None:
+        for _ in range(n):
+            task.observe(scene)
+
+    bare(frame)
+    bare(crop)
+    t_obs, t_frame = _best_pair(observe, lambda: bare(frame), 5)
+    t_obs2, t_crop = _best_pair(observe, lambda: bare(crop), 5)
+    t_obs, t_frame, t_crop = min(t_obs, t_obs2) / n, t_frame / n, t_crop / n
+    frame.close()
+    crop.close()
     task.close()
-    return {"render_ratio": t_bare / t_obs, "render_ms": 1000 * t_obs,
-            "bare_render_ms": 1000 * t_bare}
+    return {"render_ratio": t_frame / t_obs, "render_ms": 1000 * t_obs,
+            "bare_render_ms": 1000 * t_frame, "render_pipeline_ratio": t_crop / t_obs,
+            "bare_crop_render_ms": 1000 * t_crop}
 
 
 def bench_gap(n: int, seed: int = 0) -> dict[str, float]:
@@ -131,6 +154,8 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     perception = measure_train_ratio(n_batches=10 if quick else 30)
     results["perception_train_ratio"] = perception["perception_train_ratio"]
     results["perception_ms_per_batch"] = perception["ms_per_batch_train"]
+    results.update(measure_precision_speedup(n_batches=5 if quick else 10))
+    results["hardware"] = dataclasses.asdict(resolve())
     results["git_commit"] = git_commit()
     results["machine"] = machine()
     return results

@@ -31,6 +31,7 @@ import typing
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from dppt.hardware import DEVICES, PRECISIONS, set_requested
 from dppt.protocols import PROFILE_NAMES, knob_types, protocol_class
 
 #: experiment commands: (stage, help, fixed knobs)
@@ -140,6 +141,8 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     command = ["dppt", "reproduce", "--profile", args.profile, "--jobs", str(args.jobs),
                "--backend", args.backend]
+    command += ["--device", args.device] if args.device else []
+    command += ["--precision", args.precision] if args.precision else []
     command += ["--only", *args.only] if args.only else []
     command += ["--out", args.out] if args.out else []
     command += ["--no-reports"] if args.no_reports else []
@@ -201,6 +204,12 @@ def _execution(parser: argparse.ArgumentParser) -> None:
                         help="trials run in parallel (default 1)")
     parser.add_argument("--backend", choices=BACKENDS, default="loky",
                         help="loky: local processes (joblib); ray: a Ray cluster")
+    parser.add_argument("--device", choices=DEVICES, default=None,
+                        help="where networks train and batch inference runs: auto (CUDA if "
+                             "present), cpu or cuda (default $DPPT_DEVICE, else auto)")
+    parser.add_argument("--precision", choices=PRECISIONS, default=None,
+                        help="auto (bf16 where the device has it natively), float32 or bf16 "
+                             "(default $DPPT_PRECISION, else auto)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -244,6 +253,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if hasattr(args, "device"):
+        try:  # before any work, inherited by workers and notebook kernels
+            set_requested(args.device, args.precision)
+        except ValueError as err:
+            print(f"dppt: error: {err}", file=sys.stderr)
+            return 2
     return int(args.func(args) or 0)
 
 

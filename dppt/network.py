@@ -17,6 +17,7 @@ import torch
 from torch import nn
 
 from dppt.behavior.vae import TrajectoryVAE, decode
+from dppt.perception.spatial_autoencoder import encode_images
 from dppt.policy.gaussian_mlp import GaussianMLPPolicy
 from dppt.sim.tasks.base import Outcome
 
@@ -45,8 +46,7 @@ class DeepPredictivePolicy:
         if self.perception is None:
             raise ValueError("this network has no perception layer; pass states directly")
         x = torch.as_tensor(np.asarray(images, dtype=np.float32)).permute(0, 3, 1, 2)
-        parts = [self.perception.encode(x[i:i + batch_size]) for i in range(0, len(x), batch_size)]
-        return torch.cat(parts).double().numpy()
+        return encode_images(self.perception, x, batch_size).double().numpy()
 
     def actions(self, states: np.ndarray, deterministic: bool = False,
                 rng: np.random.Generator | None = None) -> np.ndarray:

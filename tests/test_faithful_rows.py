@@ -1,6 +1,7 @@
 """The paper's rows do not move when algorithms are added: tiny Table I and Table II (and their
 per-trial files) against the tables stored before the plus algorithms existed
-(tests/data/faithful_tiny/README.md)."""
+(tests/data/faithful_tiny/README.md), run here with two parallel jobs against tables made
+serially."""
 
 from pathlib import Path
 
@@ -19,12 +20,14 @@ def outputs(tmp_path_factory):
     cache, out = tmp_path_factory.mktemp("cache"), tmp_path_factory.mktemp("out")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("DPPT_CACHE", str(cache))
+        mp.setenv("DPPT_PRECISION", "float32")  # the stored tables' precision, on any CPU
         reaching._behavior.cache_clear()
         rt.frozen_perception.cache_clear()
-        run_stage("reaching", "tiny", out / "reaching", progress=False,
+        # two jobs (make reproduce runs one per core); the stored tables were made serially
+        run_stage("reaching", "tiny", out / "reaching", jobs=2, progress=False,
                   algorithms=["trpo", "vpg", "reps", "cem", "trpo_replay"],
                   variants=["faithful", "corrected", "plus"])
-        run_stage("robot_tasks", "tiny", out / "robot_tasks", progress=False,
+        run_stage("robot_tasks", "tiny", out / "robot_tasks", jobs=2, progress=False,
                   parts=["table2"])
         reaching._behavior.cache_clear()
         rt.frozen_perception.cache_clear()

@@ -30,12 +30,13 @@ NOTEBOOKS = REPO_ROOT / "notebooks"
 NAMES = [s.notebook for s in STAGES.values()]
 OPTIONAL_IMPORT = "from typing import Optional  # papermill's inspection reads Optional[...]"
 COMMON = {"profile": ("str", "paper"), "results_dir": ("Optional[str]", None),
-          "jobs": ("int", 1), "backend": ("str", "loky")}
+          "jobs": ("int", 1), "backend": ("str", "loky"), "device": ("Optional[str]", None),
+          "precision": ("Optional[str]", None)}
 #: tagged cells each notebook has (the outputs a reader and the HTML reports look for)
 TAGS = {
     "behavior_models": ["parameters", "behavior_summary", "kl_per_dim", "figures", "provenance"],
     "perception": ["parameters", "perception_summary", "error_by_task", "fig7", "dataset",
-                   "provenance"],
+                   "convergence", "provenance"],
     "reaching": ["parameters", "table1", "fig5", "fig5_extended", "distance", "provenance"],
     "robot_tasks": ["parameters", "table2", "fig6", "success", "diagnosis", "efficiency",
                     "provenance"],

@@ -16,6 +16,7 @@ from dppt.perception.dataset import (
     DatasetConfig,
     VariantRenderer,
     build_dataset,
+    composite,
     excluded_colours,
     finish_input,
     procedural_objects,
@@ -46,8 +47,9 @@ def renderer():
 
 
 def test_composite_never_puts_distractor_pixels_into_the_target(renderer):
-    frames = renderer.frames("grasp", OBJECT, NEAR)
-    mask, comp = frames.mask, frames.composite
+    frames = renderer.frames("grasp", OBJECT, NEAR, mask=True)
+    mask = frames.mask
+    comp = composite(frames.clean, frames.distractor_frame, mask)
     assert mask.sum() > 200  # the distractors are in view
     # Outside the mask the input is the clean frame; inside, the distractor frame; and since
     # the renderer has no shadows that composite is exactly the physical render.
@@ -57,7 +59,8 @@ def test_composite_never_puts_distractor_pixels_into_the_target(renderer):
     assert (comp[mask] != frames.clean[mask]).any(axis=-1).mean() > 0.9
     # The target comes from the clean frame only: identical to a scene without distractors,
     # and different from what the composite would give.
-    alone = renderer.frames("grasp", OBJECT, ())
+    np.testing.assert_array_equal(frames.composite, comp)  # the dataset's input
+    alone = renderer.frames("grasp", OBJECT, (), mask=True)
     assert not alone.mask.any()
     np.testing.assert_array_equal(target_image(frames.clean), target_image(alone.clean))
     assert np.abs(target_image(comp) - target_image(frames.clean)).max() > 0.05
@@ -139,9 +142,11 @@ def test_robust_family_is_disjoint_from_unknown_and_renders(renderer):
         clean = robust.frames("grasp", OBJECT, ()).clean
         np.testing.assert_array_equal(clean, renderer.frames("grasp", OBJECT, ()).clean)
         # ...and its procedural bodies are distractors with exact masks.
-        frames = robust.frames("grasp", OBJECT, (("robust_3", (0.55, 0.4)),))
+        frames = robust.frames("grasp", OBJECT, (("robust_3", (0.55, 0.4)),), mask=True)
         assert frames.mask.sum() > 50
         np.testing.assert_array_equal(frames.composite[~frames.mask], clean[~frames.mask])
+        np.testing.assert_array_equal(
+            composite(frames.clean, frames.distractor_frame, frames.mask), frames.composite)
 
 
 def test_bad_config_names_the_parameter():

@@ -20,6 +20,7 @@ from dppt.behavior.dataset import TrajectoryDataset, blind_config, build_dataset
 from dppt.behavior.vae import TrajectoryVAE, VAEConfig, train_vae
 from dppt.checkpoint import CorruptCheckpoint, load_checkpoint, save_checkpoint
 from dppt.fingerprint import code_fingerprint
+from dppt.hardware import resolve
 from dppt.io import cache_dir, config_hash, discard_corrupt
 from dppt.protocols import BehaviorProtocol, make_protocol
 
@@ -35,11 +36,14 @@ class BehaviorModel:
 
 
 def behavior_model(behavior: str, protocol: BehaviorProtocol | str = "paper") -> BehaviorModel:
-    """The model of ``behavior`` that a behaviour protocol (or a profile's default) trains."""
+    """The model of ``behavior`` that a behaviour protocol (or a profile's default) trains,
+    on this process's resolved device and precision (:func:`dppt.hardware.resolve`)."""
     blind_config(behavior)  # validates the name
     p = make_protocol("behavior", protocol) if isinstance(protocol, str) else protocol
+    hw = resolve()
     vae = VAEConfig(latent_dim=p.latent_dim, kl_weight=p.kl_weight, epochs=p.epochs,
-                    batch_size=p.batch_size, lr=p.lr, seed=p.seed)
+                    batch_size=p.batch_size, lr=p.lr, seed=p.seed, device=hw.device,
+                    precision=hw.precision)
     return BehaviorModel(behavior, p.n_trajectories, p.seed, vae)
 
 
@@ -82,11 +86,13 @@ def load_behavior(spec: BehaviorModel | str, protocol: BehaviorProtocol | str = 
             discard_corrupt(err.path, err, stem.with_suffix(".json"), stem.with_suffix(".pt"))
             model = TrajectoryVAE(spec.vae)
     if not loaded:
-        train_idx, _ = dataset.split()
-        model, history = train_vae(dataset.trajectories[train_idx], spec.vae, progress=progress)
+        train_idx, test_idx = dataset.split()
+        model, history = train_vae(dataset.trajectories[train_idx], spec.vae, progress=progress,
+                                   held_out=dataset.trajectories[test_idx])
         save_checkpoint(stem, model, kind="trajectory_vae", config=spec.vae,
                         data_hash=dataset.key, extra={"behavior": spec.behavior,
-                                                      "train_seconds": history["train_seconds"]})
+                                                      "train_seconds": history["train_seconds"],
+                                                      "history": history})
         info.update(trained=True, history=history)
     model.eval()
     for p in model.parameters():

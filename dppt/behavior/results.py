@@ -26,7 +26,7 @@ def train_and_report(spec: BehaviorModel, out: Path, progress: bool = True) -> d
     metrics = evaluate_behavior(model, info["dataset"])
     prior_outcomes = metrics.pop("_prior_outcomes")
     metrics.pop("_prior_actions")
-    history = info["history"]
+    history = info["history"] or read_metadata(info["checkpoint"])["extra"].get("history")
     train_seconds = (history["train_seconds"] if history
                      else read_metadata(info["checkpoint"])["extra"].get("train_seconds"))
     metrics.update({
@@ -37,6 +37,12 @@ def train_and_report(spec: BehaviorModel, out: Path, progress: bool = True) -> d
         "latent_dim": spec.vae.latent_dim,
         "final_recon_loss": history["recon"][-1] if history else None,
         "final_kl": history["kl"][-1] if history else None,
+        "precision": spec.vae.precision, "device": spec.vae.device,
+        # the convergence curves (docs/design.md §5): per epoch, training loss terms and the
+        # held-out reconstruction loss of the encoder means (scaled units)
+        "train_recon_per_epoch": [round(v, 5) for v in history["recon"]] if history else None,
+        "held_out_recon_per_epoch": ([round(v, 5) for v in history["held_out_recon"]]
+                                     if history and "held_out_recon" in history else None),
         "checkpoint": info["checkpoint"].name,
         "git_commit": git_commit(), "machine": machine()})
     out.mkdir(parents=True, exist_ok=True)

@@ -15,6 +15,9 @@ Choices the paper leaves open:
   check that the prior still produces valid, covering trajectories (``dppt.behavior.evaluate``).
 - ELU hidden activations; Adam with cosine learning-rate decay; one torch thread (the
   network is small: a second thread gains little and oversubscribes a busy 2-core machine).
+- ``device``/``precision`` (:mod:`dppt.hardware`): bf16 autocast of the matrix products where
+  the CPU has native bf16 (1.2× faster on one thread here), losses and weights in float32; the
+  trained model is returned on the CPU.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ import torch
 from torch import nn
 from tqdm.auto import trange
 
+from dppt.hardware import Hardware
 from dppt.sim import arm
 from dppt.threads import torch_threads
 
@@ -48,6 +52,11 @@ class VAEConfig:
     lr: float = 1e-3
     lr_final: float = 1e-4  #: cosine decay target
     seed: int = 0
+    device: str = "cpu"  #: resolved (``cpu``/``cuda``): :func:`dppt.hardware.resolve`
+    precision: str = "float32"  #: resolved (``float32``/``bf16``): autocast of the products
+
+    def __post_init__(self) -> None:
+        Hardware(self.device, self.precision)  # validates
 
 
 class TrajectoryVAE(nn.Module):
@@ -86,7 +95,7 @@ class TrajectoryVAE(nn.Module):
 
     def loss(self, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(total, reconstruction, KL) per trajectory, averaged over the batch."""
-        recon, mu, logvar = self(u)
+        recon, mu, logvar = (t.float() for t in self(u))  # float32 losses under autocast
         rec = 0.5 * ((self._flat(recon) - self._flat(u)) ** 2).sum(1).mean()
         kl = kl_per_dim(mu, logvar).sum(1).mean()
         return rec + self.config.kl_weight * kl, rec, kl
@@ -97,19 +106,35 @@ def kl_per_dim(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
     return 0.5 * (mu**2 + logvar.exp() - 1.0 - logvar)
 
 
+def held_out_recon(model: TrajectoryVAE, u: np.ndarray) -> float:
+    """Mean reconstruction loss (the training loss's term, scaled units) of the encoder means
+    of trajectories ``u``: the convergence curve's y value (no sampling, so no RNG draw)."""
+    with torch.no_grad():
+        x = torch.as_tensor(np.asarray(u), dtype=torch.float32)
+        mu, _ = model.encode(x)
+        return float(0.5 * ((model._flat(model.decode(mu)) - model._flat(x)) ** 2).sum(1).mean())
+
+
 def train_vae(trajectories: np.ndarray, config: VAEConfig | None = None,
-              progress: bool = True) -> tuple[TrajectoryVAE, dict]:
-    """Train a trajectory VAE on ``[N, 20, 7]`` trajectories; returns (model in eval, history)."""
+              progress: bool = True, held_out: np.ndarray | None = None
+              ) -> tuple[TrajectoryVAE, dict]:
+    """Train a trajectory VAE on ``[N, 20, 7]`` trajectories; returns (model in eval, history).
+
+    ``held_out``: trajectories whose :func:`held_out_recon` is recorded after every epoch
+    (``history["held_out_recon"]``, the curve that fixes the epoch count, docs/design.md §5).
+    """
     c = config or VAEConfig()
     u = torch.as_tensor(np.asarray(trajectories), dtype=torch.float32)
     if u.ndim != 3 or u.shape[1:] != (arm.T, arm.N_JOINTS) or len(u) < 2:
         raise ValueError(f"trajectories must have shape [N >= 2, {arm.T}, {arm.N_JOINTS}], "
                          f"got {tuple(u.shape)}")
     gen = torch.Generator().manual_seed(c.seed)
+    hw = Hardware(c.device, c.precision)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(c.seed)
         model = TrajectoryVAE(c)
     model.scale.copy_(u.std(dim=(0, 1)).clamp_min(1e-3))
+    model, u = model.to(hw.device), u.to(hw.device)
     opt = torch.optim.Adam(model.parameters(), lr=c.lr)
     steps_per_epoch = max(1, len(u) // c.batch_size)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, c.epochs * steps_per_epoch,
@@ -121,11 +146,12 @@ def train_vae(trajectories: np.ndarray, config: VAEConfig | None = None,
     with torch_threads(1), torch.random.fork_rng(devices=[]):
         torch.manual_seed(c.seed + 1)  # the reparameterisation noise
         for _ in trange(c.epochs, desc="trajectory VAE", disable=not progress, unit="epoch"):
-            order = torch.randperm(len(u), generator=gen)
-            sums = torch.zeros(3)
+            order = torch.randperm(len(u), generator=gen).to(hw.device)
+            sums = torch.zeros(3, device=hw.device)
             for b in range(steps_per_epoch):
                 batch = u[order[b * c.batch_size:(b + 1) * c.batch_size]]
-                loss, rec, kl = model.loss(batch)
+                with hw.autocast():
+                    loss, rec, kl = model.loss(batch)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
@@ -134,11 +160,14 @@ def train_vae(trajectories: np.ndarray, config: VAEConfig | None = None,
             for key, v in zip(("loss", "recon", "kl"), (sums / steps_per_epoch).tolist(),
                               strict=True):
                 history[key].append(v)
+            if held_out is not None:
+                history.setdefault("held_out_recon", []).append(
+                    held_out_recon(model.eval(), held_out))
+                model.train()
     history["train_seconds"] = time.perf_counter() - t0
     history["samples_per_second"] = c.epochs * steps_per_epoch * c.batch_size / max(
         history["train_seconds"], 1e-9)
-    model.eval()
-    return model, history
+    return model.cpu().eval(), history
 
 
 @torch.no_grad()

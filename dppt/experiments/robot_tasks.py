@@ -44,6 +44,7 @@ import pandas as pd
 
 from dppt.algos import make_algorithm, train_policy
 from dppt.behavior.model import BehaviorModel, behavior_model, load_behavior
+from dppt.hardware import resolve
 from dppt.network import DeepPredictivePolicy, evaluate
 from dppt.perception.model import load_perception
 from dppt.policy import GaussianMLPPolicy
@@ -129,8 +130,9 @@ class RobotEpisodes:
 
 @functools.lru_cache(maxsize=4)
 def frozen_perception(variant: str, profile: str):
-    """The trained (frozen) spatial autoencoder of a variant, once per process."""
-    return load_perception(variant, profile)
+    """The trained (frozen) spatial autoencoder of a variant, once per process, on the resolved
+    device (:mod:`dppt.hardware`: batched inference runs there)."""
+    return load_perception(variant, profile).to(resolve().device)
 
 
 @dataclass

@@ -30,13 +30,14 @@ distractors at random positions"; the autoencoder reconstructs the *clean* image
   points.
 * **Distractors**: 1-4 bodies of the ``known`` family (``paper`` variant) at random table
   positions, by the rule of :meth:`dppt.sim.tasks.base.Task.make_scene` (x 0.3-1.6, y -0.4-0.7 m,
-  ≥ 12 cm from the object, ≥ 10 cm apart), drawn afresh for every variant. The frame with the
-  distractors is rendered with its segmentation; the input is the *composite*
-  ``where(mask, distractor frame, clean frame)`` with ``mask`` the exact pixels whose geom belongs
-  to a distractor body. Because the renderer has no shadows (design.md §3) every non-distractor
-  pixel of the input is the clean frame's pixel and the composite equals rendering the
-  distractors in the scene; the target is computed from the clean frame alone, so no
-  distractor pixel can reach it (``tests/test_perception_data.py``).
+  ≥ 12 cm from the object, ≥ 10 cm apart), drawn afresh for every variant. The paper overlays
+  distractors on photos: the *composite* ``where(mask, distractor frame, clean frame)`` with
+  ``mask`` the exact pixels whose geom belongs to a distractor body. Because the renderer has no
+  shadows (design.md §3) every non-distractor pixel of the distractor frame is the clean frame's
+  pixel, so that composite *is* the distractor frame, pixel for pixel (the tests render the
+  segmentation and assert it), and the input is the distractor frame; the target is computed
+  from the clean frame alone, so no distractor pixel can reach it
+  (``tests/test_perception_data.py``).
 * **Input** = the camera pipeline (:func:`dppt.sim.camera.pipeline`) of the composite: central
   crop, 200×200 bilinear resize, the robot world's seeded Gaussian pixel noise, per-image
   mean-centring. Stored as the uint8 resized composite plus the noise seed (4× smaller than
@@ -82,7 +83,7 @@ from tqdm.auto import tqdm
 
 from dppt.fingerprint import code_fingerprint
 from dppt.io import CORRUPT_FILE_ERRORS, atomic_write, cache_dir, config_hash, discard_corrupt
-from dppt.sim.camera import CROP_H, CROP_W, CROP_X0, CROP_Y0, crop_resize, mean_centre, project
+from dppt.sim.camera import finish, project, resize_uint8
 from dppt.sim.tasks import TASKS, make_task
 from dppt.sim.tasks.base import TABLE_Z, Scene, Task
 from dppt.sim.worlds import WorldConfig, load_model, perturb, scene_xml_path
@@ -101,7 +102,7 @@ MIN_OBJECT_GAP, MIN_DISTRACTOR_GAP = 0.12, 0.10  #: m, as Task.make_scene
 OBJECT_CENTRE_HEIGHT = 0.045  #: the object's centre above its base (as Task.observe)
 COLOUR_EXCLUSION = 0.2  #: robust colours stay this far (RGB) from unknown/object colours
 TEXTURED_FRACTION = 0.3
-GENERATOR_VERSION = 1  #: bump when a code change alters the generated images
+GENERATOR_VERSION = 2  #: bump when a code change alters the generated images
 PRIMITIVES = ("box", "sphere", "cylinder", "capsule", "ellipsoid")
 _GEOM_TYPES = {"box": mujoco.mjtGeom.mjGEOM_BOX, "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
                "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
@@ -169,32 +170,27 @@ class DatasetConfig:
 
 # ------------------------------------------------------------------------------ image pieces
 def finish_input(small: np.ndarray, noise_std: float, seed: int) -> np.ndarray:
-    """A crop-resized uint8 200×200×3 frame → the network input, as ``camera.pipeline`` does.
+    """A resized uint8 200×200×3 frame → the network input, exactly as ``camera.pipeline`` does.
 
-    Same noise (torch generator seeded by ``seed``), clipping and per-image mean-centring as
-    :func:`dppt.sim.camera.pipeline` applied to the raw frame (the test suite checks equality).
+    The same function (:func:`dppt.sim.camera.finish`: seeded noise, clipping, per-image
+    mean-centring), so a stored uint8 image plus its seed is the camera's observation.
     """
-    img = small.astype(np.float32) * np.float32(1.0 / 255.0)
-    if noise_std > 0:
-        gen = torch.Generator().manual_seed(int(seed))
-        noise = torch.randn(img.shape, generator=gen).numpy()
-        img = np.clip(img + np.float32(noise_std) * noise, 0.0, 1.0)
-    return mean_centre(img)
+    return finish(small, noise_std, seed)
 
 
 def resized_uint8(rgb: np.ndarray) -> np.ndarray:
-    """Raw 480×640 frame → the camera's 200×200 crop-resize, as exact uint8 (``crop_resize``)."""
-    return np.rint(crop_resize(rgb) * 255.0).astype(np.uint8)
+    """350×550 render → the camera's 200×200 resize, as exact uint8."""
+    return resize_uint8(rgb)
 
 
 def target_image(rgb: np.ndarray, size: int = TARGET_SIZE) -> np.ndarray:
-    """Raw 480×640 clean frame → ``size``×``size`` float32 grayscale in [0, 1] (the target).
+    """350×550 clean render → ``size``×``size`` float32 grayscale in [0, 1] (the target).
 
-    Same central crop as the input; area averaging (the object spans ~3 target pixels, plain
-    bilinear sampling would alias it away at some positions), then ITU-R 601 luma.
+    The same field of view as the input; area averaging (the object spans ~3 target pixels,
+    plain bilinear sampling would alias it away at some positions), then ITU-R 601 luma.
     """
-    crop = torch.from_numpy(rgb[CROP_Y0:CROP_Y0 + CROP_H, CROP_X0:CROP_X0 + CROP_W])
-    small = F.interpolate(crop.permute(2, 0, 1)[None].float(), size=(size, size),
+    frame = torch.from_numpy(rgb)
+    small = F.interpolate(frame.permute(2, 0, 1)[None].float(), size=(size, size),
                           mode="area")[0] / 255.0
     gray = (small * torch.tensor(LUMA).view(3, 1, 1)).sum(0)
     return gray.clamp(0.0, 1.0).numpy().astype(np.float32)
@@ -333,15 +329,18 @@ def _copy(model: mujoco.MjModel) -> mujoco.MjModel:
 # -------------------------------------------------------------------------------- renderer
 @dataclass
 class Frames:
-    """The raw frames of one variant: clean, with distractors, and the masks."""
+    """The renders of one variant: clean, with distractors, and (if asked) the distractor mask."""
 
-    clean: np.ndarray  #: 480×640×3 uint8, object only
-    distractor_frame: np.ndarray  #: 480×640×3 uint8, object and distractors
-    mask: np.ndarray  #: 480×640 bool, pixels whose geom belongs to a distractor body
+    clean: np.ndarray  #: 350×550×3 uint8 render, object only
+    distractor_frame: np.ndarray  #: 350×550×3 uint8, object and distractors
+    mask: np.ndarray | None = None  #: 350×550 bool, pixels whose geom is a distractor's
 
     @property
     def composite(self) -> np.ndarray:
-        return composite(self.clean, self.distractor_frame, self.mask)
+        """The paper's overlay ``where(mask, distractor frame, clean)``: without shadows it *is*
+        the distractor frame, pixel for pixel (asserted in tests/test_perception_data.py), so
+        the dataset needs no segmentation render (a third of its rendering time)."""
+        return self.distractor_frame
 
 
 class VariantRenderer:
@@ -372,15 +371,18 @@ class VariantRenderer:
         self.noise_std = float(p.image_noise_std) if p is not None else 0.0
 
     def frames(self, task: str, object_pos: np.ndarray,
-               distractors: tuple[tuple[str, tuple[float, float]], ...]) -> Frames:
+               distractors: tuple[tuple[str, tuple[float, float]], ...],
+               mask: bool = False) -> Frames:
+        """The clean and distractor renders; ``mask``: also the distractors' segmentation."""
         t = self.tasks[task]
         clean = t.render(Scene(0, np.asarray(object_pos, float)))
         if not distractors:
-            return Frames(clean, clean, np.zeros(clean.shape[:2], bool))
+            return Frames(clean, clean, np.zeros(clean.shape[:2], bool) if mask else None)
         scene = Scene(0, np.asarray(object_pos, float), distractors, "known")
         frame = t.render(scene)
-        mask = np.isin(t.render(scene, segmentation=True), self.distractor_geoms)
-        return Frames(clean, frame, mask)
+        seg = (np.isin(t.render(scene, segmentation=True), self.distractor_geoms) if mask
+               else None)
+        return Frames(clean, frame, seg)
 
     def pixel_jacobian(self, task: str, object_pos: np.ndarray) -> np.ndarray:
         """d(column, row) / d(x, y) of the object's centre in the 200×200 image, 2×2."""

@@ -164,12 +164,13 @@ def evaluate(model: SpatialAutoencoder, eval_set: EvalSet) -> dict[str, Any]:
                                      for n in REGION_TASKS]) for c in CONDITIONS}
     recon = {}
     model.eval()
+    device = next(model.parameters()).device
     for c in CONDITIONS:
         sq, count = 0.0, 0
         for n in REGION_TASKS:
             images = eval_set.held[n, c]
             for i in range(0, len(images.inputs), 128):
-                out = model(images.inputs[i:i + 128])[1]
+                out = model(images.inputs[i:i + 128].to(device))[1].cpu()
                 sq += float(((out - images.targets[i:i + 128]) ** 2).sum())
                 count += out.numel()
         recon[c] = sq / count

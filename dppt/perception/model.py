@@ -12,6 +12,7 @@ reported with its path and retrained.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,7 @@ import numpy as np
 
 from dppt.checkpoint import CorruptCheckpoint, read_metadata
 from dppt.fingerprint import code_fingerprint
+from dppt.hardware import resolve
 from dppt.io import CORRUPT_FILE_ERRORS, cache_dir, config_hash, discard_corrupt
 from dppt.perception.checkpoints import load_spatial_autoencoder, save_spatial_autoencoder
 from dppt.perception.dataset import DatasetConfig, PerceptionDataset, build_dataset, dataset_path
@@ -29,7 +31,8 @@ from dppt.protocols import PERCEPTION_VARIANTS, PerceptionProtocol, make_protoco
 
 def perception_model(variant: str, protocol: PerceptionProtocol | str = "paper"
                      ) -> tuple[DatasetConfig, PerceptionTrainConfig]:
-    """The training set's and the training's configs of ``variant`` under a protocol.
+    """The training set's and the training's configs of ``variant`` under a protocol, on this
+    process's resolved device and precision (:func:`dppt.hardware.resolve`).
 
     The network (:mod:`dppt.perception.spatial_autoencoder`) starts with a softmax temperature
     of 0.05 instead of the architecture's default 0.1 (``PerceptionProtocol``): at the quick
@@ -42,10 +45,12 @@ def perception_model(variant: str, protocol: PerceptionProtocol | str = "paper"
         raise ValueError(f"variant must be one of {PERCEPTION_VARIANTS}, got {variant!r}")
     p = make_protocol("perception", protocol) if isinstance(protocol, str) else protocol
     network = SpatialAutoencoderConfig(initial_temperature=p.initial_temperature)
+    hw = resolve()
     return (DatasetConfig(variant=variant, n_base=p.n_base, n_variants=p.n_variants,
                           seed=p.seed),
             PerceptionTrainConfig(model=network, epochs=p.epochs, batch_size=p.batch_size,
-                                  lr=p.lr, smoothness_weight=p.smoothness_weight, seed=p.seed))
+                                  lr=p.lr, smoothness_weight=p.smoothness_weight, seed=p.seed,
+                                  device=hw.device, precision=hw.precision))
 
 
 def training_code() -> str:
@@ -101,17 +106,20 @@ def load_perception(variant: str, protocol: PerceptionProtocol | str = "paper",
 
 
 def train_or_load(data: PerceptionDataset, config: PerceptionTrainConfig,
-                  progress: bool = True, use_cache: bool = True
+                  progress: bool = True, use_cache: bool = True,
+                  on_epoch: Callable[[int, SpatialAutoencoder], dict[str, float]] | None = None
                   ) -> tuple[SpatialAutoencoder, dict[str, Any], bool]:
     """The model trained on ``data`` with ``config``: from the cache, or trained and cached.
 
-    Returns ``(model in eval mode, training history, whether it came from the cache)``.
+    ``on_epoch`` is passed to :func:`train_spatial_autoencoder` (its values are part of the
+    cached history). Returns ``(model in eval mode, training history, whether it came from the
+    cache)``.
     """
     stem = checkpoint_stem(data.config.variant, config, data.content_hash)
     if use_cache and (model := _load(stem, config, data.content_hash)) is not None:
         return model, read_metadata(stem)["extra"]["history"], True
     model, history = train_spatial_autoencoder(data.inputs(progress), data.target_tensor(),
-                                               data.sequence_ids, config, progress)
+                                               data.sequence_ids, config, progress, on_epoch)
     if use_cache:
         save_spatial_autoencoder(stem, model, data_hash=data.content_hash,
                                  extra={"history": history, "train_config": config})

@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -73,6 +74,48 @@ def _rounded(values: Any, digits: int = 4) -> Any:
     return values
 
 
+CONVERGENCE_KEYS = ("held_out_median_cm_none", "held_out_median_cm_known",
+                    "held_out_median_cm_unknown", "held_out_p90_cm_none", "held_out_recon_none")
+
+
+def convergence_point(eval_set: EvalSet) -> Callable[[int, Any], dict[str, float]]:
+    """The per-epoch held-out figures (the convergence curves that fix the epoch count,
+    docs/design.md §6): read-out median per condition and p90 without distractors, both
+    regions pooled, and the reconstruction loss without distractors."""
+    def point(epoch: int, model: Any) -> dict[str, float]:
+        m = evaluate(model, eval_set)
+        return {**{f"held_out_median_cm_{c}": round(m["position_error_cm"][c], 4)
+                   for c in ("none", "known", "unknown")},
+                "held_out_p90_cm_none": round(m["position_error_p90_cm"]["none"], 4),
+                "held_out_recon_none": round(m["recon_loss"]["none"], 6)}
+    return point
+
+
+def convergence_figure(record: dict[str, Any], path: str | Path) -> Path:
+    """Held-out read-out error and reconstruction loss against training epoch."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curves = record["convergence"]
+    epochs = np.arange(1, len(curves["held_out_median_cm_none"]) + 1)
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(8.4, 3.0))
+    for c in ("none", "known", "unknown"):
+        ax.plot(epochs, curves[f"held_out_median_cm_{c}"], marker=".", label=f"median, {c}")
+    ax.plot(epochs, curves["held_out_p90_cm_none"], ls="--", label="p90, none")
+    ax.set(xlabel="epoch", ylabel="held-out read-out error (cm)", yscale="log",
+           title=f"{record['variant']}: read-out error")
+    ax.legend(fontsize=7)
+    bx.plot(epochs, curves["held_out_recon_none"], marker=".")
+    bx.set(xlabel="epoch", ylabel="held-out reconstruction MSE", yscale="log",
+           title="reconstruction (no distractors)")
+    fig.tight_layout()
+    atomic_write(Path(path), lambda p: fig.savefig(p, dpi=90, format="png"))
+    plt.close(fig)
+    return Path(path)
+
+
 def eval_config(protocol: PerceptionProtocol) -> EvalConfig:
     """The evaluation renders of a protocol (shared by its variants)."""
     return EvalConfig(n_fit=protocol.n_fit, n_eval=protocol.n_eval, seed=protocol.seed)
@@ -94,9 +137,10 @@ def train_perception(variant: str, protocol: PerceptionProtocol, out: str | Path
         raise ValueError(f"eval_set was rendered with {eval_set.config}, the protocol needs "
                          f"{evaluation}")
     data = build_dataset(data_config, progress, use_cache)
-    model, history, train_cached = train_or_load(data, train_config, progress, use_cache)
-    load_after_train = os.getloadavg()
     eval_set = eval_set or render_eval_set(evaluation, progress)
+    model, history, train_cached = train_or_load(data, train_config, progress, use_cache,
+                                                 on_epoch=convergence_point(eval_set))
+    load_after_train = os.getloadavg()
     start = time.perf_counter()
     metrics = evaluate(model, eval_set)
     eval_seconds = eval_set.seconds + time.perf_counter() - start
@@ -119,6 +163,7 @@ def train_perception(variant: str, protocol: PerceptionProtocol, out: str | Path
         "n_train_images": len(data),
         "train_recon_loss_per_epoch": history["recon_loss"],
         "train_smoothness_per_epoch": history["smoothness"],
+        "convergence": {k: history.get(k, []) for k in CONVERGENCE_KEYS},
         "bars": {"none_le_2cm": none <= NONE_BAR_CM,
                  "known_le_1.25_none": known <= KNOWN_RATIO_BAR * none,
                  "train_le_20min": history["seconds"] <= TRAIN_BAR_S},
@@ -135,6 +180,7 @@ def train_perception(variant: str, protocol: PerceptionProtocol, out: str | Path
     feature_figure(model, eval_set, out / f"{variant}_features.png",
                    title=f"{variant} dataset: feature points (known: top, unknown: bottom)")
     dataset_figure(data, out / f"{variant}_dataset.png")
+    convergence_figure(record, out / f"{variant}_convergence.png")
     write_json(out / f"{variant}.json", record)
     return record
 

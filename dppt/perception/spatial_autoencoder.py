@@ -184,7 +184,15 @@ class SpatialAutoencoder(nn.Module):
     def encode(self, images: Tensor) -> Tensor:
         """``f_p``: mean-centred images ``[B, 3, 200, 200]`` → feature points ``[B, 16]``."""
         self._check(images)
-        return spatial_soft_argmax(self.conv(images), self.temperature)
+        hidden = self.conv[:-1](images)
+        # Under bf16 autocast the last layer and the soft-argmax stay float32: its responses are
+        # divided by a temperature of ~0.05, so bf16's 8-bit mantissa becomes logit noise of ~1;
+        # with the whole stack in bf16 the paper variant's points never found the object
+        # (13.6 cm median read-out against 0.49 cm in float32), with this layer in float32 they
+        # did (0.41 cm). In float32 this is exactly ``self.conv(images)``.
+        with torch.autocast(hidden.device.type, enabled=False):
+            responses = self.conv[-1](hidden.float())
+        return spatial_soft_argmax(responses, self.temperature)
 
     def decode(self, features: Tensor) -> Tensor:
         """Feature points ``[B, 16]`` → grayscale reconstruction ``[B, 60, 60]``."""
@@ -201,12 +209,15 @@ class SpatialAutoencoder(nn.Module):
 def encode_images(model: SpatialAutoencoder, images: Tensor, batch_size: int = 128) -> Tensor:
     """``f_p`` over many images, batched, in eval mode (batch-norm running statistics).
 
-    The model's train/eval mode is restored afterwards.
+    Runs on the model's device (results on the CPU), float32; the model's train/eval mode is
+    restored afterwards.
     """
     was_training = model.training
     model.eval()
+    device = next(model.parameters()).device
     try:
-        parts = [model.encode(images[i:i + batch_size]) for i in range(0, len(images), batch_size)]
+        parts = [model.encode(images[i:i + batch_size].to(device)).cpu()
+                 for i in range(0, len(images), batch_size)]
     finally:
         model.train(was_training)
     return torch.cat(parts) if parts else images.new_zeros(0, model.config.n_features)

@@ -24,6 +24,7 @@ once per epoch, so the loop adds almost nothing to the bare forward/backward/ste
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -32,6 +33,7 @@ import torch
 from torch import Tensor
 from tqdm.auto import tqdm
 
+from dppt.hardware import Hardware, bf16_supported
 from dppt.perception.spatial_autoencoder import SpatialAutoencoder, SpatialAutoencoderConfig
 
 SMOOTHNESS_FORMS = ("velocity", "acceleration", "none")
@@ -44,6 +46,8 @@ class PerceptionTrainConfig:
     ``smoothness_form``: ``"velocity"`` (first difference, default, the paper's "variability"),
     ``"acceleration"`` (Finn's second difference ``g_slow``) or ``"none"``. ``window``: how many
     consecutive frames of a sequence are kept together in a batch (≥ 3 for ``acceleration``).
+    ``device``/``precision``: where and how to train (:class:`dppt.hardware.Hardware`), part of
+    the config and so of the model's cache key.
     """
 
     model: SpatialAutoencoderConfig = field(default_factory=SpatialAutoencoderConfig)
@@ -55,8 +59,11 @@ class PerceptionTrainConfig:
     smoothness_form: str = "velocity"
     window: int = 4
     seed: int = 0
+    device: str = "cpu"  #: resolved (``cpu``/``cuda``): :func:`dppt.hardware.resolve`
+    precision: str = "float32"  #: resolved (``float32``/``bf16``)
 
     def __post_init__(self) -> None:
+        Hardware(self.device, self.precision)  # validates
         if self.smoothness_form not in SMOOTHNESS_FORMS:
             raise ValueError(f"smoothness_form must be one of {SMOOTHNESS_FORMS}, "
                              f"got {self.smoothness_form!r}")
@@ -150,7 +157,9 @@ def _optimizer(model: SpatialAutoencoder, lr: float, weight_decay: float) -> tor
 
 def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.ndarray,
                               config: PerceptionTrainConfig | None = None,
-                              progress: bool = True) -> tuple[SpatialAutoencoder, dict[str, Any]]:
+                              progress: bool = True,
+                              on_epoch: Callable[[int, SpatialAutoencoder], dict[str, float]]
+                              | None = None) -> tuple[SpatialAutoencoder, dict[str, Any]]:
     """Train a spatial autoencoder; deterministic given ``config.seed``.
 
     Args:
@@ -159,11 +168,19 @@ def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.
         sequence_ids: ``[N]``; equal ids at consecutive indices are consecutive frames.
         config: optimisation settings, including the model config.
         progress: show a tqdm bar over all steps.
+        on_epoch: called after each epoch with ``(epoch, model)`` (model in eval mode, put back
+            in train mode afterwards); the values it returns are appended to ``history[name]``
+            (the convergence curves of held-out error against epoch). Its time is not counted
+            in ``seconds``.
 
     Returns:
         The model in eval mode and a history dict with per-epoch ``loss``, ``recon_loss`` and
         ``smoothness`` (means over the epoch's batches), final ``temperature``, ``seconds``,
         ``images_per_second`` and ``steps``.
+
+    Under ``precision="bf16"`` the forward pass runs in bf16 autocast (float32 master weights,
+    loss and soft-argmax in float32) on channels-last batches. (Denormals are flushed to zero
+    process-wide by ``import dppt``: a 2.3× speed-up of this loop on this CPU.)
     """
     config = config or PerceptionTrainConfig()
     _check_data(inputs, targets, sequence_ids, config.model)
@@ -172,30 +189,39 @@ def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.
     n, bs = len(inputs), config.batch_size
     if n < 2:
         raise ValueError(f"need at least 2 training images, got {n}")
-    model = _seeded_model(config.model, config.seed).train()
+    hw = Hardware(config.device, config.precision)
+    model = hw.module(_seeded_model(config.model, config.seed)).train()
     optimizer = _optimizer(model, config.lr, config.weight_decay)
     rng = np.random.default_rng(config.seed)
     batches = [(i, min(i + bs, n)) for i in range(0, n, bs)]
     if len(batches) > 1 and batches[-1][1] - batches[-1][0] < 2:  # a 1-image batch breaks BN
         batches = batches[:-1]
+    if hw.channels_last:
+        # stored once as NHWC bf16 (what autocast would cast every batch to): a gathered batch
+        # is then a channels-last view, no per-batch conversion
+        inputs = inputs.permute(0, 2, 3, 1).to(torch.bfloat16).contiguous()
     x_buf = inputs.new_empty((bs, *inputs.shape[1:]))
     y_buf = targets.new_empty((bs, *targets.shape[1:]))
     history: dict[str, Any] = {"loss": [], "recon_loss": [], "smoothness": []}
     bar = tqdm(total=config.epochs * len(batches), desc="spatial autoencoder", unit="batch",
                disable=not progress)
-    start = time.perf_counter()
-    for _ in range(config.epochs):
+    seconds = 0.0
+    for epoch in range(1, config.epochs + 1):
+        start = time.perf_counter()
         order = epoch_order(sequence_ids, config.window, rng)
-        pair_ok = torch.from_numpy(_smoothness_masks(order, sequence_ids))
+        pair_ok = torch.from_numpy(_smoothness_masks(order, sequence_ids)).to(hw.device)
         order_t = torch.from_numpy(order)
-        sums = torch.zeros(2)
+        sums = torch.zeros(2, device=hw.device)
         for a, b in batches:
             idx = order_t[a:b]
             x = torch.index_select(inputs, 0, idx, out=x_buf[:b - a])
-            y = torch.index_select(targets, 0, idx, out=y_buf[:b - a])
-            features, recon = model(x)
-            recon_loss = torch.nn.functional.mse_loss(recon, y)
-            smooth = smoothness_penalty(features, pair_ok[a:b - 1], config.smoothness_form)
+            x = x.permute(0, 3, 1, 2) if hw.channels_last else x.to(hw.device)
+            y = torch.index_select(targets, 0, idx, out=y_buf[:b - a]).to(hw.device)
+            with hw.autocast():
+                features, recon = model(x)
+            recon_loss = torch.nn.functional.mse_loss(recon.float(), y)
+            smooth = smoothness_penalty(features.float(), pair_ok[a:b - 1],
+                                        config.smoothness_form)
             loss = recon_loss + config.smoothness_weight * smooth
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
@@ -203,16 +229,22 @@ def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.
             sums += torch.stack((recon_loss.detach(), smooth.detach()))
             bar.update()
         recon_mean, smooth_mean = (sums / len(batches)).tolist()
+        seconds += time.perf_counter() - start
         history["recon_loss"].append(recon_mean)
         history["smoothness"].append(smooth_mean)
         history["loss"].append(recon_mean + config.smoothness_weight * smooth_mean)
         bar.set_postfix(recon=f"{recon_mean:.4g}", smooth=f"{smooth_mean:.3g}")
-    seconds = time.perf_counter() - start
+        if on_epoch is not None:
+            for name, value in on_epoch(epoch, model.eval()).items():
+                history.setdefault(name, []).append(value)
+            model.train()
     bar.close()
     steps = config.epochs * len(batches)
     history.update(temperature=float(model.temperature.detach()), seconds=seconds, steps=steps,
                    images_per_second=sum(b - a for a, b in batches) * config.epochs / seconds)
-    return model.eval(), history
+    # back to the CPU and the default memory format: the same model whether trained here or
+    # loaded from its checkpoint
+    return model.to("cpu", memory_format=torch.contiguous_format).eval(), history
 
 
 def measure_train_ratio(model_config: SpatialAutoencoderConfig | None = None,
@@ -271,3 +303,39 @@ def measure_train_ratio(model_config: SpatialAutoencoderConfig | None = None,
             "bare_images_per_second": n / min(bare), "batch_size": batch_size,
             "ms_per_batch_train": 1000 * min(real) / n_batches,
             "ms_per_batch_bare": 1000 * min(bare) / n_batches}
+
+
+def measure_precision_speedup(model_config: SpatialAutoencoderConfig | None = None,
+                              batch_size: int = 32, n_batches: int = 10, repeats: int = 3,
+                              seed: int = 0) -> dict[str, float | None]:
+    """``perception_train_speedup``: training images/s in bf16 over float32, same batches.
+
+    One epoch of :func:`train_spatial_autoencoder` on random in-memory tensors per precision,
+    after a warm-up, timed alternately ``repeats`` times, fastest of each kept (design.md §10).
+    None where the CPU has no native bf16 (then training stays float32 anyway).
+    """
+    if not bf16_supported("cpu"):
+        return {"perception_train_speedup": None, "float32_images_per_second": None,
+                "bf16_images_per_second": None}
+    model_config = model_config or SpatialAutoencoderConfig()
+    gen = torch.Generator().manual_seed(seed)
+    n = batch_size * n_batches
+    size, r = model_config.image_size, model_config.recon_size
+    inputs = torch.randn(n, model_config.in_channels, size, size, generator=gen)
+    targets = torch.rand(n, r, r, generator=gen)
+    sequence_ids = np.arange(n) // 8
+    configs = {p: PerceptionTrainConfig(model=model_config, epochs=1, batch_size=batch_size,
+                                        seed=seed, precision=p) for p in ("float32", "bf16")}
+    warm = slice(0, 4 * batch_size)
+    for config in configs.values():
+        train_spatial_autoencoder(inputs[warm], targets[warm], sequence_ids[warm], config,
+                                  progress=False)
+    best = {p: np.inf for p in configs}
+    for _ in range(repeats):
+        for p, config in configs.items():
+            _, history = train_spatial_autoencoder(inputs, targets, sequence_ids, config,
+                                                   progress=False)
+            best[p] = min(best[p], history["seconds"])
+    return {"perception_train_speedup": best["float32"] / best["bf16"],
+            "float32_images_per_second": n / best["float32"],
+            "bf16_images_per_second": n / best["bf16"]}

@@ -88,7 +88,7 @@ def declared_parameters(name: str) -> dict[str, tuple[str, Any]]:
 
 
 #: parameters every stage notebook declares besides its protocol's knobs
-COMMON_PARAMETERS = ("profile", "results_dir", "jobs", "backend")
+COMMON_PARAMETERS = ("profile", "results_dir", "jobs", "backend", "device", "precision")
 
 
 def stage_of(notebook: str) -> str:
@@ -109,6 +109,7 @@ def allowed_parameters(notebook: str) -> tuple[str, ...]:
 
 def _validate(notebook: str, values: Mapping[str, Any], allowed: Sequence[str]) -> None:
     """Names among ``allowed``, values valid for the stage's protocol (ValueError naming it)."""
+    from dppt.hardware import resolve
     from dppt.protocols import make_protocol
     from dppt.reproduce.sweep import validate_execution
 
@@ -121,6 +122,10 @@ def _validate(notebook: str, values: Mapping[str, Any], allowed: Sequence[str]) 
         raise ValueError(f"notebook parameter 'results_dir' of {notebook}.ipynb must be a str "
                          f"or None, got {results_dir!r}")
     validate_execution(values.get("jobs", 1), values.get("backend", "loky"))
+    try:
+        resolve(values.get("device"), values.get("precision"))
+    except ValueError as err:
+        raise ValueError(f"notebook {notebook}.ipynb: {err}") from err
     knobs = {k: v for k, v in values.items() if k not in COMMON_PARAMETERS}
     try:
         make_protocol(stage_of(notebook), values.get("profile", "paper"), **knobs)

@@ -88,12 +88,14 @@ def run_stage(name: str, profile: str = "paper", out: str | Path | None = None, 
     """Run (or load) every trial of a stage's protocol and write its tables and figures.
 
     ``knobs`` are the fields of the stage's protocol (``dppt.protocols``; None: the profile's
-    value). ``out`` defaults to :func:`default_out`. Finished trials are loaded from the cache;
+    value). ``out`` defaults to :func:`default_out`. A ``serial`` stage runs its trials one at a
+    time in this process whatever ``jobs``. Finished trials are loaded from the cache;
     if none had to run and ``out`` already holds this sweep's outputs, nothing is rewritten.
     Returns the tables, the provenance and where they were written (``output.out``).
     """
     stage, protocol, trials = plan_stage(name, profile, **knobs)
     validate_execution(jobs, backend)
+    jobs = 1 if stage.serial and backend == "loky" else jobs
     out = Path(out) if out is not None else default_out(name, protocol)
     set_progress(progress and jobs == 1 and backend == "loky")
     try:
@@ -164,9 +166,11 @@ def notebook_stage(name: str, namespace: Mapping[str, Any]) -> Any:
 
     Returns :class:`StageResults`: ``tables``, ``provenance``, ``out``.
     """
+    from dppt.hardware import set_requested
     from dppt.reproduce.report import COMMON_PARAMETERS, notebook_parameters, stage_of
 
     params = notebook_parameters(name, namespace)
+    set_requested(params["device"], params["precision"])  # None: the environment's (auto)
     knobs = {k: v for k, v in params.items() if k not in COMMON_PARAMETERS}
     return stage_results(stage_of(name), params["profile"], params["results_dir"],
                          params["jobs"], params["backend"], **knobs)

@@ -48,6 +48,7 @@ from typing import Any
 import pandas as pd
 
 from dppt.fingerprint import code_fingerprint, imports
+from dppt.hardware import resolve
 from dppt.io import (
     atomic_write,
     config_hash,
@@ -96,6 +97,10 @@ class Stage:
     title: str = ""
     notebook: str = ""
     modules: tuple[str, ...] = ()  #: modules the stage needs (a missing one: stage unavailable)
+    #: trials train multi-threaded networks: run one at a time on all cores whatever ``--jobs``
+    #: (float sums, hence the models, depend on the thread count; the other stages' trials are
+    #: single-threaded and give the same results serial or parallel)
+    serial: bool = False
 
     def missing(self) -> str | None:
         """Why the stage cannot run in this checkout (a module not installed), or None."""
@@ -151,7 +156,8 @@ def write_config(out: Path, protocol: Any, stage: str) -> Path:
 
 
 def base_provenance(stage: Stage, protocol: Any, sweep: SweepResult) -> dict[str, Any]:
-    """Provenance every stage records: commit, protocol, machine and the sweep's bookkeeping."""
+    """Provenance every stage records: commit, protocol, machine, the resolved device and
+    precision of network training (:mod:`dppt.hardware`) and the sweep's bookkeeping."""
     return {
         "stage": stage.name,
         "git_commit": git_commit(),
@@ -161,6 +167,7 @@ def base_provenance(stage: Stage, protocol: Any, sweep: SweepResult) -> dict[str
         "reference": is_reference(protocol),
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "machine": machine(),
+        "hardware": asdict(resolve()),
         "sweep": {"key": sweep_key(sweep.trials), "trials": len(sweep.trials),
                   "cached": sweep.cached, "ran": sweep.ran,
                   "compute_seconds": round(sum(sweep.seconds), 3),
@@ -209,11 +216,8 @@ class BehaviorStage(Stage):
         return ([replace(t, deps={"vae": checkpoints[t.config.model.behavior]})
                  for t in trials], {"checkpoints": checkpoints})
 
-    def train_models(self, trials, progress=False):
-        from dppt.behavior.model import load_behavior
-
-        for t in trials:
-            load_behavior(t.config.model, progress=progress)
+    # no train_models: each trial trains (or loads) its own VAE, so with --jobs the behaviours
+    # train in parallel (one torch thread each, the same networks as serially)
 
     def assemble(self, sweep, protocol, extra) -> StageOutput:
         records = [r["record"] for r in sweep.results]
@@ -238,6 +242,7 @@ class PerceptionStage(Stage):
         "perception"
     modules = ("dppt.perception.results",)
     conditions = ("none", "known", "unknown")
+    serial = True
 
     def plan(self, protocol) -> list[Trial]:
         from dppt.perception.results import PerceptionTrial, perception_trial
@@ -262,6 +267,8 @@ class PerceptionStage(Stage):
                          **{f"error_cm_p90_{c}": p90.get(c) for c in self.conditions},
                          "recon_loss_none": r.get("recon_loss", {}).get("none"),
                          "n_train_images": r.get("n_train_images"),
+                         "precision": r.get("train_config", {}).get("precision"),
+                         "dataset_seconds": r.get("dataset_seconds"),
                          "train_seconds": r.get("train_seconds")})
         provenance = base_provenance(self, protocol, sweep) | extra
         return StageOutput(self.name, {"summary": pd.DataFrame(rows).dropna(axis=1, how="all")},

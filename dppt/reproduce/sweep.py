@@ -44,7 +44,7 @@ BACKENDS = ("loky", "ray")
 #: bump when the layout of a trial file changes (it is part of every key)
 TRIAL_FORMAT = 1
 #: environment variables forwarded to workers (rendering backend, caches)
-FORWARDED_ENV = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DPPT_CACHE")
+FORWARDED_ENV = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DPPT_CACHE", "DPPT_DEVICE", "DPPT_PRECISION")
 THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "DPPT_THREADS")
 
 

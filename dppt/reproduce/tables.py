@@ -161,7 +161,8 @@ def perception_summary(summary: pd.DataFrame) -> pd.DataFrame:
     names = {**{f"error_cm_{c}": f"median error, {c} distractors (cm)" for c in CONDITIONS},
              **{f"error_cm_p90_{c}": f"p90 error, {c} distractors (cm)" for c in CONDITIONS},
              "recon_loss_none": "reconstruction MSE (no distractors)",
-             "n_train_images": "training images", "train_seconds": "training seconds"}
+             "n_train_images": "training images", "precision": "training precision",
+             "dataset_seconds": "dataset seconds", "train_seconds": "training seconds"}
     frame = summary.set_index("variant")[[c for c in names if c in summary]]
     return frame.rename(columns=names).T.map(lambda v: _fmt(v))
 

@@ -1,9 +1,17 @@
 """The overhead camera and the paper's image pipeline (paper Sec. IV-A, docs/design.md §3).
 
-Render 640x480 RGB from the ``overhead`` camera, crop the central 550x350 pixels, resize to
-200x200 (bilinear, precomputed gather indices: no per-frame allocation of weights), and
-mean-centre. *Mean-centred* is per image and per channel on [0, 1] intensities: it removes the
-global brightness change of the ``robot`` world's lighting, which a fixed dataset mean would not.
+The paper's camera gives 640x480 frames of which the central 550x350 pixels are cropped and
+resized to 200x200. We render that crop *directly*: the ``overhead`` camera's vertical field of
+view is the crop's (:func:`crop_fovy` of the 50° frame, 37.56°), and it renders 550x350, so its
+focal length and pixel centres are those of the 640x480 frame's central crop and no pixel is
+rendered to be cut away (0.63 of the pixels; the bare render costs 4.6 ms instead of 6.4 ms here).
+The images equal those of the crop-after-render pipeline to within one uint8 level on a few
+pixels in 10⁵ (the GPU-less rasteriser's rounding; ``tests/test_camera.py`` bounds it).
+
+:func:`pipeline` then does, in one pass on torch tensors: bilinear resize to 200x200
+(pixel-centre aligned), the robot world's seeded Gaussian pixel noise, clipping to [0, 1] and
+per-image, per-channel mean-centring. *Mean-centred* removes the global brightness change of the
+``robot`` world's lighting, which a fixed dataset mean would not.
 
 Renderers are created lazily inside the process that uses them (EGL contexts are not fork-safe)
 and should be closed (``Camera.close`` or use it as a context manager); one still open at
@@ -11,6 +19,8 @@ interpreter exit is closed by :mod:`dppt.sim.lifecycle` before MuJoCo's EGL modu
 """
 
 from __future__ import annotations
+
+import math
 
 import mujoco
 import numpy as np
@@ -20,53 +30,76 @@ import torch.nn.functional as F
 from dppt.sim import lifecycle
 from dppt.threads import torch_threads
 
-WIDTH, HEIGHT = 640, 480  #: raw render
-CROP_W, CROP_H = 550, 350  #: central crop
+FRAME_W, FRAME_H = 640, 480  #: the paper's camera frame
+FRAME_FOVY = 50.0  #: its vertical field of view (degrees)
+WIDTH, HEIGHT = 550, 350  #: what is rendered: the frame's central 550x350 crop
 OUT = 200  #: output side (200x200)
-CROP_X0 = (WIDTH - CROP_W) // 2
-CROP_Y0 = (HEIGHT - CROP_H) // 2
 CAMERA = "overhead"
+PARKED_BELOW_Z = -0.5  #: geoms below this height (m) are parked out of sight, not drawn
+HIDDEN_GROUP = 5  #: a geom group MuJoCo's default visual options do not draw
+
+
+def crop_fovy(fovy: float = FRAME_FOVY, frame_h: int = FRAME_H, crop_h: int = HEIGHT) -> float:
+    """Vertical field of view (degrees) of the central ``crop_h`` rows of a ``frame_h`` frame.
+
+    Same focal length in pixels: ``tan(crop/2) = crop_h / frame_h · tan(fovy/2)``; the overhead
+    camera of ``pr2_scene.xml`` carries this value.
+    """
+    return math.degrees(2 * math.atan(crop_h / frame_h * math.tan(math.radians(fovy) / 2)))
+
+
+def _check(rgb: np.ndarray) -> None:
+    if rgb.shape != (HEIGHT, WIDTH, 3):
+        raise ValueError(f"rgb must be {HEIGHT}x{WIDTH}x3, got {rgb.shape}")
+
+
+def _resize(rgb: np.ndarray) -> torch.Tensor:
+    # bilinear on uint8 (fixed point, within 1/255 of float), 0.3 ms; one thread: torch's idle
+    # OpenMP workers would otherwise spin on the cores the (software) renderer needs next
+    with torch_threads(1):
+        return F.interpolate(torch.from_numpy(rgb).permute(2, 0, 1)[None], size=(OUT, OUT),
+                             mode="bilinear", align_corners=False)[0].permute(1, 2, 0)
+
+
+def resize_uint8(rgb: np.ndarray) -> np.ndarray:
+    """350x550x3 uint8 render -> 200x200x3 uint8, bilinear with pixel-centre alignment."""
+    _check(rgb)
+    return _resize(rgb).numpy()
 
 
 def crop_resize(rgb: np.ndarray) -> np.ndarray:
-    """640x480x3 uint8 -> 200x200x3 float32 in [0, 1]: central 550x350 crop, bilinear resize.
+    """350x550x3 uint8 render -> 200x200x3 float32 in [0, 1] (the image before noise, centring).
 
-    Bilinear with pixel-centre alignment (``align_corners=False``), computed by torch on uint8
-    (0.3 ms, vs about 2 ms for the same in numpy); its fixed-point uint8 result is within 1/255.
+    The name keeps the paper's wording: the render *is* the 550x350 crop of the 640x480 frame.
     """
-    if rgb.shape != (HEIGHT, WIDTH, 3):
-        raise ValueError(f"rgb must be {HEIGHT}x{WIDTH}x3, got {rgb.shape}")
-    crop = torch.from_numpy(rgb[CROP_Y0:CROP_Y0 + CROP_H, CROP_X0:CROP_X0 + CROP_W])
-    # one thread: torch's idle OpenMP workers would otherwise spin on the cores that the
-    # (multi-threaded, software) renderer needs for the next frame
-    with torch_threads(1):
-        small = F.interpolate(crop.permute(2, 0, 1)[None], size=(OUT, OUT), mode="bilinear",
-                              align_corners=False)[0].permute(1, 2, 0)
-    return small.numpy().astype(np.float32) * np.float32(1.0 / 255.0)
+    return resize_uint8(rgb).astype(np.float32) * np.float32(1.0 / 255.0)
 
 
-_ONES = np.ones(OUT * OUT, dtype=np.float32)
+def finish(small: np.ndarray | torch.Tensor, noise_std: float = 0.0,
+           seed: int | None = None) -> np.ndarray:
+    """200x200x3 uint8 resized image -> the network input: noise, clip, mean-centre (float32).
 
-
-def mean_centre(img: np.ndarray) -> np.ndarray:
-    """Subtract each channel's mean (per image): the paper's mean-centred input."""
-    flat = img.reshape(-1, img.shape[-1])
-    mean = (_ONES @ flat if len(flat) == len(_ONES) else flat.sum(0)) / np.float32(len(flat))
-    return img - mean.astype(np.float32)
+    Noise is ``noise_std`` × a standard normal from a torch generator seeded by ``seed``, added
+    to intensities in [0, 1] and clipped; then each channel's mean over the image is subtracted.
+    """
+    with torch_threads(1):  # every op: a 2-thread op wakes OpenMP workers that then spin
+        img = torch.as_tensor(small).to(torch.float32).mul_(1.0 / 255.0)
+        if noise_std > 0:
+            gen = torch.Generator().manual_seed(0 if seed is None else int(seed))
+            img.add_(torch.randn(img.shape, generator=gen), alpha=float(noise_std))
+            img.clamp_(0.0, 1.0)
+        img -= img.mean(dim=(0, 1))
+    return img.numpy()
 
 
 def pipeline(rgb: np.ndarray, noise_std: float = 0.0, seed: int | None = None) -> np.ndarray:
-    """The full observation pipeline: raw 640x480 render -> 200x200x3 mean-centred float32.
+    """The full observation pipeline: 350x550 render -> 200x200x3 mean-centred float32.
 
     ``noise_std`` adds Gaussian pixel noise (seeded by ``seed``) before centring: the robot
     world's camera noise.
     """
-    img = crop_resize(rgb)
-    if noise_std > 0:
-        gen = torch.Generator().manual_seed(0 if seed is None else int(seed))
-        noise = torch.randn(img.shape, generator=gen).numpy()  # single-threaded op
-        img = np.clip(img + np.float32(noise_std) * noise, 0.0, 1.0)
-    return mean_centre(img)
+    _check(rgb)
+    return finish(_resize(rgb), noise_std, seed)
 
 
 class Camera:
@@ -76,6 +109,7 @@ class Camera:
         self.model = model
         self._renderer: mujoco.Renderer | None = None
         self._seg: mujoco.Renderer | None = None
+        self._groups = model.geom_group.copy()
 
     def _get(self, segmentation: bool) -> mujoco.Renderer:
         if segmentation:
@@ -89,16 +123,30 @@ class Camera:
             lifecycle.track(self)
         return self._renderer
 
+    def _update(self, r: mujoco.Renderer, data: mujoco.MjData) -> None:
+        """The scene to draw, without the geoms parked below the floor.
+
+        Unused distractors wait at z = -1 m (``Task.place``), where the opaque floor hides them;
+        leaving them out of the scene (group 5, which MuJoCo does not draw by default) changes
+        no pixel and halves the render of a model with 130 procedural distractor geoms.
+        """
+        parked = data.geom_xpos[:, 2] < PARKED_BELOW_Z
+        self.model.geom_group[:] = np.where(parked, HIDDEN_GROUP, self._groups)
+        try:
+            r.update_scene(data, camera=CAMERA)
+        finally:
+            self.model.geom_group[:] = self._groups
+
     def render(self, data: mujoco.MjData) -> np.ndarray:
-        """Raw 480x640x3 uint8 RGB frame."""
+        """The 350x550x3 uint8 RGB render (the frame's central crop)."""
         r = self._get(False)
-        r.update_scene(data, camera=CAMERA)
+        self._update(r, data)
         return r.render()
 
     def segmentation(self, data: mujoco.MjData) -> np.ndarray:
-        """Raw 480x640 array of geom ids (-1 for background)."""
+        """The 350x550 array of geom ids (-1 for background)."""
         r = self._get(True)
-        r.update_scene(data, camera=CAMERA)
+        self._update(r, data)
         seg = r.render()
         return np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
 
@@ -120,7 +168,7 @@ class Camera:
 def project(model: mujoco.MjModel, data: mujoco.MjData, points: np.ndarray) -> np.ndarray:
     """World points ``[..., 3]`` -> (column, row) pixel coordinates in the 200x200 image.
 
-    Pinhole model of MuJoCo's camera (looks along its -z axis, y up), then the crop and resize.
+    Pinhole model of MuJoCo's camera (looks along its -z axis, y up), then the resize.
     """
     cam = model.camera(CAMERA).id
     pos, rot = data.cam_xpos[cam], data.cam_xmat[cam].reshape(3, 3)
@@ -128,6 +176,6 @@ def project(model: mujoco.MjModel, data: mujoco.MjData, points: np.ndarray) -> n
     f = 0.5 * HEIGHT / np.tan(np.deg2rad(model.cam_fovy[cam]) / 2)
     u = WIDTH / 2 + f * p[..., 0] / -p[..., 2]
     v = HEIGHT / 2 - f * p[..., 1] / -p[..., 2]
-    col = (u - CROP_X0) * OUT / CROP_W - 0.5
-    row = (v - CROP_Y0) * OUT / CROP_H - 0.5
+    col = u * OUT / WIDTH - 0.5
+    row = v * OUT / HEIGHT - 0.5
     return np.stack([col, row], axis=-1)

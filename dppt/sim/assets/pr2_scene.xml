@@ -49,8 +49,10 @@
     <!-- Table: top surface at z = 0.4 m, in front of the robot. -->
     <geom name="table" type="box" pos="1.05 0.15 0.375" size="0.75 0.75 0.025" material="table"/>
     <!-- The overhead camera above the robot's head, looking down at the table (pose set by
-         dppt/sim/camera.py through a look-at; the robot world perturbs it). -->
-    <camera name="overhead" pos="-0.05 0.15 1.75" xyaxes="0 -1 0 0.8269 0 0.5623" fovy="50"/>
+         dppt/sim/camera.py through a look-at; the robot world perturbs it). It renders the
+         central 550x350 crop of a 50-degree 640x480 frame directly, so its fovy is the crop's:
+         2 atan(350/480 tan 25 deg) (dppt.sim.camera.crop_fovy). -->
+    <camera name="overhead" pos="-0.05 0.15 1.75" xyaxes="0 -1 0 0.8269 0 0.5623" fovy="37.5577099915"/>
     <!-- A side view for figures and the README only (never an observation). -->
     <camera name="side" pos="1.5 -1.0 1.35" xyaxes="0.8321 0.5547 0 -0.2937 0.4405 0.8484" fovy="50"/>
 

@@ -176,7 +176,8 @@ class Task:
         return out
 
     def render(self, scene: Scene, segmentation: bool = False) -> np.ndarray:
-        """The raw 480x640 overhead frame of a scene: RGB uint8, or geom ids (-1: background)."""
+        """The 350x550 overhead render of a scene (the central crop of the paper's 640x480 frame):
+        RGB uint8, or geom ids (-1: background)."""
         if self._camera is None:
             self._camera = Camera(self.model)
         self.place(self._data, scene)
