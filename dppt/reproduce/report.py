@@ -485,6 +485,8 @@ def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
                "Linear read-out of the 16 feature points to the object's table position, on real "
                "renders of the robot world (the paper shows Fig. 7 only).", skipped),
         figures("perception", "*_dataset.png", "Training inputs and their clean targets"),
+        figures("perception", "*_convergence.png", "Held-out read-out error and reconstruction "
+                "against training epoch (the curves the epoch count is read from)"),
         "<h2>Behaviour super-layer</h2>",
         _table(dirs["behavior"] / "summary.csv", tables.behavior_summary,
                "Decoded prior samples should be valid and cover the training outcomes "
