@@ -41,6 +41,8 @@ def faithful(path: Path) -> pd.DataFrame:
         frame = frame[frame.policy_search == "trpo"].drop(columns="policy_search")
     if "variant" in frame:
         frame = frame[frame.variant != "plus"]
+    if "distractors" in frame:  # the held-out benchmark's rows came later, beside them
+        frame = frame[frame.distractors != "benchmark"]
     return frame.reset_index(drop=True)
 
 
@@ -61,6 +63,7 @@ def test_the_plus_rows_are_there_beside_them(outputs):
     assert set(plus.algorithm) == {"trpo_replay"} and plus.paper.isna().all()
     table2 = pd.read_csv(outputs / "robot_tasks" / "table2.csv")
     replay = table2[table2.policy_search == "trpo_replay"]
-    # both regimes, both tasks, every distractor condition, both perceptions, robot-trained
-    assert len(replay) == 2 * 2 * 3 * 2 and set(replay.trained_in) == {"robot"}
+    # both regimes, both tasks, every distractor condition (benchmark too), both perceptions,
+    # robot-trained
+    assert len(replay) == 2 * 2 * 4 * 2 and set(replay.trained_in) == {"robot"}
     assert replay.paper.isna().all()

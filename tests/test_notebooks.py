@@ -36,7 +36,7 @@ COMMON = {"profile": ("str", "paper"), "results_dir": ("Optional[str]", None),
 TAGS = {
     "behavior_models": ["parameters", "behavior_summary", "kl_per_dim", "figures", "provenance"],
     "perception": ["parameters", "perception_summary", "error_by_task", "fig7", "dataset",
-                   "convergence", "provenance"],
+                   "convergence", "benchmark", "provenance"],
     "reaching": ["parameters", "table1", "fig5", "fig5_extended", "distance", "provenance"],
     "robot_tasks": ["parameters", "table2", "fig6", "success", "diagnosis", "efficiency",
                     "provenance"],

@@ -22,6 +22,7 @@ from dppt.perception.dataset import (
     procedural_objects,
     render_dataset,
     resized_uint8,
+    robust_colours,
     target_image,
 )
 from dppt.perception.model import perception_model
@@ -129,7 +130,7 @@ def test_dataset_cache_is_reused_for_the_same_config_and_rebuilt_for_another(cac
 def test_robust_family_is_disjoint_from_unknown_and_renders(renderer):
     avoid = excluded_colours()
     assert len(avoid) >= 6  # four unknown bodies (six geoms) and the object
-    objects = procedural_objects(64, 0, avoid)
+    objects = procedural_objects(64, 0, robust_colours(64, 0.0, avoid))
     colours = [p["rgba"][:3] for o in objects for p in o["parts"]]
     colours += [p["texture"]["rgb2"] for o in objects for p in o["parts"] if "texture" in p]
     gaps = np.linalg.norm(np.array(colours)[:, None] - avoid[None], axis=-1)
@@ -181,7 +182,19 @@ def test_train_perception_tiny_writes_the_documented_json(tmp_path, cache, capsy
     for key in ("position_error_cm", "recon_loss", "dataset_seconds", "train_seconds",
                 "variant", "profile", "git_commit", "position_error_p90_cm", "temperature"):
         assert key in saved, key
-    assert set(saved["position_error_cm"]) == {"none", "known", "unknown"}
+    assert set(saved["position_error_cm"]) == {"none", "known", "unknown", "benchmark"}
+    # the held-out benchmark: per condition and colour bin, the three summary figures
+    summary = saved["distractors"]
+    assert {"none", "known", "unknown", "benchmark"} <= set(summary)
+    assert any(k.startswith("benchmark:") for k in summary)
+    for figures in summary.values():
+        assert set(figures) == {"median_cm", "p90_cm", "share_over_3cm"}
+        assert 0.0 <= figures["share_over_3cm"] <= 1.0
+        assert figures["median_cm"] <= figures["p90_cm"] + 1e-9
+    errors = np.array(saved["errors_cm"]["benchmark"])
+    assert summary["benchmark"]["share_over_3cm"] == pytest.approx(np.mean(errors > 3.0),
+                                                                   abs=1e-4)
+    assert (out / "paper_benchmark_failures.png").stat().st_size > 1000
     assert all(np.isfinite(v) and v >= 0 for v in saved["position_error_cm"].values())
     assert saved["variant"] == "paper" and saved["profile"] == "tiny"
     assert saved["n_train_images"] == protocol.n_base * protocol.n_variants
@@ -213,7 +226,9 @@ def test_train_perception_tiny_writes_the_documented_json(tmp_path, cache, capsy
     staged = json.loads((stage_out / "paper.json").read_text())
     assert staged["position_error_cm"] == record["position_error_cm"] and staged["train_cached"]
     assert {"paper_features.png", "paper_dataset.png", "summary.csv", "config.json",
-            "provenance.json"} <= {p.name for p in stage_out.iterdir()}
+            "provenance.json", "benchmark.json"} <= {p.name for p in stage_out.iterdir()}
+    bench = json.loads((stage_out / "benchmark.json").read_text())
+    assert bench == {"paper": staged["distractors"]}  # {variant: {condition: figures}}
     config = json.loads((stage_out / "config.json").read_text())
     assert config["stage"] == "perception" and config["changed"]["variants"] == ["paper"]
     args = build_parser().parse_args(["train-perception", "--profile", "tiny", "--variants",

@@ -93,9 +93,15 @@ def test_tiny_protocol_writes_documented_columns_and_is_reproducible(cache, tmp_
     assert {"regime", "task", "distractors", "perception_variant", "mean_reward", "std",
             "n_attempts", "n_seeds"} <= set(table.columns)
     assert set(table.regime) == {"paper"}
-    assert sorted(table.distractors) == ["known", "none", "unknown"]
+    assert sorted(table.distractors) == ["benchmark", "known", "none", "unknown"]
     assert set(table.n_attempts) == {protocol.n_eval}
-    assert table.paper.tolist() == [1.58, 1.58, 0.83]
+    paper = table.set_index("distractors").paper
+    assert paper[["none", "known", "unknown"]].tolist() == [1.58, 1.58, 0.83]
+    assert np.isnan(paper["benchmark"])  # beyond the paper: no paper value
+    # the benchmark attempts stand on the same scene seeds (object positions) as the others
+    evaluation = pd.read_csv(tmp_path / "a" / "evaluation.csv")
+    seeds = evaluation.groupby("distractors").scene_seed.apply(list)
+    assert seeds["benchmark"] == seeds["none"] == seeds["unknown"]
     assert (tmp_path / "a" / "fig6.png").stat().st_size > 1000
     assert not (tmp_path / "a" / "diagnosis.csv").exists()  # parts = table2 only
     first, second = (tmp_path / d / "table2.csv" for d in "ab")

@@ -11,7 +11,8 @@ Protocol, one *run* per (task, seed, perception variant, training world)::
                      -> u = g_b(a) -> run u on the robot -> reward (+2 / +1 / ...)
         update π' with the 12 triples
     Table II: the deterministic policy μ(s), 12 fresh attempts each with no, known and
-    unknown distractors (placed physically in the scene)
+    unknown distractors (placed physically in the scene), and (beyond the paper) with the
+    held-out benchmark's objects (dppt.perception.benchmark) on the same object positions
 
 Beyond the paper: ≥ 3 seeds (the paper ran one) with bootstrap intervals, the ``robust``
 perception variant, and a *sim-to-robot* row: the policy trained in ``sim`` (nominal dynamics,
@@ -46,6 +47,7 @@ from dppt.algos import make_algorithm, train_policy
 from dppt.behavior.model import BehaviorModel, behavior_model, load_behavior
 from dppt.hardware import resolve
 from dppt.network import DeepPredictivePolicy, evaluate
+from dppt.perception import benchmark
 from dppt.perception.model import load_perception
 from dppt.policy import GaussianMLPPolicy
 from dppt.protocols import ROBOT_TASKS, RobotTasksProtocol
@@ -56,6 +58,8 @@ from dppt.stats import bootstrap_ci, cell_rng
 from dppt.threads import torch_threads
 
 TASKS = ROBOT_TASKS
+#: Table II's distractor conditions: none / known / unknown and the held-out benchmark
+CONDITIONS = (*DISTRACTOR_FAMILIES, benchmark.FAMILY)
 EVAL_SEED_OFFSET = 1_000_003
 #: paper Table II (docs/design.md §8): mean reward with no / known / unknown distractors
 PAPER_TABLE2 = {"throw": (1.58, 1.58, 0.83), "grasp": (1.13, 1.11, 0.61)}
@@ -80,7 +84,8 @@ class RunConfig:
     placement: str = "whole_region"  #: where the object stands (``dppt.sim.tasks.PLACEMENTS``)
     regime: str = "whole_region"  #: Table II's regime label of this placement
     eval_iterations: tuple[int, ...] = ()  #: also evaluate after these many iterations
-    conditions: tuple[str, ...] = DISTRACTOR_FAMILIES  #: distractor conditions evaluated
+    #: distractor conditions evaluated: the task's families and the held-out benchmark
+    conditions: tuple[str, ...] = CONDITIONS
     #: ``trpo`` (faithful, with the knobs above) or a plus algorithm with its own defaults
     policy_search: str = "trpo"
     part: str = "table2"  #: the output the run feeds (``table2`` or ``efficiency``)
@@ -154,6 +159,8 @@ def run(config: RunConfig) -> RunResult:
     c = config
     train_task = make_task(c.task, c.trained_in, placement=c.placement)
     eval_task = make_task(c.task, "robot", placement=c.placement)
+    bench_task = (benchmark.benchmark_task(c.task, c.placement)
+                  if benchmark.FAMILY in c.conditions else None)
     behavior, _ = load_behavior(c.behavior_model, progress=False)
     perception = frozen_perception(c.perception_variant, c.perception_profile)
     seed = zlib.crc32(f"{c.task}/{c.seed}".encode()) % 2**31
@@ -172,9 +179,13 @@ def run(config: RunConfig) -> RunResult:
                 return
             for condition in c.conditions:
                 seeds = EVAL_SEED_OFFSET + 1000 * c.seed + np.arange(c.n_eval)
-                attempts = RobotEpisodes(eval_task, network, condition)
-                out = evaluate(policy.mean_action, attempts,
-                               eval_task.make_scenes(seeds, condition))
+                if condition == benchmark.FAMILY:  # same object positions, benchmark objects
+                    attempts = RobotEpisodes(bench_task, network)
+                    scenes = [benchmark.benchmark_scene(bench_task, int(s)) for s in seeds]
+                else:
+                    attempts = RobotEpisodes(eval_task, network, condition)
+                    scenes = eval_task.make_scenes(seeds, condition)
+                out = evaluate(policy.mean_action, attempts, scenes)
                 for i, scene in enumerate(attempts.scenes):
                     rows.append({"attempts": done * c.n_attempts, "distractors": condition,
                                  "attempt": i, "scene_seed": scene.seed,
@@ -182,8 +193,9 @@ def run(config: RunConfig) -> RunResult:
 
         record, policy = train_policy(episodes, algorithm, c.n_iterations, c.n_attempts, seed=seed,
                                       callback=evaluate_at)
-    train_task.close()
-    eval_task.close()
+    for task in (train_task, eval_task, bench_task):
+        if task is not None:
+            task.close()
     key = pd.DataFrame([c.key])
     curves = key.merge(record[["iteration", "mean_reward", "std_reward", "policy_std", "kl"]],
                        how="cross")
@@ -251,7 +263,8 @@ def table2(evaluation: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
                      else (np.nan, np.nan))
         _, task, distractors, variant, world, search = group
         paper = (PAPER_TABLE2[task][DISTRACTOR_FAMILIES.index(distractors)]
-                 if variant == "paper" and world == "robot" and search == "trpo" else np.nan)
+                 if variant == "paper" and world == "robot" and search == "trpo"
+                 and distractors in DISTRACTOR_FAMILIES else np.nan)
         rows.append({**dict(zip(keys, group, strict=True)), "mean_reward": frame.reward.mean(),
                      "std": frame.reward.std(ddof=0), "ci_low": low, "ci_high": high,
                      "success_rate": frame.success.mean(), "n_attempts": len(frame),

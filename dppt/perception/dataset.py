@@ -50,13 +50,16 @@ distractors at random positions"; the autoencoder reconstructs the *clean* image
 ``robust`` variant (beyond the paper; its own future work: "more images"). Each distractor slot is
 a ``known`` body with probability ``known_fraction`` and otherwise one of ``n_procedural``
 procedural objects: 1-3 random primitives (box, sphere, cylinder, capsule, ellipsoid; 1-4.5 cm
-half-sizes; stacked or side by side; random yaw), random colours, 30 % with a random two-colour
-checker or gradient cube texture. They are added as extra visual-only mocap bodies
-(``robust_<i>``) to a copy of the scene through ``mujoco.MjSpec`` and compiled into the same
-perturbed ``robot`` world. Disjoint from the ``unknown`` evaluation family by construction: no
-procedural colour (flat or texture) lies within ``COLOUR_EXCLUSION`` (RGB distance) of any
-``unknown`` geom's colour or of the task object's colours, so in particular no yellow or orange
-decoy is ever seen (``unknown_2`` is a yellow cylinder with a ball on top).
+half-sizes; stacked or side by side; random yaw), 30 % with a random two-colour checker or
+gradient cube texture. They are added as extra visual-only mocap bodies (``robust_<i>``) to a copy
+of the scene through ``mujoco.MjSpec`` and compiled into the same perturbed ``robot`` world.
+Colours: the first ``decoy_fraction`` of the pool are *decoys*, coloured by the ``decoy_bins`` in
+turn (:func:`bin_colour`: the object's yellow ±15°, hues 15-45° from it, the table's colour);
+every other colour (flat or texture) stays ``COLOUR_EXCLUSION`` (RGB distance) away from the
+``unknown`` family's and the object's colours. The decoys are what makes ``f_p`` survive unseen
+object-like distractors (measured on :mod:`dppt.perception.benchmark`, whose objects come from
+another seed and stream: docs/design.md §6); with them the ``unknown`` family is unseen in shape,
+no longer in colour.
 
 Datasets are cached outside git (``dppt.io.cache_dir()/perception``) under a key hashing the
 config, the generator version, the scene XML and the robot world, so changing any of them
@@ -70,6 +73,7 @@ import dataclasses
 import hashlib
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -127,6 +131,11 @@ class DatasetConfig:
     max_distractors: int = 4
     n_procedural: int = 64  #: robust only: size of the procedural distractor pool
     known_fraction: float = 0.5  #: robust only: probability that a slot holds a known distractor
+    #: robust only: share of the procedural pool coloured by ``decoy_bins`` (decoys: the
+    #: object's yellow, neighbouring hues, the table's colour; 0: every colour kept away from
+    #: the object's). Chosen on the held-out benchmark (docs/design.md §6)
+    decoy_fraction: float = 0.5
+    decoy_bins: tuple[str, ...] = ("object_hue", "near_hue", "table")  #: robust: decoy colours
     base_groups: tuple[tuple[str, str], ...] = BASE_GROUPS
     seed: int = 0
 
@@ -156,6 +165,12 @@ class DatasetConfig:
                              f"got {self.n_procedural}")
         if not 0.0 <= self.known_fraction <= 1.0:
             raise ValueError(f"known_fraction must be in [0, 1], got {self.known_fraction}")
+        if not 0.0 <= self.decoy_fraction <= 1.0:
+            raise ValueError(f"decoy_fraction must be in [0, 1], got {self.decoy_fraction}")
+        object.__setattr__(self, "decoy_bins", tuple(self.decoy_bins))
+        if not self.decoy_bins or not set(self.decoy_bins) <= set(COLOUR_BINS):
+            raise ValueError(f"decoy_bins must be a non-empty subset of {COLOUR_BINS}, "
+                             f"got {self.decoy_bins}")
 
     @property
     def n_images(self) -> int:
@@ -224,6 +239,58 @@ def _random_colour(rng: np.random.Generator, avoid: np.ndarray) -> list[float]:
     raise RuntimeError("could not sample a colour outside the excluded set")
 
 
+def material_rgb(name: str, model: mujoco.MjModel | None = None) -> np.ndarray:
+    """RGB of a material of the scene (``pikachu``: the object's yellow, ``table``)."""
+    model = model if model is not None else load_model("robot")
+    return model.mat_rgba[model.material(name).id][:3].astype(np.float64)
+
+
+def hue_degrees(rgb: np.ndarray) -> float:
+    return 360.0 * colorsys.rgb_to_hsv(*np.asarray(rgb, float))[0]
+
+
+def hue_distance(a: float, b: float) -> float:
+    """Angular distance of two hues (degrees, 0-180)."""
+    d = abs(a - b) % 360.0
+    return min(d, 360.0 - d)
+
+
+#: the colour families of decoys and of the benchmark
+COLOUR_BINS = ("object_hue", "near_hue", "table", "other")
+OBJECT_HUE_HALF_WIDTH = 15.0  #: degrees: ``object_hue`` colours lie within this of the yellow
+NEAR_HUE_HALF_WIDTH = 45.0  #: degrees: ``near_hue`` colours lie 15-45° from the yellow
+TABLE_COLOUR_HALF_WIDTH = 0.08  #: ``table`` colours: each RGB channel within this of the table
+
+
+def bin_colour(rng: np.random.Generator, colour_bin: str) -> list[float]:
+    """A random colour of a colour family.
+
+    ``object_hue``: hue within ±15° of the object's yellow, saturation 0.6-1, value 0.7-1;
+    ``near_hue``: the same but 15-45° from the yellow (ambers, oranges, limes);
+    ``table``: every RGB channel within ±0.08 of the table's; ``other``: any hue at least 45°
+    from the yellow, saturation 0-1, value 0.25-1.
+    """
+    yellow = hue_degrees(material_rgb("pikachu"))
+    if colour_bin in ("object_hue", "near_hue"):
+        if colour_bin == "object_hue":
+            hue = yellow + rng.uniform(-OBJECT_HUE_HALF_WIDTH, OBJECT_HUE_HALF_WIDTH)
+        else:
+            hue = yellow + rng.choice([-1.0, 1.0]) * rng.uniform(OBJECT_HUE_HALF_WIDTH,
+                                                                 NEAR_HUE_HALF_WIDTH)
+        rgb = colorsys.hsv_to_rgb((hue % 360.0) / 360.0, rng.uniform(0.6, 1.0),
+                                  rng.uniform(0.7, 1.0))
+    elif colour_bin == "table":
+        rgb = np.clip(material_rgb("table") + rng.uniform(-1, 1, 3) * TABLE_COLOUR_HALF_WIDTH,
+                      0.0, 1.0)
+    elif colour_bin == "other":
+        hue = yellow + rng.uniform(NEAR_HUE_HALF_WIDTH, 360.0 - NEAR_HUE_HALF_WIDTH)
+        rgb = colorsys.hsv_to_rgb((hue % 360.0) / 360.0, rng.uniform(0.0, 1.0),
+                                  rng.uniform(0.25, 1.0))
+    else:
+        raise ValueError(f"colour_bin must be one of {COLOUR_BINS}, got {colour_bin!r}")
+    return [float(c) for c in rgb]
+
+
 def _part(rng: np.random.Generator, kind: str) -> dict[str, Any]:
     """One primitive: size (MuJoCo convention), quat, half height, footprint radius."""
     u = rng.uniform
@@ -251,12 +318,32 @@ def _part(rng: np.random.Generator, kind: str) -> dict[str, Any]:
             "half": float(half), "foot": float(foot)}
 
 
-def procedural_objects(n: int, seed: int, avoid: np.ndarray) -> list[dict[str, Any]]:
-    """``n`` random distractor descriptions (JSON-able), deterministic in ``seed``."""
-    rng = np.random.default_rng([int(seed), 0x0B1EC7])
+ColourFn = Callable[[np.random.Generator, int], list[float]]
+ROBUST_STREAM = 0x0B1EC7  #: random stream of the robust training pool (with the dataset seed)
+
+
+def robust_colours(n: int, decoy_fraction: float, avoid: np.ndarray,
+                   decoy_bins: tuple[str, ...] = ("object_hue", "table")) -> ColourFn:
+    """Colours of the robust pool: its first ``round(decoy_fraction * n)`` objects are decoys
+    (colour bins ``decoy_bins`` in turn), the others stay ``COLOUR_EXCLUSION`` away from the
+    object's and the ``unknown`` family's colours."""
+    n_decoys = round(decoy_fraction * n)
+
+    def colour(rng: np.random.Generator, i: int) -> list[float]:
+        if i < n_decoys:
+            return bin_colour(rng, decoy_bins[i % len(decoy_bins)])
+        return _random_colour(rng, avoid)
+    return colour
+
+
+def procedural_objects(n: int, seed: int, colour: ColourFn, prefix: str = "robust",
+                       stream: int = ROBUST_STREAM) -> list[dict[str, Any]]:
+    """``n`` random distractor descriptions (JSON-able), deterministic in ``(seed, stream)``:
+    1-3 primitives each, stacked or side by side; ``colour(rng, i)`` colours object ``i``."""
+    rng = np.random.default_rng([int(seed), int(stream)])
     objects = []
     for i in range(n):
-        parts, colour = [], _random_colour(rng, avoid)
+        parts, base_colour = [], colour(rng, i)
         same_colour = rng.uniform() < 0.6
         top = 0.0
         for j in range(int(rng.integers(1, 4))):
@@ -275,28 +362,40 @@ def procedural_objects(n: int, seed: int, avoid: np.ndarray) -> list[dict[str, A
                       parts[-1]["pos"][1] + rng.uniform(-0.01, 0.01)]
                 z = top + part["half"]
             part["pos"] = [float(xy[0]), float(xy[1]), float(z)]
-            part["rgba"] = [*(colour if same_colour else _random_colour(rng, avoid)), 1.0]
+            part["rgba"] = [*(base_colour if same_colour else colour(rng, i)), 1.0]
             if rng.uniform() < TEXTURED_FRACTION:
                 part["texture"] = {"builtin": str(rng.choice(["checker", "gradient"])),
-                                   "rgb2": _random_colour(rng, avoid)}
+                                   "rgb2": colour(rng, i)}
             top = max(top, z + part["half"])
             parts.append(part)
-        objects.append({"name": f"robust_{i}", "yaw": float(rng.uniform(0, 2 * np.pi)),
+        objects.append({"name": f"{prefix}_{i}", "yaw": float(rng.uniform(0, 2 * np.pi)),
                         "parts": parts})
     return objects
 
 
-def robust_model(n_procedural: int, seed: int) -> mujoco.MjModel:
-    """The ``robot`` world with ``robust_<i>`` procedural mocap bodies added (via MjSpec)."""
-    return _copy(_robust_model(n_procedural, seed))
+def robust_pool(config: DatasetConfig) -> list[dict[str, Any]]:
+    """The robust variant's procedural distractors (``robust_<i>``)."""
+    return procedural_objects(config.n_procedural, config.seed,
+                              robust_colours(config.n_procedural, config.decoy_fraction,
+                                             excluded_colours(), config.decoy_bins))
+
+
+def robust_model(config: DatasetConfig) -> mujoco.MjModel:
+    """The ``robot`` world with the robust pool's mocap bodies added (via MjSpec)."""
+    return _copy(_procedural_model(json.dumps(robust_pool(config))))
+
+
+def procedural_model(objects: list[dict[str, Any]]) -> mujoco.MjModel:
+    """The perturbed ``robot`` world with visual-only mocap bodies for ``objects`` appended
+    (parked at z = -1; the original bodies, geoms and joints keep their ids)."""
+    return _copy(_procedural_model(json.dumps(objects)))
 
 
 @lru_cache(maxsize=4)
-def _robust_model(n_procedural: int, seed: int) -> mujoco.MjModel:
+def _procedural_model(objects_json: str) -> mujoco.MjModel:
     spec = mujoco.MjSpec.from_file(scene_xml_path())
     world = WorldConfig("robot")
-    base = spec.compile()
-    for obj in procedural_objects(n_procedural, seed, excluded_colours(base)):
+    for obj in json.loads(objects_json):
         quat = [np.cos(obj["yaw"] / 2), 0.0, 0.0, np.sin(obj["yaw"] / 2)]
         body = spec.worldbody.add_body(name=obj["name"], mocap=True, pos=[0.0, 0.0, -1.0],
                                        quat=quat)
@@ -357,8 +456,7 @@ class VariantRenderer:
         for name in REGION_TASKS:
             task = make_task(name, "robot")
             if config.variant == "robust":
-                task.model = robust_model(config.n_procedural, config.seed)
-                task._data = mujoco.MjData(task.model)
+                task.use_model(robust_model(config))
             self.tasks[name] = task
         model = self.tasks[REGION_TASKS[0]].model
         self.known = [f"known_{i}" for i in range(4)]

@@ -34,13 +34,16 @@ import torch
 from tqdm.auto import tqdm
 
 from dppt.io import atomic_write
-from dppt.perception.dataset import REGION_TASKS, target_image
+from dppt.perception import benchmark
+from dppt.perception.dataset import COLOUR_BINS, REGION_TASKS, target_image
 from dppt.perception.readout import feature_points_figure, fit_readout
 from dppt.perception.spatial_autoencoder import SpatialAutoencoder, encode_images
 from dppt.sim.camera import crop_resize
 from dppt.sim.tasks import DISTRACTOR_FAMILIES, make_task
 
-CONDITIONS = DISTRACTOR_FAMILIES  #: ("none", "known", "unknown")
+#: ("none", "known", "unknown", "benchmark"): the task's distractor families and the held-out
+#: benchmark (:mod:`dppt.perception.benchmark`)
+CONDITIONS = (*DISTRACTOR_FAMILIES, benchmark.FAMILY)
 FIT_SEED0 = 500_000  #: scene seeds of the read-out fit images (+ 10 000 × eval seed)
 HELD_SEED0 = 700_000  #: scene seeds of the held-out images
 
@@ -74,6 +77,7 @@ class EvalImages:
     pixels: np.ndarray  #: [n, 2] projected object centre (column, row)
     targets: torch.Tensor | None = None  #: [n, 60, 60] clean grayscale of the same scene
     display: list[np.ndarray] = field(default_factory=list)  #: first frames, for figures
+    colour_bins: list[str] = field(default_factory=list)  #: benchmark: each scene's colour bin
 
 
 @dataclass
@@ -86,9 +90,13 @@ class EvalSet:
 
 def _render(task, seeds: range, condition: str, with_targets: bool, n_display: int,
             bar) -> EvalImages:
-    inputs, positions, pixels, targets, display = [], [], [], [], []
+    inputs, positions, pixels, targets, display, bins = [], [], [], [], [], []
     for k, seed in enumerate(seeds):
-        scene = task.make_scene(seed, condition)
+        if condition == benchmark.FAMILY:
+            scene = benchmark.benchmark_scene(task, seed)
+            bins.append(benchmark.scene_bin(scene))
+        else:
+            scene = task.make_scene(seed, condition)
         obs = task.observe(scene)
         inputs.append(torch.from_numpy(obs.image).permute(2, 0, 1))
         positions.append(obs.object_pos[:2])
@@ -100,7 +108,7 @@ def _render(task, seeds: range, condition: str, with_targets: bool, n_display: i
             targets.append(torch.from_numpy(target_image(task.render(clean))))
         bar.update()
     return EvalImages(torch.stack(inputs), np.array(positions), np.array(pixels),
-                      torch.stack(targets) if with_targets else None, display)
+                      torch.stack(targets) if with_targets else None, display, bins)
 
 
 def render_eval_set(config: EvalConfig | None = None, progress: bool = True) -> EvalSet:
@@ -112,15 +120,20 @@ def render_eval_set(config: EvalConfig | None = None, progress: bool = True) -> 
     bar = tqdm(total=total, desc="perception eval renders", unit="img", disable=not progress)
     fit0 = FIT_SEED0 + 10_000 * config.seed
     held0 = HELD_SEED0 + 10_000 * config.seed
+    seeds = range(held0, held0 + config.n_eval)
     for name in REGION_TASKS:
         task = make_task(name, "robot")
         try:
             fit[name] = _render(task, range(fit0, fit0 + config.n_fit), "none", False, 0, bar)
-            for cond in CONDITIONS:
-                held[name, cond] = _render(task, range(held0, held0 + config.n_eval), cond,
-                                           True, config.n_figure if cond != "none" else 0, bar)
+            for cond in DISTRACTOR_FAMILIES:
+                held[name, cond] = _render(task, seeds, cond, True,
+                                           config.n_figure if cond != "none" else 0, bar)
         finally:
             task.close()
+        # every benchmark frame is kept for display: the failure figure picks among them
+        with benchmark.benchmark_task(name) as task:
+            held[name, benchmark.FAMILY] = _render(task, seeds, benchmark.FAMILY, True,
+                                                   config.n_eval, bar)
     bar.close()
     return EvalSet(config, fit, held, time.perf_counter() - start)
 
@@ -135,6 +148,8 @@ def evaluate(model: SpatialAutoencoder, eval_set: EvalSet) -> dict[str, Any]:
 
     Returns a JSON-able dict: ``position_error_cm`` (median per condition, both regions pooled,
     one read-out per region), ``position_error_p90_cm``, ``position_error_mean_cm``,
+    ``distractors`` (per condition and per benchmark colour bin ``benchmark:<bin>``:
+    ``median_cm``, ``p90_cm``, ``share_over_3cm``),
     ``position_error_cm_by_task``, ``position_error_cm_single_readout`` (one read-out for both
     regions), ``pixel_readout_cm`` (the per-region read-out applied to the true object pixel:
     the perspective's share of the error), ``recon_loss`` (per condition) and image counts.
@@ -162,6 +177,12 @@ def evaluate(model: SpatialAutoencoder, eval_set: EvalSet) -> dict[str, Any]:
     single_err = {c: np.concatenate([single.errors_cm(held_feats[n, c],
                                                       eval_set.held[n, c].positions)
                                      for n in REGION_TASKS]) for c in CONDITIONS}
+    bins = np.concatenate([eval_set.held[n, benchmark.FAMILY].colour_bins
+                           for n in REGION_TASKS])
+    bench = pooled[benchmark.FAMILY]
+    distractors = {c: benchmark.summary(e) for c, e in pooled.items()}
+    distractors |= {f"{benchmark.FAMILY}:{b}": benchmark.summary(bench[bins == b])
+                    for b in COLOUR_BINS if (bins == b).any()}
     recon = {}
     model.eval()
     device = next(model.parameters()).device
@@ -178,6 +199,7 @@ def evaluate(model: SpatialAutoencoder, eval_set: EvalSet) -> dict[str, Any]:
         "position_error_cm": _summary(pooled, 50),
         "position_error_p90_cm": _summary(pooled, 90),
         "position_error_mean_cm": {c: float(e.mean()) for c, e in pooled.items()},
+        "distractors": distractors,
         "position_error_cm_by_task": {n: _summary(per_task[n], 50) for n in REGION_TASKS},
         "position_error_cm_single_readout": _summary(single_err, 50),
         "pixel_readout_cm": pixel_ref,
@@ -189,31 +211,9 @@ def evaluate(model: SpatialAutoencoder, eval_set: EvalSet) -> dict[str, Any]:
     }
 
 
-def feature_figure(model: SpatialAutoencoder, eval_set: EvalSet, path: str | Path,
-                   title: str = "") -> Path:
-    """Fig. 7: feature points on held-out renders with known (top) and unknown (bottom)
-    distractors, both task regions; each panel's title gives its read-out error."""
-    import matplotlib
-
-    matplotlib.use("Agg")
+def _save(fig, path: str | Path, title: str) -> Path:
     import matplotlib.pyplot as plt
 
-    n_fig = eval_set.config.n_figure
-    images, features, titles = [], [], []
-    for cond in ("known", "unknown"):
-        for name in REGION_TASKS:
-            fit = eval_set.fit[name]
-            readout = fit_readout(encode_images(model, fit.inputs).numpy(), fit.positions,
-                                  eval_set.config.ridge)
-            held = eval_set.held[name, cond]
-            f = encode_images(model, held.inputs[:n_fig]).numpy()
-            err = readout.errors_cm(f, held.positions[:n_fig])
-            for k in range(n_fig):
-                images.append(held.display[k])
-                features.append(f[k])
-                titles.append(f"{cond}, {name}: {err[k]:.1f} cm")
-    fig = feature_points_figure(images, features, model.config.pixel_extent, titles,
-                                ncols=max(1, len(images) // 2))
     if title:
         fig.suptitle(title, fontsize=10)
         fig.tight_layout()
@@ -223,5 +223,67 @@ def feature_figure(model: SpatialAutoencoder, eval_set: EvalSet, path: str | Pat
     return path
 
 
-__all__ = ["CONDITIONS", "EvalConfig", "EvalImages", "EvalSet", "evaluate", "feature_figure",
-           "render_eval_set"]
+def region_readout(model: SpatialAutoencoder, eval_set: EvalSet, name: str):
+    """The linear read-out of task region ``name``, fit on its ``none`` fit renders."""
+    fit = eval_set.fit[name]
+    return fit_readout(encode_images(model, fit.inputs).numpy(), fit.positions,
+                       eval_set.config.ridge)
+
+
+def feature_figure(model: SpatialAutoencoder, eval_set: EvalSet, path: str | Path,
+                   title: str = "") -> Path:
+    """Fig. 7: feature points on held-out renders with known (top) and unknown (bottom)
+    distractors, both task regions; each panel's title gives its read-out error."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+
+    n_fig = eval_set.config.n_figure
+    images, features, titles = [], [], []
+    for cond in ("known", "unknown"):
+        for name in REGION_TASKS:
+            readout = region_readout(model, eval_set, name)
+            held = eval_set.held[name, cond]
+            f = encode_images(model, held.inputs[:n_fig]).numpy()
+            err = readout.errors_cm(f, held.positions[:n_fig])
+            for k in range(n_fig):
+                images.append(held.display[k])
+                features.append(f[k])
+                titles.append(f"{cond}, {name}: {err[k]:.1f} cm")
+    fig = feature_points_figure(images, features, model.config.pixel_extent, titles,
+                                ncols=max(1, len(images) // 2))
+    return _save(fig, path, title)
+
+
+def failure_figure(model: SpatialAutoencoder, eval_set: EvalSet, path: str | Path,
+                   title: str = "", n: int = 8) -> Path:
+    """Fig. 7 on the benchmark: feature points on the (up to ``n``) benchmark renders with the
+    largest read-out errors above 3 cm, both regions; each panel gives its error and bin."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    picks = []
+    for name in REGION_TASKS:
+        readout = region_readout(model, eval_set, name)
+        held = eval_set.held[name, benchmark.FAMILY]
+        f = encode_images(model, held.inputs).numpy()
+        err = readout.errors_cm(f, held.positions)
+        picks += [(float(err[k]), name, k, f[k], held) for k in range(len(err))
+                  if err[k] > benchmark.THRESHOLD_CM]
+    picks = sorted(picks, key=lambda p: -p[0])[:n]
+    if not picks:
+        fig = plt.figure(figsize=(4, 1))
+        fig.text(0.5, 0.5, "no benchmark read-out error above 3 cm", ha="center")
+    else:
+        fig = feature_points_figure(
+            [p[4].display[p[2]] for p in picks], [p[3] for p in picks],
+            model.config.pixel_extent,
+            [f"{p[1]}, {p[4].colour_bins[p[2]]}: {p[0]:.1f} cm" for p in picks],
+            ncols=min(4, len(picks)))
+    return _save(fig, path, title)
+
+
+__all__ = ["CONDITIONS", "EvalConfig", "EvalImages", "EvalSet", "evaluate", "failure_figure",
+           "feature_figure", "render_eval_set"]

@@ -12,6 +12,8 @@ and writes under ``out``:
   errors, temperature, images/s, machine load, configs, cache flags, the acceptance bars);
 * ``<variant>_features.png`` — Fig. 7: feature points on renders with known and unknown
   distractors;
+* ``<variant>_benchmark_failures.png`` — the same on the benchmark renders
+  (:mod:`dppt.perception.benchmark`) whose read-out error exceeds 3 cm, worst first;
 * ``<variant>_dataset.png`` — a few training inputs beside their clean targets (Fig. 4).
 
 Checkpoints and datasets stay in the cache (``dppt.io.cache_dir()``), never in ``out``.
@@ -30,8 +32,16 @@ from typing import Any
 import numpy as np
 
 from dppt.io import atomic_write, bundle_files, git_commit, machine, progress_enabled, write_json
+from dppt.perception.benchmark import FAMILY as BENCHMARK
 from dppt.perception.dataset import PerceptionDataset, build_dataset
-from dppt.perception.evaluate import EvalConfig, EvalSet, evaluate, feature_figure, render_eval_set
+from dppt.perception.evaluate import (
+    EvalConfig,
+    EvalSet,
+    evaluate,
+    failure_figure,
+    feature_figure,
+    render_eval_set,
+)
 from dppt.perception.model import perception_model, train_or_load
 from dppt.protocols import PerceptionProtocol
 
@@ -146,6 +156,7 @@ def train_perception(variant: str, protocol: PerceptionProtocol, out: str | Path
     eval_seconds = eval_set.seconds + time.perf_counter() - start
     errors = metrics.pop("errors_cm")
     none, known = metrics["position_error_cm"]["none"], metrics["position_error_cm"]["known"]
+    bench = metrics["distractors"][BENCHMARK]
     record: dict[str, Any] = {
         "variant": variant,
         "profile": protocol.profile,
@@ -166,7 +177,10 @@ def train_perception(variant: str, protocol: PerceptionProtocol, out: str | Path
         "convergence": {k: history.get(k, []) for k in CONVERGENCE_KEYS},
         "bars": {"none_le_2cm": none <= NONE_BAR_CM,
                  "known_le_1.25_none": known <= KNOWN_RATIO_BAR * none,
-                 "train_le_20min": history["seconds"] <= TRAIN_BAR_S},
+                 "train_le_20min": history["seconds"] <= TRAIN_BAR_S,
+                 **({"benchmark_share_over_3cm_le_0.05": bench["share_over_3cm"] <= 0.05,
+                     "benchmark_p90_le_3cm": bench["p90_cm"] <= 3.0,
+                     "none_le_1cm": none <= 1.0} if variant == "robust" else {})},
         "load_average": {"start": load_start, "after_train": load_after_train,
                          "end": os.getloadavg()},
         "machine": machine(),
@@ -179,6 +193,8 @@ def train_perception(variant: str, protocol: PerceptionProtocol, out: str | Path
     record = _rounded(record)
     feature_figure(model, eval_set, out / f"{variant}_features.png",
                    title=f"{variant} dataset: feature points (known: top, unknown: bottom)")
+    failure_figure(model, eval_set, out / f"{variant}_benchmark_failures.png",
+                   title=f"{variant}: benchmark read-out failures (> 3 cm), worst first")
     dataset_figure(data, out / f"{variant}_dataset.png")
     convergence_figure(record, out / f"{variant}_convergence.png")
     write_json(out / f"{variant}.json", record)

@@ -487,6 +487,8 @@ def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
         figures("perception", "*_dataset.png", "Training inputs and their clean targets"),
         figures("perception", "*_convergence.png", "Held-out read-out error and reconstruction "
                 "against training epoch (the curves the epoch count is read from)"),
+        figures("perception", "*_benchmark_failures.png", "Held-out distractor benchmark: "
+                "feature points on the worst read-out failures (error above 3 cm)"),
         "<h2>Behaviour super-layer</h2>",
         _table(dirs["behavior"] / "summary.csv", tables.behavior_summary,
                "Decoded prior samples should be valid and cover the training outcomes "

@@ -38,6 +38,7 @@ algorithm module it trains with.
 from __future__ import annotations
 
 import importlib.util
+import json
 import time
 import warnings
 from collections.abc import Sequence
@@ -241,7 +242,7 @@ class PerceptionStage(Stage):
     name, title, notebook = "perception", "Perception super-layer (spatial autoencoder)", \
         "perception"
     modules = ("dppt.perception.results",)
-    conditions = ("none", "known", "unknown")
+    conditions = ("none", "known", "unknown", "benchmark")
     serial = True
 
     def plan(self, protocol) -> list[Trial]:
@@ -265,14 +266,21 @@ class PerceptionStage(Stage):
             rows.append({"variant": r["variant"],
                          **{f"error_cm_{c}": errors.get(c) for c in self.conditions},
                          **{f"error_cm_p90_{c}": p90.get(c) for c in self.conditions},
+                         **{f"share_over_3cm_{c}": r.get("distractors", {}).get(c, {}).get(
+                             "share_over_3cm") for c in self.conditions},
                          "recon_loss_none": r.get("recon_loss", {}).get("none"),
                          "n_train_images": r.get("n_train_images"),
                          "precision": r.get("train_config", {}).get("precision"),
                          "dataset_seconds": r.get("dataset_seconds"),
                          "train_seconds": r.get("train_seconds")})
         provenance = base_provenance(self, protocol, sweep) | extra
+        # the held-out distractor benchmark, {variant: {condition: {median_cm, p90_cm,
+        # share_over_3cm}}} (conditions include benchmark:<colour bin>)
+        bench = {r["record"]["variant"]: r["record"]["distractors"] for r in sweep.results
+                 if "distractors" in r["record"]}
+        files = _files(sweep) | {"benchmark.json": (json.dumps(bench, indent=2) + "\n").encode()}
         return StageOutput(self.name, {"summary": pd.DataFrame(rows).dropna(axis=1, how="all")},
-                           provenance, _files(sweep), protocol=protocol)
+                           provenance, files, protocol=protocol)
 
 
 # --------------------------------------------------------------------------------- reaching

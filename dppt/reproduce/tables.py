@@ -14,7 +14,7 @@ import pandas as pd
 
 TARGETS = ("training", "novel")
 REWARDS = ("continuous", "discrete")
-CONDITIONS = ("none", "known", "unknown")
+CONDITIONS = ("none", "known", "unknown", "benchmark")  #: benchmark: beyond the paper
 TASK_NAMES = {"throw": "ball throwing", "grasp": "grasping"}  #: the paper's row order
 
 
@@ -160,6 +160,8 @@ def perception_summary(summary: pd.DataFrame) -> pd.DataFrame:
     """f_p's object localisation (linear read-out, median cm) per distractor condition."""
     names = {**{f"error_cm_{c}": f"median error, {c} distractors (cm)" for c in CONDITIONS},
              **{f"error_cm_p90_{c}": f"p90 error, {c} distractors (cm)" for c in CONDITIONS},
+             **{f"share_over_3cm_{c}": f"share of errors > 3 cm, {c} distractors"
+                for c in CONDITIONS},
              "recon_loss_none": "reconstruction MSE (no distractors)",
              "n_train_images": "training images", "precision": "training precision",
              "dataset_seconds": "dataset seconds", "train_seconds": "training seconds"}

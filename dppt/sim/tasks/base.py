@@ -105,6 +105,17 @@ class Task:
         self.object_sensor = self._sensor_slice("object_pos")
         self.ball_sensor = self._sensor_slice("ball_pos")
 
+    def use_model(self, model: mujoco.MjModel) -> None:
+        """Swap in an extended copy of this task's model (bodies appended, e.g. procedural
+        distractors; every original id unchanged). Frees the renderer and the rollout pool,
+        which were built for the old model."""
+        if model.nbody < self.model.nbody or model.ngeom < self.model.ngeom:
+            raise ValueError("use_model needs the task's model with bodies appended, got a "
+                             f"model with {model.nbody} bodies (task: {self.model.nbody})")
+        self.close()
+        self.model = model
+        self._data = mujoco.MjData(model)
+
     # ----------------------------------------------------------------------------- scenes
     def _sensor_slice(self, name: str) -> slice:
         s = self.model.sensor(name)
