@@ -257,12 +257,13 @@ def feature_figure(model: SpatialAutoencoder, eval_set: EvalSet, path: str | Pat
 
 def failure_figure(model: SpatialAutoencoder, eval_set: EvalSet, path: str | Path,
                    title: str = "", n: int = 8) -> Path:
-    """Fig. 7 on the benchmark: feature points on the (up to ``n``) benchmark renders with the
-    largest read-out errors above 3 cm, both regions; each panel gives its error and bin."""
+    """Fig. 7 on the benchmark: feature points on the ``n`` benchmark renders with the largest
+    read-out errors, both regions, worst first; each panel gives its region, colour bin and
+    error. The failures (errors above 3 cm) come first; where there are fewer than ``n``, the
+    panels after them are the largest errors below 3 cm (the title says how many failed)."""
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     picks = []
     for name in REGION_TASKS:
@@ -270,19 +271,17 @@ def failure_figure(model: SpatialAutoencoder, eval_set: EvalSet, path: str | Pat
         held = eval_set.held[name, benchmark.FAMILY]
         f = encode_images(model, held.inputs).numpy()
         err = readout.errors_cm(f, held.positions)
-        picks += [(float(err[k]), name, k, f[k], held) for k in range(len(err))
-                  if err[k] > benchmark.THRESHOLD_CM]
-    picks = sorted(picks, key=lambda p: -p[0])[:n]
-    if not picks:
-        fig = plt.figure(figsize=(4, 1))
-        fig.text(0.5, 0.5, "no benchmark read-out error above 3 cm", ha="center")
-    else:
-        fig = feature_points_figure(
-            [p[4].display[p[2]] for p in picks], [p[3] for p in picks],
-            model.config.pixel_extent,
-            [f"{p[1]}, {p[4].colour_bins[p[2]]}: {p[0]:.1f} cm" for p in picks],
-            ncols=min(4, len(picks)))
-    return _save(fig, path, title)
+        picks += [(float(err[k]), name, k, f[k], held) for k in range(len(err))]
+    picks = sorted(picks, key=lambda p: -p[0])
+    total, failed = len(picks), sum(p[0] > benchmark.THRESHOLD_CM for p in picks)
+    picks = picks[:n]
+    fig = feature_points_figure(
+        [p[4].display[p[2]] for p in picks], [p[3] for p in picks], model.config.pixel_extent,
+        [f"{p[1]}, {p[4].colour_bins[p[2]]}: {p[0]:.1f} cm" for p in picks],
+        ncols=min(4, len(picks)))
+    summary = (f"{failed} of {total} benchmark errors above {benchmark.THRESHOLD_CM:g} cm; "
+               f"the largest {len(picks)}")
+    return _save(fig, path, f"{title}\n{summary}" if title else summary)
 
 
 __all__ = ["CONDITIONS", "EvalConfig", "EvalImages", "EvalSet", "evaluate", "failure_figure",

@@ -13,7 +13,8 @@ and writes under ``out``:
 * ``<variant>_features.png`` — Fig. 7: feature points on renders with known and unknown
   distractors;
 * ``<variant>_benchmark_failures.png`` — the same on the benchmark renders
-  (:mod:`dppt.perception.benchmark`) whose read-out error exceeds 3 cm, worst first;
+  (:mod:`dppt.perception.benchmark`) with the largest read-out errors, worst first (failures
+  above 3 cm first);
 * ``<variant>_dataset.png`` — a few training inputs beside their clean targets (Fig. 4).
 
 Checkpoints and datasets stay in the cache (``dppt.io.cache_dir()``), never in ``out``.
@@ -194,7 +195,7 @@ def train_perception(variant: str, protocol: PerceptionProtocol, out: str | Path
     feature_figure(model, eval_set, out / f"{variant}_features.png",
                    title=f"{variant} dataset: feature points (known: top, unknown: bottom)")
     failure_figure(model, eval_set, out / f"{variant}_benchmark_failures.png",
-                   title=f"{variant}: benchmark read-out failures (> 3 cm), worst first")
+                   title=f"{variant}: held-out benchmark, largest read-out errors first")
     dataset_figure(data, out / f"{variant}_dataset.png")
     convergence_figure(record, out / f"{variant}_convergence.png")
     write_json(out / f"{variant}.json", record)
