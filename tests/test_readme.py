@@ -34,6 +34,22 @@ def test_a_changed_result_makes_the_readme_stale(tmp_path):
     assert render(text, results) != text
 
 
+def test_a_partial_run_reads_the_other_stages_from_the_checkout(tmp_path):
+    """``dppt reproduce --only perception`` names one stage's folder; the other blocks come from
+    the committed results, and only the named stage's block can change."""
+    import shutil
+
+    folder = tmp_path / "perception"
+    shutil.copytree(REPO_ROOT / "results" / "perception", folder)
+    text = (REPO_ROOT / "README.md").read_text()
+    assert render(text, {"perception": folder}) == render(text)
+    summary = folder / "summary.csv"
+    summary.write_text(summary.read_text().replace("paper", "papers", 1))
+    changed = render(text, {"perception": folder})
+    assert changed != text and "papers" in changed
+    assert changed.count("papers") == 1
+
+
 def tracked_files() -> list[str]:
     done = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"],
                           cwd=REPO_ROOT, capture_output=True, text=True)

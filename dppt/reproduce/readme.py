@@ -101,8 +101,11 @@ def _default_dirs() -> dict[str, Path]:
 
 
 def render(text: str, stage_dirs: Mapping[str, Path] | None = None) -> str:
-    """``text`` with every marked block regenerated (unknown block names are an error)."""
-    dirs = dict(stage_dirs or _default_dirs())
+    """``text`` with every marked block regenerated (unknown block names are an error).
+
+    ``stage_dirs`` overrides the checkout's ``results/<stage>`` folders; a stage it does not
+    name (``dppt reproduce --only`` runs some) is read from the checkout's results."""
+    dirs = {**_default_dirs(), **(stage_dirs or {})}
 
     def fill(match: re.Match) -> str:
         name = match.group(2)
