@@ -24,6 +24,7 @@ them near the object's colour, too few to say how ``f_p`` fails. The benchmark
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 import mujoco
@@ -111,8 +112,6 @@ def check_disjoint(configs: list[DatasetConfig], seed: int = BENCHMARK_SEED) -> 
 
 
 def _signature(obj: dict[str, Any]) -> str:
-    import json
-
     return json.dumps(obj["parts"], sort_keys=True)
 
 

@@ -25,6 +25,7 @@ same scene (rendered without distractors), per condition.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,7 +40,7 @@ from dppt.perception.dataset import COLOUR_BINS, REGION_TASKS, target_image
 from dppt.perception.readout import feature_points_figure, fit_readout
 from dppt.perception.spatial_autoencoder import SpatialAutoencoder, encode_images
 from dppt.sim.camera import crop_resize
-from dppt.sim.tasks import DISTRACTOR_FAMILIES, make_task
+from dppt.sim.tasks import DISTRACTOR_FAMILIES, Scene, Task, make_task
 
 #: ("none", "known", "unknown", "benchmark"): the task's distractor families and the held-out
 #: benchmark (:mod:`dppt.perception.benchmark`)
@@ -88,15 +89,11 @@ class EvalSet:
     seconds: float
 
 
-def _render(task, seeds: range, condition: str, with_targets: bool, n_display: int,
-            bar) -> EvalImages:
-    inputs, positions, pixels, targets, display, bins = [], [], [], [], [], []
+def _render(task: Task, seeds: range, scene_of: Callable[[Task, int], Scene], with_targets: bool,
+            n_display: int, bar) -> EvalImages:
+    inputs, positions, pixels, targets, display = [], [], [], [], []
     for k, seed in enumerate(seeds):
-        if condition == benchmark.FAMILY:
-            scene = benchmark.benchmark_scene(task, seed)
-            bins.append(benchmark.scene_bin(scene))
-        else:
-            scene = task.make_scene(seed, condition)
+        scene = scene_of(task, seed)
         obs = task.observe(scene)
         inputs.append(torch.from_numpy(obs.image).permute(2, 0, 1))
         positions.append(obs.object_pos[:2])
@@ -108,7 +105,7 @@ def _render(task, seeds: range, condition: str, with_targets: bool, n_display: i
             targets.append(torch.from_numpy(target_image(task.render(clean))))
         bar.update()
     return EvalImages(torch.stack(inputs), np.array(positions), np.array(pixels),
-                      torch.stack(targets) if with_targets else None, display, bins)
+                      torch.stack(targets) if with_targets else None, display)
 
 
 def render_eval_set(config: EvalConfig | None = None, progress: bool = True) -> EvalSet:
@@ -124,16 +121,19 @@ def render_eval_set(config: EvalConfig | None = None, progress: bool = True) -> 
     for name in REGION_TASKS:
         task = make_task(name, "robot")
         try:
-            fit[name] = _render(task, range(fit0, fit0 + config.n_fit), "none", False, 0, bar)
+            fit[name] = _render(task, range(fit0, fit0 + config.n_fit),
+                                lambda t, s: t.make_scene(s, "none"), False, 0, bar)
             for cond in DISTRACTOR_FAMILIES:
-                held[name, cond] = _render(task, seeds, cond, True,
+                held[name, cond] = _render(task, seeds,
+                                           lambda t, s, c=cond: t.make_scene(s, c), True,
                                            config.n_figure if cond != "none" else 0, bar)
         finally:
             task.close()
         # every benchmark frame is kept for display: the failure figure picks among them
         with benchmark.benchmark_task(name) as task:
-            held[name, benchmark.FAMILY] = _render(task, seeds, benchmark.FAMILY, True,
-                                                   config.n_eval, bar)
+            images = _render(task, seeds, benchmark.benchmark_scene, True, config.n_eval, bar)
+            images.colour_bins = [benchmark.colour_bin(s) for s in seeds]
+            held[name, benchmark.FAMILY] = images
     bar.close()
     return EvalSet(config, fit, held, time.perf_counter() - start)
 
@@ -239,10 +239,11 @@ def feature_figure(model: SpatialAutoencoder, eval_set: EvalSet, path: str | Pat
     matplotlib.use("Agg")
 
     n_fig = eval_set.config.n_figure
+    readouts = {name: region_readout(model, eval_set, name) for name in REGION_TASKS}
     images, features, titles = [], [], []
     for cond in ("known", "unknown"):
         for name in REGION_TASKS:
-            readout = region_readout(model, eval_set, name)
+            readout = readouts[name]
             held = eval_set.held[name, cond]
             f = encode_images(model, held.inputs[:n_fig]).numpy()
             err = readout.errors_cm(f, held.positions[:n_fig])
@@ -255,32 +256,39 @@ def feature_figure(model: SpatialAutoencoder, eval_set: EvalSet, path: str | Pat
     return _save(fig, path, title)
 
 
-def failure_figure(model: SpatialAutoencoder, eval_set: EvalSet, path: str | Path,
-                   title: str = "", n: int = 8) -> Path:
+def failure_figure(model: SpatialAutoencoder, eval_set: EvalSet, errors_cm: Sequence[float],
+                   path: str | Path, title: str = "", n: int = 8) -> Path:
     """Fig. 7 on the benchmark: feature points on the ``n`` benchmark renders with the largest
     read-out errors, both regions, worst first; each panel gives its region, colour bin and
     error. The failures (errors above 3 cm) come first; where there are fewer than ``n``, the
-    panels after them are the largest errors below 3 cm (the title says how many failed)."""
+    panels after them are the largest errors below 3 cm (the title says how many failed).
+
+    ``errors_cm``: :func:`evaluate`'s benchmark errors (``errors_cm["benchmark"]``, regions in
+    ``REGION_TASKS`` order), so only the drawn images are encoded again.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
 
-    picks = []
-    for name in REGION_TASKS:
-        readout = region_readout(model, eval_set, name)
-        held = eval_set.held[name, benchmark.FAMILY]
-        f = encode_images(model, held.inputs).numpy()
-        err = readout.errors_cm(f, held.positions)
-        picks += [(float(err[k]), name, k, f[k], held) for k in range(len(err))]
-    picks = sorted(picks, key=lambda p: -p[0])
-    total, failed = len(picks), sum(p[0] > benchmark.THRESHOLD_CM for p in picks)
-    picks = picks[:n]
-    fig = feature_points_figure(
-        [p[4].display[p[2]] for p in picks], [p[3] for p in picks], model.config.pixel_extent,
-        [f"{p[1]}, {p[4].colour_bins[p[2]]}: {p[0]:.1f} cm" for p in picks],
-        ncols=min(4, len(picks)))
-    summary = (f"{failed} of {total} benchmark errors above {benchmark.THRESHOLD_CM:g} cm; "
-               f"the largest {len(picks)}")
+    held = [(name, k) for name in REGION_TASKS
+            for k in range(len(eval_set.held[name, benchmark.FAMILY].inputs))]
+    if len(errors_cm) != len(held):
+        raise ValueError(f"errors_cm has {len(errors_cm)} values for {len(held)} benchmark "
+                         "images")
+    errors = np.asarray(errors_cm, float)
+    order = np.argsort(-errors, kind="stable")[:n]
+    images, features, titles = [], [], []
+    for i in order:
+        name, k = held[i]
+        shown = eval_set.held[name, benchmark.FAMILY]
+        images.append(shown.display[k])
+        features.append(encode_images(model, shown.inputs[k:k + 1]).numpy()[0])
+        titles.append(f"{name}, {shown.colour_bins[k]}: {errors[i]:.1f} cm")
+    fig = feature_points_figure(images, features, model.config.pixel_extent, titles,
+                                ncols=min(4, len(images)))
+    failed = int((errors > benchmark.THRESHOLD_CM).sum())
+    summary = (f"{failed} of {len(errors)} benchmark errors above {benchmark.THRESHOLD_CM:g} "
+               f"cm; the largest {len(images)}")
     return _save(fig, path, f"{title}\n{summary}" if title else summary)
 
 

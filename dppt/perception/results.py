@@ -194,7 +194,7 @@ def train_perception(variant: str, protocol: PerceptionProtocol, out: str | Path
     record = _rounded(record)
     feature_figure(model, eval_set, out / f"{variant}_features.png",
                    title=f"{variant} dataset: feature points (known: top, unknown: bottom)")
-    failure_figure(model, eval_set, out / f"{variant}_benchmark_failures.png",
+    failure_figure(model, eval_set, errors[BENCHMARK], out / f"{variant}_benchmark_failures.png",
                    title=f"{variant}: held-out benchmark, largest read-out errors first")
     dataset_figure(data, out / f"{variant}_dataset.png")
     convergence_figure(record, out / f"{variant}_convergence.png")

@@ -247,6 +247,17 @@ def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.
     return model.to("cpu", memory_format=torch.contiguous_format).eval(), history
 
 
+def _random_set(model_config: SpatialAutoencoderConfig, n: int, seed: int
+                ) -> tuple[Tensor, Tensor, np.ndarray]:
+    """``n`` random inputs and targets of the network's shapes in sequences of 8: what the
+    speed measurements train on (in memory, no dataset)."""
+    gen = torch.Generator().manual_seed(seed)
+    size, r = model_config.image_size, model_config.recon_size
+    inputs = torch.randn(n, model_config.in_channels, size, size, generator=gen)
+    targets = torch.rand(n, r, r, generator=gen)
+    return inputs, targets, np.arange(n) // 8
+
+
 def measure_train_ratio(model_config: SpatialAutoencoderConfig | None = None,
                         batch_size: int = 32, n_batches: int = 30, repeats: int = 3,
                         seed: int = 0) -> dict[str, float]:
@@ -262,12 +273,8 @@ def measure_train_ratio(model_config: SpatialAutoencoderConfig | None = None,
     machine bias neither. design.md §10: speed is reported as this ratio, never asserted in a test.
     """
     model_config = model_config or SpatialAutoencoderConfig()
-    gen = torch.Generator().manual_seed(seed)
     n = batch_size * n_batches
-    size, r = model_config.image_size, model_config.recon_size
-    inputs = torch.randn(n, model_config.in_channels, size, size, generator=gen)
-    targets = torch.rand(n, r, r, generator=gen)
-    sequence_ids = np.arange(n) // 8
+    inputs, targets, sequence_ids = _random_set(model_config, n, seed)
     config = PerceptionTrainConfig(model=model_config, epochs=1, batch_size=batch_size, seed=seed)
 
     model = _seeded_model(model_config, seed).train()
@@ -318,12 +325,8 @@ def measure_precision_speedup(model_config: SpatialAutoencoderConfig | None = No
         return {"perception_train_speedup": None, "float32_images_per_second": None,
                 "bf16_images_per_second": None}
     model_config = model_config or SpatialAutoencoderConfig()
-    gen = torch.Generator().manual_seed(seed)
     n = batch_size * n_batches
-    size, r = model_config.image_size, model_config.recon_size
-    inputs = torch.randn(n, model_config.in_channels, size, size, generator=gen)
-    targets = torch.rand(n, r, r, generator=gen)
-    sequence_ids = np.arange(n) // 8
+    inputs, targets, sequence_ids = _random_set(model_config, n, seed)
     configs = {p: PerceptionTrainConfig(model=model_config, epochs=1, batch_size=batch_size,
                                         seed=seed, precision=p) for p in ("float32", "bf16")}
     warm = slice(0, 4 * batch_size)
