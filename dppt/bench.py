@@ -154,7 +154,7 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     perception = measure_train_ratio(n_batches=10 if quick else 30)
     results["perception_train_ratio"] = perception["perception_train_ratio"]
     results["perception_ms_per_batch"] = perception["ms_per_batch_train"]
-    results.update(measure_precision_speedup(n_batches=5 if quick else 10))
+    results.update(measure_precision_speedup(n_batches=5 if quick else 20))
     results["hardware"] = dataclasses.asdict(resolve())
     results["git_commit"] = git_commit()
     results["machine"] = machine()

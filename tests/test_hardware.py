@@ -1,5 +1,7 @@
 """Device and precision (dppt.hardware): resolution, errors, keys, provenance, bf16 training."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -105,11 +107,13 @@ def test_configs_reject_unresolved_choices():
 
 
 @pytest.mark.skipif(not hardware.bf16_supported("cpu"), reason="CPU without native bf16")
-def test_bf16_training_learns_like_float32_and_returns_a_plain_cpu_model():
+@pytest.mark.parametrize("net", [TINY_NET, dataclasses.replace(TINY_NET, conv_kernels=(4, 3, 3))],
+                         ids=["direct", "space-to-depth first layer"])
+def test_bf16_training_learns_like_float32_and_returns_a_plain_cpu_model(net):
     inputs, targets, ids = _data(48)
     finals = {}
     for precision in ("float32", "bf16"):
-        config = PerceptionTrainConfig(model=TINY_NET, epochs=6, batch_size=8,
+        config = PerceptionTrainConfig(model=net, epochs=6, batch_size=8,
                                        precision=precision)
         model, history = train_spatial_autoencoder(inputs, targets, ids, config, progress=False)
         finals[precision] = history["recon_loss"][-1]

@@ -30,7 +30,8 @@ from dppt.perception import (
     spatial_soft_argmax,
     train_spatial_autoencoder,
 )
-from dppt.perception.train import epoch_order, smoothness_penalty
+from dppt.perception.spatial_autoencoder import SpaceToDepthConv2d
+from dppt.perception.train import _stored_bf16, epoch_order, smoothness_penalty
 
 matplotlib.use("Agg")
 
@@ -110,6 +111,56 @@ def test_model_shapes_and_bad_input():
         model.encode(torch.randn(2, 3, 100, 100))
     with pytest.raises(ValueError, match="conv_kernels"):
         SpatialAutoencoderConfig(conv_kernels=(3, 3))
+
+
+@pytest.mark.parametrize("kernel, stride, channels, size", [(8, 4, 3, 200), (8, 4, 3, 203),
+                                                          (4, 2, 5, 31), (6, 3, 2, 20)])
+def test_space_to_depth_form_equals_the_strided_convolution(kernel, stride, channels, size):
+    torch.manual_seed(0)
+    conv = SpaceToDepthConv2d(channels, 6, kernel, stride).double()
+    images = torch.randn(3, channels, size, size, dtype=torch.float64)
+    want = conv(images)
+    for c, x in ((conv, images), (conv.to(memory_format=torch.channels_last),
+                                  images.contiguous(memory_format=torch.channels_last))):
+        blocks = c.to_blocks(x)
+        assert blocks.shape == (3, stride**2 * channels, size // stride, size // stride)
+        assert blocks.is_contiguous(memory_format=torch.channels_last)
+        torch.testing.assert_close(c.forward_blocks(blocks), want, rtol=0, atol=1e-12)
+
+
+def test_only_unpadded_strided_convolutions_have_a_space_to_depth_form():
+    assert SpaceToDepthConv2d(3, 4, 8, 4).block == 4
+    for args in ((5, 2), (3, 1), (8, 4, 1)):  # stride not dividing, no stride, padding
+        conv = SpaceToDepthConv2d(3, 4, *args)
+        assert conv.block is None
+        with pytest.raises(ValueError, match="no space-to-depth form"):
+            conv.to_blocks(torch.zeros(1, 3, 16, 16))
+
+
+def test_blocked_encoding_equals_the_plain_one_and_the_decoder_ignores_autocast():
+    model = SpatialAutoencoder(SpatialAutoencoderConfig()).double().eval()
+    images = torch.randn(2, 3, 200, 200, dtype=torch.float64)
+    features = model.encode(images)
+    torch.testing.assert_close(model.encode(model.to_blocks(images), blocked=True), features,
+                               rtol=0, atol=1e-12)
+    model = model.float()
+    features = features.float()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        recon = model.decode(features)
+    assert recon.dtype == torch.float32  # the decoder runs in float32 under bf16 autocast
+    assert torch.equal(recon, model.decode(features))
+
+
+def test_bf16_training_stores_the_first_layer_blocks_in_chunks():
+    model = SpatialAutoencoder(SpatialAutoencoderConfig())
+    images = torch.randn(5, 3, 200, 200)
+    want = model.to_blocks(images.to(torch.bfloat16)).permute(0, 2, 3, 1)
+    for chunk in (2, 256):
+        stored = _stored_bf16(model, images, blocked=True, chunk=chunk)
+        assert stored.dtype == torch.bfloat16 and stored.is_contiguous()
+        assert torch.equal(stored, want)
+    plain = _stored_bf16(model, images, blocked=False, chunk=2)
+    assert torch.equal(plain, images.permute(0, 2, 3, 1).to(torch.bfloat16))
 
 
 def test_feature_pixels_maps_minus_one_and_one_to_the_extent():

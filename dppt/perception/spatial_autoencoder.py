@@ -25,6 +25,10 @@ removes most of the cost. Measured (torch 2.13 CPU, 2 threads, fused Adam): ~58 
 forward + backward + step of a batch of 32 (stride-2 first layers with 16-32 filters: 100-170
 ms), so an epoch over the 5400 paper images is ~10 s and the protocol's 20 epochs ~3.5 min (the
 committed paper run, on a busier machine, took about 11 min: ``results/perception``).
+
+bf16 training on the CPU (docs/design.md §6) keeps the last conv layer, the soft-argmax and the
+decoder in float32, and feeds the first layer its inputs as space-to-depth blocks
+(:class:`SpaceToDepthConv2d`).
 """
 
 from __future__ import annotations
@@ -64,6 +68,50 @@ def spatial_soft_argmax(features: Tensor, temperature: Tensor | float) -> Tensor
     x = (probs.sum(dim=2) * xs).sum(dim=-1)  # marginal over rows, then E[column]
     y = (probs.sum(dim=3) * ys).sum(dim=-1)  # marginal over columns, then E[row]
     return torch.stack((x, y), dim=-1).reshape(b, 2 * c)
+
+
+class SpaceToDepthConv2d(nn.Conv2d):
+    """A strided convolution that can also take its input as space-to-depth blocks.
+
+    A valid ``k×k`` convolution with stride ``s`` (``s`` dividing ``k``) equals a stride-1
+    ``(k/s)×(k/s)`` convolution over the image regrouped into ``s×s`` blocks (``s²·C`` channels)
+    with its weights regrouped alike: the same products, summed in another order. bf16 training
+    on the CPU stores its images in that form once (:meth:`to_blocks`), because oneDNN's bf16
+    kernels are slow for the first layer's 8×8 stride-4 window over 3 channels and fast for 2×2
+    over 48: ~7 % more training images/s (2-core Xeon, batch 32). Regrouping every batch instead
+    costs as much as it saves; in float32 the direct form is the faster one. Parameters are the
+    plain convolution's (same ``weight``, ``bias``, checkpoints) and ``forward`` is unchanged.
+    """
+
+    @property
+    def block(self) -> int | None:
+        """The block side ``s`` where the layer has a block form, else None."""
+        (k, k2), (s, s2) = self.kernel_size, self.stride
+        plain = self.padding == (0, 0) and self.dilation == (1, 1) and self.groups == 1
+        return s if plain and k == k2 and s == s2 and s > 1 and k % s == 0 else None
+
+    def to_blocks(self, images: Tensor) -> Tensor:
+        """``[B, C, H, W]`` → ``[B, s²·C, H/s, W/s]``, channels-last (rows and columns that no
+        window reaches are dropped). Pixel ``(i, j)`` of a block, channel ``ch``, becomes
+        channel ``(i·s + j)·C + ch``, so the NHWC copy moves runs of ``s·C`` values."""
+        s = self.block
+        if s is None:
+            raise ValueError(f"a {self.kernel_size} convolution with stride {self.stride}, "
+                             f"padding {self.padding} has no space-to-depth form")
+        b, c, h, w = images.shape
+        h, w = h // s, w // s
+        return (images.permute(0, 2, 3, 1)[:, :h * s, :w * s]
+                .reshape(b, h, s, w, s * c).transpose(2, 3)
+                .reshape(b, h, w, s * s * c).permute(0, 3, 1, 2))
+
+    def forward_blocks(self, blocks: Tensor) -> Tensor:
+        """The layer's output from :meth:`to_blocks`'s form (equal to ``forward(images)``)."""
+        s = self.block
+        o, c, k, _ = self.weight.shape
+        n = k // s
+        weight = (self.weight.reshape(o, c, n, s, n, s).permute(0, 3, 5, 1, 2, 4)
+                  .reshape(o, s * s * c, n, n))
+        return nn.functional.conv2d(blocks, weight, self.bias)
 
 
 @dataclass(frozen=True)
@@ -153,7 +201,8 @@ class SpatialAutoencoder(nn.Module):
         last = len(config.conv_channels) - 1
         for i, (out, k, s) in enumerate(zip(config.conv_channels, config.conv_kernels,
                                             config.conv_strides, strict=True)):
-            layers.append(nn.Conv2d(channels, out, k, s, bias=not (config.batch_norm and i < last)))
+            layers.append(SpaceToDepthConv2d(channels, out, k, s,
+                                             bias=not (config.batch_norm and i < last)))
             if i < last:  # the last layer's raw responses feed the softmax
                 if config.batch_norm:
                     layers.append(nn.BatchNorm2d(out))
@@ -181,27 +230,46 @@ class SpatialAutoencoder(nn.Module):
             raise ValueError(f"images must be [B, {c}, {n}, {n}] (mean-centred RGB), "
                              f"got shape {tuple(images.shape)}")
 
-    def encode(self, images: Tensor) -> Tensor:
-        """``f_p``: mean-centred images ``[B, 3, 200, 200]`` → feature points ``[B, 16]``."""
+    def to_blocks(self, images: Tensor) -> Tensor:
+        """Images in the first layer's space-to-depth form (:class:`SpaceToDepthConv2d`), for
+        ``encode(..., blocked=True)``: how bf16 training on the CPU stores its inputs."""
         self._check(images)
-        hidden = self.conv[:-1](images)
+        return self.conv[0].to_blocks(images)
+
+    def encode(self, images: Tensor, blocked: bool = False) -> Tensor:
+        """``f_p``: mean-centred images ``[B, 3, 200, 200]`` → feature points ``[B, 16]``.
+
+        With ``blocked`` the input is :meth:`to_blocks` of the images (the same result, up to
+        the order of the first layer's sums).
+        """
+        if blocked:
+            hidden = self.conv[1:-1](self.conv[0].forward_blocks(images))
+        else:
+            self._check(images)
+            hidden = self.conv[:-1](images)
         # Under bf16 autocast the last layer and the soft-argmax stay float32: its responses are
         # divided by a temperature of ~0.05, so bf16's 8-bit mantissa becomes logit noise of ~1;
         # with the whole stack in bf16 the paper variant's points never found the object
         # (13.6 cm median read-out against 0.49 cm in float32), with this layer in float32 they
         # did (0.41 cm). In float32 this is exactly ``self.conv(images)``.
         with torch.autocast(hidden.device.type, enabled=False):
-            responses = self.conv[-1](hidden.float())
+            responses = self.conv[-1](hidden.to(self.conv[-1].weight.dtype))
         return spatial_soft_argmax(responses, self.temperature)
 
     def decode(self, features: Tensor) -> Tensor:
         """Feature points ``[B, 16]`` → grayscale reconstruction ``[B, 60, 60]``."""
         n = self.config.recon_size
-        return self.decoder(features).view(-1, n, n)
+        # Under bf16 autocast the decoder stays float32 on the CPU: at batch 32 its 7.2 M-weight
+        # 2000→3600 layer is memory-bound, and autocast's two casts of that weight per step
+        # (to bf16 forward, its gradient back to float32) made it 20 ms a step against 8.5 ms in
+        # float32 (2-core Xeon). In float32 this is exactly ``self.decoder(features)``.
+        with torch.autocast("cpu", enabled=False):  # the points come out float32 already
+            return self.decoder(features).view(-1, n, n)
 
-    def forward(self, images: Tensor) -> tuple[Tensor, Tensor]:
-        """Returns ``(features [B, 16], reconstruction [B, 60, 60])``."""
-        features = self.encode(images)
+    def forward(self, images: Tensor, blocked: bool = False) -> tuple[Tensor, Tensor]:
+        """Returns ``(features [B, 16], reconstruction [B, 60, 60])`` (``blocked``: as
+        :meth:`encode`)."""
+        features = self.encode(images, blocked)
         return features, self.decode(features)
 
 

@@ -178,9 +178,10 @@ def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.
         ``smoothness`` (means over the epoch's batches), final ``temperature``, ``seconds``,
         ``images_per_second`` and ``steps``.
 
-    Under ``precision="bf16"`` the forward pass runs in bf16 autocast (float32 master weights,
-    loss and soft-argmax in float32) on channels-last batches. (Denormals are flushed to zero
-    process-wide by ``import dppt``: a 2.3× speed-up of this loop on this CPU.)
+    Under ``precision="bf16"`` the forward pass runs in bf16 autocast (float32 master weights;
+    the last conv layer, soft-argmax, decoder and loss in float32) on channels-last batches,
+    stored as the first layer's space-to-depth blocks (docs/design.md §6). (Denormals are
+    flushed to zero process-wide by ``import dppt``: a 2.3× speed-up of this loop on this CPU.)
     """
     config = config or PerceptionTrainConfig()
     _check_data(inputs, targets, sequence_ids, config.model)
@@ -196,10 +197,12 @@ def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.
     batches = [(i, min(i + bs, n)) for i in range(0, n, bs)]
     if len(batches) > 1 and batches[-1][1] - batches[-1][0] < 2:  # a 1-image batch breaks BN
         batches = batches[:-1]
+    # bf16 on the CPU: the images are stored once as NHWC bf16 (what autocast would cast every
+    # batch to), in the first layer's space-to-depth form where it has one; a gathered batch is
+    # then a channels-last view, no per-batch conversion
+    blocked = hw.channels_last and model.conv[0].block is not None
     if hw.channels_last:
-        # stored once as NHWC bf16 (what autocast would cast every batch to): a gathered batch
-        # is then a channels-last view, no per-batch conversion
-        inputs = inputs.permute(0, 2, 3, 1).to(torch.bfloat16).contiguous()
+        inputs = _stored_bf16(model, inputs, blocked)
     x_buf = inputs.new_empty((bs, *inputs.shape[1:]))
     y_buf = targets.new_empty((bs, *targets.shape[1:]))
     history: dict[str, Any] = {"loss": [], "recon_loss": [], "smoothness": []}
@@ -218,7 +221,7 @@ def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.
             x = x.permute(0, 3, 1, 2) if hw.channels_last else x.to(hw.device)
             y = torch.index_select(targets, 0, idx, out=y_buf[:b - a]).to(hw.device)
             with hw.autocast():
-                features, recon = model(x)
+                features, recon = model(x, blocked)
             recon_loss = torch.nn.functional.mse_loss(recon.float(), y)
             smooth = smoothness_penalty(features.float(), pair_ok[a:b - 1],
                                         config.smoothness_form)
@@ -245,6 +248,20 @@ def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.
     # back to the CPU and the default memory format: the same model whether trained here or
     # loaded from its checkpoint
     return model.to("cpu", memory_format=torch.contiguous_format).eval(), history
+
+
+def _stored_bf16(model: SpatialAutoencoder, inputs: Tensor, blocked: bool,
+                 chunk: int = 256) -> Tensor:
+    """``inputs`` as contiguous NHWC bf16, as space-to-depth blocks if ``blocked``; converted in
+    chunks so that no second full-size copy is held."""
+    def convert(x: Tensor) -> Tensor:
+        x = x.to(torch.bfloat16)
+        return (model.to_blocks(x) if blocked else x).permute(0, 2, 3, 1)
+
+    out = torch.empty((len(inputs), *convert(inputs[:1]).shape[1:]), dtype=torch.bfloat16)
+    for i in range(0, len(inputs), chunk):
+        out[i:i + chunk] = convert(inputs[i:i + chunk])
+    return out
 
 
 def _random_set(model_config: SpatialAutoencoderConfig, n: int, seed: int
@@ -313,7 +330,7 @@ def measure_train_ratio(model_config: SpatialAutoencoderConfig | None = None,
 
 
 def measure_precision_speedup(model_config: SpatialAutoencoderConfig | None = None,
-                              batch_size: int = 32, n_batches: int = 10, repeats: int = 3,
+                              batch_size: int = 32, n_batches: int = 20, repeats: int = 5,
                               seed: int = 0) -> dict[str, float | None]:
     """``perception_train_speedup``: training images/s in bf16 over float32, same batches.
 
