@@ -89,6 +89,9 @@ class PerceptionProtocol:
     lr: float = knob(1e-3, "Adam learning rate")
     batch_size: int = knob(32, "training minibatch size")
     smoothness_weight: float = knob(0.01, "weight of the feature-point smoothness term")
+    restart_above_cm: float = knob(10.0, "restart a training draw whose feature points missed "
+                                   "the object after one epoch (median training-set read-out "
+                                   "error above this, cm; 0: never)")
     n_fit: int = knob(150, "renders per task region to fit the linear read-out")
     n_eval: int = knob(100, "held-out renders per task region and distractor condition")
     seed: int = knob(0, "dataset, training and evaluation seed")

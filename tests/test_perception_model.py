@@ -30,8 +30,14 @@ from dppt.perception import (
     spatial_soft_argmax,
     train_spatial_autoencoder,
 )
+from dppt.perception import train as train_module
 from dppt.perception.spatial_autoencoder import SpaceToDepthConv2d
-from dppt.perception.train import _stored_bf16, epoch_order, smoothness_penalty
+from dppt.perception.train import (
+    _stored_bf16,
+    epoch_order,
+    missed_object_cm,
+    smoothness_penalty,
+)
 
 matplotlib.use("Agg")
 
@@ -263,12 +269,65 @@ def test_briefly_trained_model_tracks_the_object_better_than_untrained(scene):
     # Distractors are in the evaluation images only, the read-out is fit on clean ones.
     assert trained_cm < 2.0, (trained_cm, untrained_cm)
     assert trained_cm < 0.25 * untrained_cm, (trained_cm, untrained_cm)
+    # the missed-object check (even images fit, odd ones score) tells the two apart as well
+    eval_x, eval_pos = scene["eval"]
+    checks = [missed_object_cm(m, eval_x, eval_pos, np.arange(len(eval_x)))
+              for m in (model, untrained)]
+    assert checks[0] < 0.25 * checks[1], checks
 
     (eval_x, _), extent = scene["eval"], model.config.pixel_extent
     fig = feature_points_figure(list(eval_x[:2]), list(encode_images(model, eval_x[:2])), extent)
     drawn = fig.axes[0].collections[0].get_offsets()
     np.testing.assert_allclose(drawn, feature_pixels(encode_images(model, eval_x[:1])[0],
                                                      extent), rtol=1e-6)
+
+
+def _restart_case(monkeypatch, checks, **config):
+    """A small training run whose missed-object check returns ``checks`` in turn."""
+    calls = iter(checks)
+    monkeypatch.setattr(train_module, "CHECK_IMAGES", 8)
+    monkeypatch.setattr(train_module, "missed_object_cm", lambda *args: next(calls))
+    gen = torch.Generator().manual_seed(0)
+    inputs, targets = torch.randn(16, 3, 48, 48, generator=gen), torch.rand(16, 12, 12)
+    ids, positions = np.arange(16) // 4, np.zeros((16, 2))
+    base = dict(model=SMALL, epochs=2, batch_size=8, seed=3)
+    restarted, history = train_spatial_autoencoder(
+        inputs, targets, ids, PerceptionTrainConfig(**base, **config), progress=False,
+        positions=positions)
+    return restarted, history, (inputs, targets, ids, base)
+
+
+def _same_weights(a: SpatialAutoencoder, b: SpatialAutoencoder) -> bool:
+    return all(torch.equal(x, y) for x, y in zip(a.state_dict().values(),
+                                                 b.state_dict().values(), strict=True))
+
+
+def test_a_draw_that_missed_the_object_restarts_from_the_next_seed(monkeypatch):
+    model, history, (inputs, targets, ids, base) = _restart_case(monkeypatch, [30.0, 25.0, 1.0])
+    assert history["restarts"] == 2 and history["missed_object_cm"] == [30.0, 25.0, 1.0]
+    assert len(history["recon_loss"]) == 2  # the kept draw's epochs only
+    direct, _ = train_spatial_autoencoder(inputs, targets, ids,
+                                          PerceptionTrainConfig(**{**base, "seed": 2003}),
+                                          progress=False)
+    assert _same_weights(model, direct)  # exactly the draw of seed 3 + 2·1000
+
+
+def test_a_draw_that_found_the_object_trains_as_without_the_check(monkeypatch):
+    model, history, (inputs, targets, ids, base) = _restart_case(monkeypatch, [2.0])
+    assert history["restarts"] == 0 and history["missed_object_cm"] == [2.0]
+    plain, plain_history = train_spatial_autoencoder(inputs, targets, ids,
+                                                     PerceptionTrainConfig(**base),
+                                                     progress=False)
+    assert _same_weights(model, plain) and plain_history["missed_object_cm"] == []
+
+
+def test_restarts_are_bounded_and_can_be_switched_off(monkeypatch):
+    _, history, _ = _restart_case(monkeypatch, [30.0, 30.0], max_restarts=1)
+    assert history["restarts"] == 1 and history["missed_object_cm"] == [30.0, 30.0]
+    _, history, _ = _restart_case(monkeypatch, [], restart_above_cm=None)
+    assert history["restarts"] == 0 and history["missed_object_cm"] == []
+    with pytest.raises(ValueError, match="restart_above_cm"):
+        PerceptionTrainConfig(restart_above_cm=-1.0)
 
 
 def test_measure_train_ratio_reports_both_loops():

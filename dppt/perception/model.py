@@ -50,6 +50,7 @@ def perception_model(variant: str, protocol: PerceptionProtocol | str = "paper"
                           seed=p.seed),
             PerceptionTrainConfig(model=network, epochs=p.epochs, batch_size=p.batch_size,
                                   lr=p.lr, smoothness_weight=p.smoothness_weight, seed=p.seed,
+                                  restart_above_cm=p.restart_above_cm or None,
                                   device=hw.device, precision=hw.precision))
 
 
@@ -119,7 +120,8 @@ def train_or_load(data: PerceptionDataset, config: PerceptionTrainConfig,
     if use_cache and (model := _load(stem, config, data.content_hash)) is not None:
         return model, read_metadata(stem)["extra"]["history"], True
     model, history = train_spatial_autoencoder(data.inputs(progress), data.target_tensor(),
-                                               data.sequence_ids, config, progress, on_epoch)
+                                               data.sequence_ids, config, progress, on_epoch,
+                                               positions=data.object_pos[:, :2])
     if use_cache:
         save_spatial_autoencoder(stem, model, data_hash=data.content_hash,
                                  extra={"history": history, "train_config": config})

@@ -172,6 +172,8 @@ def train_perception(variant: str, protocol: PerceptionProtocol, out: str | Path
         "eval_seconds": eval_seconds,
         "train_images_per_second": history["images_per_second"],
         "temperature": history["temperature"],
+        "restarts": history.get("restarts", 0),
+        "missed_object_cm": history.get("missed_object_cm", []),
         "n_train_images": len(data),
         "train_recon_loss_per_epoch": history["recon_loss"],
         "train_smoothness_per_epoch": history["smoothness"],

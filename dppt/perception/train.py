@@ -47,7 +47,9 @@ class PerceptionTrainConfig:
     ``"acceleration"`` (Finn's second difference ``g_slow``) or ``"none"``. ``window``: how many
     consecutive frames of a sequence are kept together in a batch (≥ 3 for ``acceleration``).
     ``device``/``precision``: where and how to train (:class:`dppt.hardware.Hardware`), part of
-    the config and so of the model's cache key.
+    the config and so of the model's cache key. ``restart_above_cm``/``max_restarts``: when the
+    object positions are given, a draw whose feature points missed the object after its first
+    epoch is restarted from a fresh initialisation (:func:`missed_object_cm`; None: never).
     """
 
     model: SpatialAutoencoderConfig = field(default_factory=SpatialAutoencoderConfig)
@@ -61,9 +63,15 @@ class PerceptionTrainConfig:
     seed: int = 0
     device: str = "cpu"  #: resolved (``cpu``/``cuda``): :func:`dppt.hardware.resolve`
     precision: str = "float32"  #: resolved (``float32``/``bf16``)
+    restart_above_cm: float | None = 10.0  #: the missed-object check (:func:`missed_object_cm`)
+    max_restarts: int = 3
 
     def __post_init__(self) -> None:
         Hardware(self.device, self.precision)  # validates
+        if self.restart_above_cm is not None and not self.restart_above_cm > 0:
+            raise ValueError(f"restart_above_cm must be > 0 or None, got {self.restart_above_cm}")
+        if self.max_restarts < 0:
+            raise ValueError(f"max_restarts must be >= 0, got {self.max_restarts}")
         if self.smoothness_form not in SMOOTHNESS_FORMS:
             raise ValueError(f"smoothness_form must be one of {SMOOTHNESS_FORMS}, "
                              f"got {self.smoothness_form!r}")
@@ -155,11 +163,38 @@ def _optimizer(model: SpatialAutoencoder, lr: float, weight_decay: float) -> tor
     return torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay, fused=True)
 
 
+RESTART_SEED_STRIDE = 1000  #: restart k trains from seed + 1000·k
+CHECK_IMAGES = 512  #: training images the missed-object check encodes
+
+
+def missed_object_cm(model: SpatialAutoencoder, images: Tensor, positions: np.ndarray,
+                     sequence_ids: np.ndarray) -> float:
+    """Whether the feature points found the object, from training images only: the median
+    error (cm) of a linear read-out fitted on the images of even sequences and scored on those
+    of odd ones.
+
+    About one training draw in nine of the paper-profile robust variant never finds the object
+    (seeds 0–8 of two builds of the bf16 kernels: the points settle on other features from the
+    first epoch on, and the held-out read-out error stays at 11–15 cm, chance level, for all 20
+    epochs). After one epoch this check separates them by an order of magnitude: 1.8–2.1 cm
+    for draws that learnt, 23–25 cm for those that did not (docs/design.md §6).
+    """
+    from dppt.perception.readout import readout_error_cm
+    from dppt.perception.spatial_autoencoder import encode_images
+
+    features = encode_images(model, images).numpy()
+    fit = np.asarray(sequence_ids) % 2 == 0
+    errors = readout_error_cm(features[fit], positions[fit], features[~fit], positions[~fit])
+    return float(np.median(errors))
+
+
 def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.ndarray,
                               config: PerceptionTrainConfig | None = None,
                               progress: bool = True,
                               on_epoch: Callable[[int, SpatialAutoencoder], dict[str, float]]
-                              | None = None) -> tuple[SpatialAutoencoder, dict[str, Any]]:
+                              | None = None,
+                              positions: np.ndarray | None = None
+                              ) -> tuple[SpatialAutoencoder, dict[str, Any]]:
     """Train a spatial autoencoder; deterministic given ``config.seed``.
 
     Args:
@@ -172,11 +207,17 @@ def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.
             in train mode afterwards); the values it returns are appended to ``history[name]``
             (the convergence curves of held-out error against epoch). Its time is not counted
             in ``seconds``.
+        positions: ``[N, 2]`` object positions (m). With them (and at least 512 images, so
+            that half of them fit a read-out), a draw that missed the object after its first
+            epoch (:func:`missed_object_cm` above ``config.restart_above_cm``) is restarted
+            from seed ``config.seed + 1000·k``, at most ``config.max_restarts`` times; a draw
+            that passes trains on exactly as without the check.
 
     Returns:
         The model in eval mode and a history dict with per-epoch ``loss``, ``recon_loss`` and
-        ``smoothness`` (means over the epoch's batches), final ``temperature``, ``seconds``,
-        ``images_per_second`` and ``steps``.
+        ``smoothness`` (means over the epoch's batches), final ``temperature``, ``seconds``
+        (all draws), ``images_per_second``, ``steps``, ``restarts`` and ``missed_object_cm``
+        (the check of each draw, empty without positions).
 
     Under ``precision="bf16"`` the forward pass runs in bf16 autocast (float32 master weights;
     the last conv layer, soft-argmax, decoder and loss in float32) on channels-last batches,
@@ -190,61 +231,87 @@ def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.
     n, bs = len(inputs), config.batch_size
     if n < 2:
         raise ValueError(f"need at least 2 training images, got {n}")
+    check = None
+    if positions is not None and config.restart_above_cm is not None and n >= CHECK_IMAGES:
+        positions = np.asarray(positions, dtype=np.float64)
+        if positions.shape != (n, 2):
+            raise ValueError(f"positions must be [{n}, 2] (m), got shape {positions.shape}")
+        pick = np.sort(np.random.default_rng(config.seed).permutation(n)[:CHECK_IMAGES])
+        check_set = (inputs[pick].clone(), positions[pick], sequence_ids[pick])
+        check = lambda model: missed_object_cm(model, *check_set)  # noqa: E731
     hw = Hardware(config.device, config.precision)
-    model = hw.module(_seeded_model(config.model, config.seed)).train()
-    optimizer = _optimizer(model, config.lr, config.weight_decay)
-    rng = np.random.default_rng(config.seed)
     batches = [(i, min(i + bs, n)) for i in range(0, n, bs)]
     if len(batches) > 1 and batches[-1][1] - batches[-1][0] < 2:  # a 1-image batch breaks BN
         batches = batches[:-1]
     # bf16 on the CPU: the images are stored once as NHWC bf16 (what autocast would cast every
     # batch to), in the first layer's space-to-depth form where it has one; a gathered batch is
     # then a channels-last view, no per-batch conversion
+    model = hw.module(_seeded_model(config.model, config.seed)).train()
     blocked = hw.channels_last and model.conv[0].block is not None
     if hw.channels_last:
         inputs = _stored_bf16(model, inputs, blocked)
     x_buf = inputs.new_empty((bs, *inputs.shape[1:]))
     y_buf = targets.new_empty((bs, *targets.shape[1:]))
-    history: dict[str, Any] = {"loss": [], "recon_loss": [], "smoothness": []}
+    checks: list[float] = []
     bar = tqdm(total=config.epochs * len(batches), desc="spatial autoencoder", unit="batch",
                disable=not progress)
     seconds = 0.0
-    for epoch in range(1, config.epochs + 1):
-        start = time.perf_counter()
-        order = epoch_order(sequence_ids, config.window, rng)
-        pair_ok = torch.from_numpy(_smoothness_masks(order, sequence_ids)).to(hw.device)
-        order_t = torch.from_numpy(order)
-        sums = torch.zeros(2, device=hw.device)
-        for a, b in batches:
-            idx = order_t[a:b]
-            x = torch.index_select(inputs, 0, idx, out=x_buf[:b - a])
-            x = x.permute(0, 3, 1, 2) if hw.channels_last else x.to(hw.device)
-            y = torch.index_select(targets, 0, idx, out=y_buf[:b - a]).to(hw.device)
-            with hw.autocast():
-                features, recon = model(x, blocked)
-            recon_loss = torch.nn.functional.mse_loss(recon.float(), y)
-            smooth = smoothness_penalty(features.float(), pair_ok[a:b - 1],
-                                        config.smoothness_form)
-            loss = recon_loss + config.smoothness_weight * smooth
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            sums += torch.stack((recon_loss.detach(), smooth.detach()))
-            bar.update()
-        recon_mean, smooth_mean = (sums / len(batches)).tolist()
-        seconds += time.perf_counter() - start
-        history["recon_loss"].append(recon_mean)
-        history["smoothness"].append(smooth_mean)
-        history["loss"].append(recon_mean + config.smoothness_weight * smooth_mean)
-        bar.set_postfix(recon=f"{recon_mean:.4g}", smooth=f"{smooth_mean:.3g}")
-        if on_epoch is not None:
-            for name, value in on_epoch(epoch, model.eval()).items():
-                history.setdefault(name, []).append(value)
-            model.train()
+    for restart in range(config.max_restarts + 1):
+        seed = config.seed + RESTART_SEED_STRIDE * restart
+        if restart:
+            model = hw.module(_seeded_model(config.model, seed)).train()
+        optimizer = _optimizer(model, config.lr, config.weight_decay)
+        rng = np.random.default_rng(seed)
+        history: dict[str, Any] = {"loss": [], "recon_loss": [], "smoothness": []}
+        for epoch in range(1, config.epochs + 1):
+            start = time.perf_counter()
+            order = epoch_order(sequence_ids, config.window, rng)
+            pair_ok = torch.from_numpy(_smoothness_masks(order, sequence_ids)).to(hw.device)
+            order_t = torch.from_numpy(order)
+            sums = torch.zeros(2, device=hw.device)
+            for a, b in batches:
+                idx = order_t[a:b]
+                x = torch.index_select(inputs, 0, idx, out=x_buf[:b - a])
+                x = x.permute(0, 3, 1, 2) if hw.channels_last else x.to(hw.device)
+                y = torch.index_select(targets, 0, idx, out=y_buf[:b - a]).to(hw.device)
+                with hw.autocast():
+                    features, recon = model(x, blocked)
+                recon_loss = torch.nn.functional.mse_loss(recon.float(), y)
+                smooth = smoothness_penalty(features.float(), pair_ok[a:b - 1],
+                                            config.smoothness_form)
+                loss = recon_loss + config.smoothness_weight * smooth
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                sums += torch.stack((recon_loss.detach(), smooth.detach()))
+                bar.update()
+            recon_mean, smooth_mean = (sums / len(batches)).tolist()
+            seconds += time.perf_counter() - start
+            history["recon_loss"].append(recon_mean)
+            history["smoothness"].append(smooth_mean)
+            history["loss"].append(recon_mean + config.smoothness_weight * smooth_mean)
+            bar.set_postfix(recon=f"{recon_mean:.4g}", smooth=f"{smooth_mean:.3g}")
+            if epoch == 1 and check is not None:
+                start = time.perf_counter()
+                checks.append(check(model))
+                model.train()
+                seconds += time.perf_counter() - start
+                if checks[-1] > config.restart_above_cm and restart < config.max_restarts:
+                    bar.write(f"spatial autoencoder: seed {seed} missed the object "
+                              f"({checks[-1]:.1f} cm after one epoch); restarting")
+                    bar.reset()
+                    break
+            if on_epoch is not None:
+                for name, value in on_epoch(epoch, model.eval()).items():
+                    history.setdefault(name, []).append(value)
+                model.train()
+        else:
+            break  # every epoch ran: this draw is the model
     bar.close()
     steps = config.epochs * len(batches)
     history.update(temperature=float(model.temperature.detach()), seconds=seconds, steps=steps,
-                   images_per_second=sum(b - a for a, b in batches) * config.epochs / seconds)
+                   images_per_second=sum(b - a for a, b in batches) * config.epochs / seconds,
+                   restarts=restart, missed_object_cm=checks)
     # back to the CPU and the default memory format: the same model whether trained here or
     # loaded from its checkpoint
     return model.to("cpu", memory_format=torch.contiguous_format).eval(), history
