@@ -34,7 +34,12 @@ from torch import Tensor
 from tqdm.auto import tqdm
 
 from dppt.hardware import Hardware, bf16_supported
-from dppt.perception.spatial_autoencoder import SpatialAutoencoder, SpatialAutoencoderConfig
+from dppt.perception.readout import readout_error_cm
+from dppt.perception.spatial_autoencoder import (
+    SpatialAutoencoder,
+    SpatialAutoencoderConfig,
+    encode_images,
+)
 
 SMOOTHNESS_FORMS = ("velocity", "acceleration", "none")
 
@@ -176,12 +181,9 @@ def missed_object_cm(model: SpatialAutoencoder, images: Tensor, positions: np.nd
     About one training draw in nine of the paper-profile robust variant never finds the object
     (seeds 0–8 of two builds of the bf16 kernels: the points settle on other features from the
     first epoch on, and the held-out read-out error stays at 11–15 cm, chance level, for all 20
-    epochs). After one epoch this check separates them by an order of magnitude: 1.8–2.1 cm
-    for draws that learnt, 23–25 cm for those that did not (docs/design.md §6).
+    epochs). After one epoch this check separates them by an order of magnitude: 1.8–2.3 cm
+    for draws that learnt, 23–29 cm for those that did not (docs/design.md §6).
     """
-    from dppt.perception.readout import readout_error_cm
-    from dppt.perception.spatial_autoencoder import encode_images
-
     features = encode_images(model, images).numpy()
     fit = np.asarray(sequence_ids) % 2 == 0
     errors = readout_error_cm(features[fit], positions[fit], features[~fit], positions[~fit])
@@ -231,14 +233,13 @@ def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.
     n, bs = len(inputs), config.batch_size
     if n < 2:
         raise ValueError(f"need at least 2 training images, got {n}")
-    check = None
+    check_set = None  # (images, positions, sequence ids) of the missed-object check
     if positions is not None and config.restart_above_cm is not None and n >= CHECK_IMAGES:
         positions = np.asarray(positions, dtype=np.float64)
         if positions.shape != (n, 2):
             raise ValueError(f"positions must be [{n}, 2] (m), got shape {positions.shape}")
         pick = np.sort(np.random.default_rng(config.seed).permutation(n)[:CHECK_IMAGES])
         check_set = (inputs[pick].clone(), positions[pick], sequence_ids[pick])
-        check = lambda model: missed_object_cm(model, *check_set)  # noqa: E731
     hw = Hardware(config.device, config.precision)
     batches = [(i, min(i + bs, n)) for i in range(0, n, bs)]
     if len(batches) > 1 and batches[-1][1] - batches[-1][0] < 2:  # a 1-image batch breaks BN
@@ -263,50 +264,32 @@ def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.
         optimizer = _optimizer(model, config.lr, config.weight_decay)
         rng = np.random.default_rng(seed)
         history: dict[str, Any] = {"loss": [], "recon_loss": [], "smoothness": []}
+        missed = False
         for epoch in range(1, config.epochs + 1):
             start = time.perf_counter()
-            order = epoch_order(sequence_ids, config.window, rng)
-            pair_ok = torch.from_numpy(_smoothness_masks(order, sequence_ids)).to(hw.device)
-            order_t = torch.from_numpy(order)
-            sums = torch.zeros(2, device=hw.device)
-            for a, b in batches:
-                idx = order_t[a:b]
-                x = torch.index_select(inputs, 0, idx, out=x_buf[:b - a])
-                x = x.permute(0, 3, 1, 2) if hw.channels_last else x.to(hw.device)
-                y = torch.index_select(targets, 0, idx, out=y_buf[:b - a]).to(hw.device)
-                with hw.autocast():
-                    features, recon = model(x, blocked)
-                recon_loss = torch.nn.functional.mse_loss(recon.float(), y)
-                smooth = smoothness_penalty(features.float(), pair_ok[a:b - 1],
-                                            config.smoothness_form)
-                loss = recon_loss + config.smoothness_weight * smooth
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                optimizer.step()
-                sums += torch.stack((recon_loss.detach(), smooth.detach()))
-                bar.update()
-            recon_mean, smooth_mean = (sums / len(batches)).tolist()
+            recon_mean, smooth_mean = _train_epoch(model, optimizer, inputs, targets,
+                                                   sequence_ids, batches, (x_buf, y_buf),
+                                                   blocked, hw, config, rng, bar)
+            if epoch == 1 and check_set is not None:
+                checks.append(missed_object_cm(model, *check_set))
+                model.train()
+                missed = checks[-1] > config.restart_above_cm and restart < config.max_restarts
             seconds += time.perf_counter() - start
+            if missed:
+                bar.write(f"spatial autoencoder: seed {seed} missed the object "
+                          f"({checks[-1]:.1f} cm after one epoch); restarting")
+                bar.reset()
+                break
             history["recon_loss"].append(recon_mean)
             history["smoothness"].append(smooth_mean)
             history["loss"].append(recon_mean + config.smoothness_weight * smooth_mean)
             bar.set_postfix(recon=f"{recon_mean:.4g}", smooth=f"{smooth_mean:.3g}")
-            if epoch == 1 and check is not None:
-                start = time.perf_counter()
-                checks.append(check(model))
-                model.train()
-                seconds += time.perf_counter() - start
-                if checks[-1] > config.restart_above_cm and restart < config.max_restarts:
-                    bar.write(f"spatial autoencoder: seed {seed} missed the object "
-                              f"({checks[-1]:.1f} cm after one epoch); restarting")
-                    bar.reset()
-                    break
             if on_epoch is not None:
                 for name, value in on_epoch(epoch, model.eval()).items():
                     history.setdefault(name, []).append(value)
                 model.train()
-        else:
-            break  # every epoch ran: this draw is the model
+        if not missed:
+            break
     bar.close()
     steps = config.epochs * len(batches)
     history.update(temperature=float(model.temperature.detach()), seconds=seconds, steps=steps,
@@ -315,6 +298,38 @@ def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.
     # back to the CPU and the default memory format: the same model whether trained here or
     # loaded from its checkpoint
     return model.to("cpu", memory_format=torch.contiguous_format).eval(), history
+
+
+def _train_epoch(model: SpatialAutoencoder, optimizer: torch.optim.Optimizer, inputs: Tensor,
+                 targets: Tensor, sequence_ids: np.ndarray, batches: list[tuple[int, int]],
+                 buffers: tuple[Tensor, Tensor], blocked: bool, hw: Hardware,
+                 config: PerceptionTrainConfig, rng: np.random.Generator, bar: Any
+                 ) -> tuple[float, float]:
+    """One epoch over shuffled windows (:func:`epoch_order`); returns the epoch's mean
+    reconstruction loss and smoothness penalty. ``inputs`` are as stored (NHWC bf16 when
+    ``hw.channels_last``); batches are gathered into ``buffers``."""
+    x_buf, y_buf = buffers
+    order = epoch_order(sequence_ids, config.window, rng)
+    pair_ok = torch.from_numpy(_smoothness_masks(order, sequence_ids)).to(hw.device)
+    order_t = torch.from_numpy(order)
+    sums = torch.zeros(2, device=hw.device)
+    for a, b in batches:
+        idx = order_t[a:b]
+        x = torch.index_select(inputs, 0, idx, out=x_buf[:b - a])
+        x = x.permute(0, 3, 1, 2) if hw.channels_last else x.to(hw.device)
+        y = torch.index_select(targets, 0, idx, out=y_buf[:b - a]).to(hw.device)
+        with hw.autocast():
+            features, recon = model(x, blocked)
+        recon_loss = torch.nn.functional.mse_loss(recon.float(), y)
+        smooth = smoothness_penalty(features.float(), pair_ok[a:b - 1], config.smoothness_form)
+        loss = recon_loss + config.smoothness_weight * smooth
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        sums += torch.stack((recon_loss.detach(), smooth.detach()))
+        bar.update()
+    recon_mean, smooth_mean = (sums / len(batches)).tolist()
+    return recon_mean, smooth_mean
 
 
 def _stored_bf16(model: SpatialAutoencoder, inputs: Tensor, blocked: bool,
