@@ -33,7 +33,7 @@ BEHAVIORS = ("grasp", "throw")
 PERCEPTION_VARIANTS = ("paper", "robust")
 #: the paper's four algorithms, and the data-efficient ones beyond it (the ``plus`` variant)
 PAPER_ALGORITHMS = ("trpo", "vpg", "reps", "cem")
-PLUS_ALGORITHMS = ("trpo_replay",)
+PLUS_ALGORITHMS = ("trpo_replay", "more")
 REACHING_ALGORITHMS = PAPER_ALGORITHMS + PLUS_ALGORITHMS
 REACHING_VARIANTS = ("faithful", "corrected", "sb3_contrib", "no_behavior", "plus")
 #: the policy searches of Table II: faithful TRPO (the paper's) and the plus algorithms

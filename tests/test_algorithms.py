@@ -20,6 +20,8 @@ VARIANTS = [
     ("cem", CORRECTED["cem"]),
     ("trpo_replay", {}),
     ("trpo_replay", {"std_rule": "trust_region"}),
+    ("more", {}),
+    ("more", {"centred": False}),
 ]
 
 
@@ -31,7 +33,7 @@ def batch(algo, n=25, seed=0):
 
 
 def test_registry_knows_the_paper_algorithms_and_the_plus_ones():
-    assert set(ALGORITHMS) == {"trpo", "vpg", "reps", "cem", "trpo_replay"}
+    assert set(ALGORITHMS) == {"trpo", "vpg", "reps", "cem", "trpo_replay", "more"}
     for name in ALGORITHMS:
         assert make_algorithm(name.upper(), GaussianMLPPolicy(2)).name == name
     with pytest.raises(ValueError, match=r"name must be one of .*got 'ppo'"):

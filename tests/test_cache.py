@@ -88,21 +88,22 @@ def test_an_algorithm_edit_reruns_its_trials_only(package_copy, original_keys):
         keys = keys_of(package_copy)
     assert keys["models"] == original_keys["models"]  # no VAE or f_p is retrained
     changed = {k for k in keys["trials"] if keys["trials"][k] != original_keys["trials"][k]}
-    # trpo_replay builds on trpo.py (TRPO's step), so its trials re-run too
+    # trpo_replay builds on trpo.py (TRPO's step), so its trials re-run too; more does not
     trpo = {k for k in keys["trials"]
             if k.startswith(("reaching:TrialConfig:trpo/", "reaching:TrialConfig:trpo_replay/",
                              "robot_tasks:", "regimes:"))
-            and "sb3_contrib" not in k}
+            and "sb3_contrib" not in k and "/more/" not in k}
     assert changed == trpo, sorted(changed ^ trpo)
     assert not any(k.startswith(("behavior:", "perception:")) for k in changed)
 
 
-def test_a_plus_algorithm_edit_reruns_its_own_trials_only(package_copy, original_keys):
-    with edited(package_copy, "dppt/algos/trpo_replay.py", "EDITED = 1"):
+@pytest.mark.parametrize("name", ["trpo_replay", "more"])
+def test_a_plus_algorithm_edit_reruns_its_own_trials_only(package_copy, original_keys, name):
+    with edited(package_copy, f"dppt/algos/{name}.py", "EDITED = 1"):
         keys = keys_of(package_copy)
     assert keys["models"] == original_keys["models"]
     changed = {k for k in keys["trials"] if keys["trials"][k] != original_keys["trials"][k]}
-    assert changed and all("trpo_replay" in k for k in changed), sorted(changed)
+    assert changed and all(f":{name}/" in k or f"/{name}/" in k for k in changed), sorted(changed)
     assert any(k.startswith("reaching:") for k in changed)
     assert any(k.startswith("robot_tasks:") for k in changed)
 

@@ -25,7 +25,7 @@ def outputs(tmp_path_factory):
         rt.frozen_perception.cache_clear()
         # two jobs (make reproduce runs one per core); the stored tables were made serially
         run_stage("reaching", "tiny", out / "reaching", jobs=2, progress=False,
-                  algorithms=["trpo", "vpg", "reps", "cem", "trpo_replay"],
+                  algorithms=["trpo", "vpg", "reps", "cem", "trpo_replay", "more"],
                   variants=["faithful", "corrected", "plus"])
         run_stage("robot_tasks", "tiny", out / "robot_tasks", jobs=2, progress=False,
                   parts=["table2"])
@@ -60,10 +60,11 @@ def test_faithful_rows_are_bit_identical_to_the_stored_ones(outputs, stage, name
 def test_the_plus_rows_are_there_beside_them(outputs):
     table1 = pd.read_csv(outputs / "reaching" / "table1.csv")
     plus = table1[table1.variant == "plus"]
-    assert set(plus.algorithm) == {"trpo_replay"} and plus.paper.isna().all()
+    assert set(plus.algorithm) == {"trpo_replay", "more"} and plus.paper.isna().all()
     table2 = pd.read_csv(outputs / "robot_tasks" / "table2.csv")
-    replay = table2[table2.policy_search == "trpo_replay"]
-    # both regimes, both tasks, every distractor condition (benchmark too), both perceptions,
-    # robot-trained
-    assert len(replay) == 2 * 2 * 4 * 2 and set(replay.trained_in) == {"robot"}
-    assert replay.paper.isna().all()
+    for search in ("trpo_replay", "more"):
+        rows = table2[table2.policy_search == search]
+        # both regimes, both tasks, every distractor condition (benchmark too), both
+        # perceptions, robot-trained
+        assert len(rows) == 2 * 2 * 4 * 2 and set(rows.trained_in) == {"robot"}
+        assert rows.paper.isna().all()

@@ -57,7 +57,7 @@ def test_profiles_only_change_sizes():
     ({"trials": 0}, r"trials must be > 0, got 0"),
     ({"seed": -1}, r"seed must be >= 0, got -1"),
     ({"algorithms": ["ppo"]}, r"algorithms must be among \('trpo', 'vpg', 'reps', 'cem', "
-                                   r"'trpo_replay'\)"),
+                                   r"'trpo_replay', 'more'\)"),
     ({"algorithms": []}, r"algorithms must be a list of str"),
     ({"baseline": "value"}, r"baseline must be a str among \('linear', 'none'\)"),
 ])

@@ -117,10 +117,11 @@ def test_plan_passes_the_protocol_knobs_to_the_runs():
                              init_std=0.5)
     runs = rt.plan(protocol)
     trpo = [r for r in runs if r.policy_search == "trpo"]
-    plus = [r for r in runs if r.policy_search == "trpo_replay"]
+    plus = [r for r in runs if r.policy_search != "trpo"]
     # per regime, task and seed: paper and robust perception trained on the robot, paper
-    # trained in sim; the plus search trained on the robot only
-    assert len(trpo) == 2 * 2 * 2 * 3 and len(plus) == 2 * 2 * 2 * 2
+    # trained in sim; each of the two plus searches trained on the robot only
+    assert len(trpo) == 2 * 2 * 2 * 3 and len(plus) == 2 * 2 * 2 * 2 * 2
+    assert {r.policy_search for r in plus} == {"trpo_replay", "more"}
     assert {(r.perception_variant, r.trained_in) for r in trpo} == {
         ("paper", "robot"), ("robust", "robot"), ("paper", "sim")}
     assert {r.trained_in for r in plus} == {"robot"}
@@ -130,7 +131,7 @@ def test_plan_passes_the_protocol_knobs_to_the_runs():
     assert {(r.max_kl, r.baseline, r.init_std) for r in plus} == {(0.01, "linear", 0.5)}
     assert plus == [r for r in rt.plan(make_protocol("robot_tasks", "tiny", seeds=2,
                                                      init_std=0.5))
-                    if r.policy_search == "trpo_replay"]
+                    if r.policy_search != "trpo"]
     assert {r.task: r.behavior_model.behavior for r in runs} == {"grasp": "grasp",
                                                                 "throw": "throw"}
 
@@ -208,7 +209,7 @@ def test_efficiency_runs_score_the_policy_at_every_checkpoint(cache, tmp_path):
     protocol = make_protocol("robot_tasks", "tiny", parts=["efficiency"], tasks=["grasp"])
     runs = rt.efficiency_plan(protocol)
     n = protocol.n_iterations * protocol.efficiency_budget_factor
-    assert [r.policy_search for r in runs] == ["trpo", "trpo_replay"]
+    assert [r.policy_search for r in runs] == ["trpo", "trpo_replay", "more"]
     assert {(r.n_iterations, r.eval_iterations, r.conditions, r.regime, r.part)
             for r in runs} == {(n, tuple(range(1, n)), ("none",), "whole_region",
                                 "efficiency")}
@@ -218,11 +219,11 @@ def test_efficiency_runs_score_the_policy_at_every_checkpoint(cache, tmp_path):
     assert list(curve.columns) == ["task", "policy_search", "seed", "attempts", "mean_reward",
                                    "success_rate", "n_eval"]
     per_search = n * protocol.seeds  # every iteration is a checkpoint at tiny scale
-    assert len(curve) == 2 * per_search
+    assert len(curve) == 3 * per_search
     assert sorted(curve.attempts.unique()) == [k * protocol.n_attempts for k in range(1, n + 1)]
     assert set(curve.n_eval) == {protocol.efficiency_n_eval}
     summary = pd.read_csv(tmp_path / "efficiency_summary.csv")
-    assert list(summary.policy_search) == ["trpo", "trpo_replay"]
+    assert list(summary.policy_search) == ["trpo", "trpo_replay", "more"]
     assert set(summary.paper) == {1.13} and set(summary.max_attempts) == {n * 4}
     assert (tmp_path / "efficiency.png").stat().st_size > 1000
     assert not (tmp_path / "table2.csv").exists() and "table2" not in result.tables

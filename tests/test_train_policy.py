@@ -19,7 +19,7 @@ class CountingBandit(LinearBandit):
         return super().reset(n, rng)
 
 
-@pytest.mark.parametrize("name", ["trpo", "vpg", "reps", "cem", "trpo_replay"])
+@pytest.mark.parametrize("name", ["trpo", "vpg", "reps", "cem", "trpo_replay", "more"])
 def test_record_has_one_row_per_iteration_with_diagnostics(name):
     bandit = CountingBandit(2, seed=0)
     record, policy = train_policy(bandit, name, n_iterations=3, n_episodes=10, seed=0)
@@ -32,6 +32,7 @@ def test_record_has_one_row_per_iteration_with_diagnostics(name):
         "reps": {"eta", "dual_before", "dual_after", "weight_entropy", "weights_kl"},
         "cem": {"n_elites", "elite_std", "sample_std"},
         "trpo_replay": {"surrogate_before", "accepted", "buffer", "effective_attempts"},
+        "more": {"eta", "model_r2", "buffer", "step_kl"},
     }[name]
     assert common | specific <= set(record.columns)
     assert record[["mean_reward", "std_reward", "kl", "policy_std"]].notna().all().all()
@@ -39,7 +40,7 @@ def test_record_has_one_row_per_iteration_with_diagnostics(name):
 
 
 @pytest.mark.parametrize("name, kwargs", [("trpo", {}), ("cem", {}), ("reps", CORRECTED["reps"]),
-                                          ("trpo_replay", {})])
+                                          ("trpo_replay", {}), ("more", {})])
 def test_same_seed_gives_identical_records(name, kwargs):
     def run(seed):
         algo = make_algorithm(name, GaussianMLPPolicy(2, seed=seed), **kwargs)
@@ -71,7 +72,7 @@ def test_bad_arguments_raise_value_errors():
         train_policy(LinearBandit(2), "trpo", n_iterations=0)
     with pytest.raises(ValueError, match="n_episodes must be a positive integer"):
         train_policy(LinearBandit(2), "trpo", n_episodes=2.5)
-    names = r"\['cem', 'reps', 'trpo', 'trpo_replay', 'vpg'\]"
+    names = r"\['cem', 'more', 'reps', 'trpo', 'trpo_replay', 'vpg'\]"
     with pytest.raises(ValueError, match=rf"name must be one of {names}"):
         train_policy(LinearBandit(2), "ppo")
 

@@ -10,6 +10,7 @@ from typing import Any
 
 from dppt.algos.base import Algorithm
 from dppt.algos.cem import CEM
+from dppt.algos.more import ContextualMORE
 from dppt.algos.reps import REPS
 from dppt.algos.trpo import TRPO
 from dppt.algos.trpo_replay import ReplayTRPO
@@ -17,7 +18,7 @@ from dppt.algos.vpg import VPG
 from dppt.policy.gaussian_mlp import GaussianMLPPolicy
 
 ALGORITHMS: dict[str, type[Algorithm]] = {"trpo": TRPO, "vpg": VPG, "reps": REPS, "cem": CEM,
-                                          "trpo_replay": ReplayTRPO}
+                                          "trpo_replay": ReplayTRPO, "more": ContextualMORE}
 
 #: Keyword arguments of the corrected variants (the defaults are the faithful ones).
 CORRECTED: dict[str, dict[str, Any]] = {

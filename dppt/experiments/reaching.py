@@ -47,8 +47,8 @@ Variants (``variant`` column):
   140-D trajectory space, without the behaviour layer. The action ``a ∈ R^140`` is the trajectory
   ``u = a.reshape(20, 7) · scale``, ``scale`` the behaviour data's per-joint velocity std (the VAE's
   input scaling), so the initial N(0, I) policy explores velocities of the data's magnitude;
-- ``plus``: the data-efficient algorithms beyond the paper (``PLUS_ALGORITHMS``: ``trpo_replay``),
-  each with its own default configuration, fixed on reaching trials of another seed
+- ``plus``: the data-efficient algorithms beyond the paper (``PLUS_ALGORITHMS``: ``trpo_replay``
+  and ``more``), each with its own default configuration, fixed on reaching trials of another seed
   (docs/design.md §7) and not touched by the protocol's TRPO knobs.
 
 Beyond the paper the ``paper`` profile runs 10 trials (the first 3 are exactly the 3-trial
@@ -544,7 +544,7 @@ def table1_markdown(table: pd.DataFrame, refs: pd.DataFrame | None = None) -> st
 STYLES = {"faithful": "-", "corrected": "--", "sb3_contrib": ":", "no_behavior": "-.",
           "plus": "-"}
 COLOURS = {"trpo": "tab:blue", "vpg": "tab:green", "reps": "tab:orange", "cem": "tab:red",
-           "trpo_replay": "tab:purple"}
+           "trpo_replay": "tab:purple", "more": "tab:brown"}
 
 
 def fig5(curves: pd.DataFrame, path: str | Path, variants: Sequence[str] = VARIANTS,

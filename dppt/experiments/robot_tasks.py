@@ -308,7 +308,7 @@ def _search_label(search: str) -> str:
     return "faithful TRPO" if search == "trpo" else search
 
 
-SEARCH_COLOURS = {"trpo": "tab:blue", "trpo_replay": "tab:purple"}
+SEARCH_COLOURS = {"trpo": "tab:blue", "trpo_replay": "tab:purple", "more": "tab:brown"}
 
 
 def _task_panels(tasks: list[str], sharey: bool = False) -> tuple[Any, Any]:

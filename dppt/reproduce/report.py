@@ -463,8 +463,8 @@ def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
                skipped),
         "<h3>Data efficiency: attempts to the paper's score on the whole region</h3>",
         _table(dirs["robot_tasks"] / "efficiency_summary.csv", tables.efficiency_summary,
-               "Beyond the paper: faithful TRPO and the data-efficient trpo_replay (docs/"
-               "design.md §7) over the whole task region for up to 720 attempts, the "
+               "Beyond the paper: faithful TRPO and the data-efficient trpo_replay and "
+               "more (docs/design.md §7) over the whole task region for up to 720 attempts, the "
                "deterministic policy scored on 36 fresh scenes without distractors every 60 "
                "attempts; the first budget at which the mean over seeds reaches the paper's "
                "Table II score.", skipped),
@@ -474,10 +474,10 @@ def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
         figures("reaching", "fig5.png", "Fig. 5: average reward of the stochastic policy per "
                 "iteration, simulated reaching (faithful rllab defaults, as the paper)"),
         figures("reaching", "fig5_extended.png", "Fig. 5 with every variant (corrected "
-                "algorithms, sb3-contrib peer, no behaviour layer, plus: trpo_replay)"),
+                "algorithms, sb3-contrib peer, no behaviour layer, plus: trpo_replay, more)"),
         figures("robot_tasks", "fig6.png", "Fig. 6: reward of the stochastic policy against "
-                "attempts on the robot (grasping and ball throwing; faithful TRPO and "
-                "trpo_replay)"),
+                "attempts on the robot (grasping and ball throwing; faithful TRPO, "
+                "trpo_replay and more)"),
         "<h2>Fig. 7: feature points with known (top) and unknown (bottom) distractors</h2>",
         figures("perception", "*_features.png", "Fig. 7: feature points of f_p"),
         "<h2>Perception super-layer</h2>",

@@ -64,7 +64,7 @@ from dppt.reproduce.sweep import SweepResult, Trial
 
 #: the algorithm modules: a trial's code fingerprint includes only the one it trains with
 ALGORITHM_MODULES = ("dppt.algos.trpo", "dppt.algos.vpg", "dppt.algos.reps", "dppt.algos.cem",
-                     "dppt.algos.trpo_replay")
+                     "dppt.algos.trpo_replay", "dppt.algos.more")
 PEERS_MODULE = "dppt.experiments.peers"
 
 
