@@ -71,7 +71,6 @@ def unpack_model(coeffs: np.ndarray, n_context: int, action_dim: int
     upper = np.zeros((action_dim, action_dim))
     upper[rows, cols] = coeffs[:n_quadratic]
     m = (upper + upper.T) / 2  # a_i a_j's coefficient is split over (i, j) and (j, i)
-    m[np.diag_indices(action_dim)] = np.diag(upper)
     k = coeffs[n_quadratic:n_quadratic + action_dim * n_context]
     return -2.0 * m, k.reshape(action_dim, n_context)
 

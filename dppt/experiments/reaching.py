@@ -576,7 +576,8 @@ def fig5(curves: pd.DataFrame, path: str | Path, variants: Sequence[str] = VARIA
         ax.grid(alpha=0.3)
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 4), frameon=False)
-    fig.tight_layout(rect=(0, 0.06 + 0.05 * (len(labels) > 4), 1, 1))
+    rows = -(-len(labels) // 4)  # legend rows under the axes, each about 6 % of the height
+    fig.tight_layout(rect=(0, 0.06 * rows, 1, 1))
     path = Path(path)
     atomic_write(path, lambda p: fig.savefig(p, dpi=120))
     plt.close(fig)
