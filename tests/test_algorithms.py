@@ -1,5 +1,5 @@
-"""The common algorithm interface (docs/design.md §7, §10): registry, input validation and the
-restore of non-finite updates."""
+"""The common algorithm interface (docs/design.md §7, §10): registry, input validation, the
+restore of non-finite updates, and the plus algorithms on the bandit."""
 
 import copy
 
@@ -7,7 +7,16 @@ import numpy as np
 import pytest
 import torch
 
-from dppt.algos import ALGORITHMS, CORRECTED, Algorithm, make_algorithm
+from dppt.algos import (
+    ALGORITHMS,
+    CORRECTED,
+    TRPO,
+    Algorithm,
+    ContextualMORE,
+    ReplayTRPO,
+    make_algorithm,
+    train_policy,
+)
 from dppt.algos.base import centered_advantages
 from dppt.policy import GaussianMLPPolicy, LinearBandit
 
@@ -111,3 +120,19 @@ def test_centered_advantages_are_a_z_score():
 def test_base_class_is_abstract():
     with pytest.raises(NotImplementedError):
         Algorithm(GaussianMLPPolicy(2)).update(np.zeros((2, 2)), np.zeros((2, 5)), np.zeros(2))
+
+
+@pytest.mark.parametrize("cls", [ReplayTRPO, ContextualMORE])
+@pytest.mark.parametrize("state_dim", [2, 16])
+def test_plus_algorithms_improve_the_bandit_in_every_seed_and_beat_faithful_trpo(cls, state_dim):
+    eval_states = np.random.default_rng(999).standard_normal((500, state_dim))
+    for seed in range(8):
+        bandit = LinearBandit(state_dim, seed=100 + seed)
+        initial = bandit.expected_reward(GaussianMLPPolicy(state_dim, seed=seed), eval_states)
+        final = {}
+        for algorithm in (TRPO, cls):
+            _, policy = train_policy(bandit, algorithm(GaussianMLPPolicy(state_dim, seed=seed)),
+                                     seed=seed)
+            final[algorithm] = bandit.expected_reward(policy, eval_states)
+        assert final[cls] > initial + 1.0, seed
+        assert final[cls] > final[TRPO], seed

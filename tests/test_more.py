@@ -1,28 +1,13 @@
-"""Contextual MORE (dppt.algos.more; docs/design.md §7): the bandit, the model, the closed-form
-step, the window and the errors."""
+"""Contextual MORE (dppt.algos.more; docs/design.md §7): the model, the closed-form step, the
+window and the errors (the bandit: tests/test_algorithms.py)."""
 
 import numpy as np
 import pytest
 
-from dppt.algos import TRPO, ContextualMORE, make_algorithm, train_policy
+from dppt.algos import ContextualMORE, make_algorithm
 from dppt.algos.more import model_features, unpack_model
 from dppt.policy import GaussianMLPPolicy, LinearBandit
 from dppt.policy.baseline import linear_features
-
-
-@pytest.mark.parametrize("state_dim", [2, 16])
-def test_improves_the_bandit_in_every_seed_and_beats_faithful_trpo(state_dim):
-    eval_states = np.random.default_rng(999).standard_normal((500, state_dim))
-    for seed in range(8):
-        bandit = LinearBandit(state_dim, seed=100 + seed)
-        initial = bandit.expected_reward(GaussianMLPPolicy(state_dim, seed=seed), eval_states)
-        final = {}
-        for cls in (TRPO, ContextualMORE):
-            _, policy = train_policy(bandit, cls(GaussianMLPPolicy(state_dim, seed=seed)),
-                                     seed=seed)
-            final[cls] = bandit.expected_reward(policy, eval_states)
-        assert final[ContextualMORE] > initial + 1.0, seed
-        assert final[ContextualMORE] > final[TRPO], seed
 
 
 def quadratic_problem(rng, n=400, state_dim=3, action_dim=4):

@@ -1,26 +1,11 @@
-"""TRPO over every past attempt (dppt.algos.trpo_replay; docs/design.md §7): the bandit, the
-importance weights, the covariance adaptation and the errors."""
+"""TRPO over every past attempt (dppt.algos.trpo_replay; docs/design.md §7): the importance
+weights, the covariance adaptation and the errors (the bandit: tests/test_algorithms.py)."""
 
 import numpy as np
 import pytest
 
-from dppt.algos import TRPO, ReplayTRPO, make_algorithm, train_policy
+from dppt.algos import ReplayTRPO, make_algorithm
 from dppt.policy import GaussianMLPPolicy, LinearBandit
-
-
-@pytest.mark.parametrize("state_dim", [2, 16])
-def test_improves_the_bandit_in_every_seed_and_beats_faithful_trpo(state_dim):
-    eval_states = np.random.default_rng(999).standard_normal((500, state_dim))
-    for seed in range(8):
-        bandit = LinearBandit(state_dim, seed=100 + seed)
-        initial = bandit.expected_reward(GaussianMLPPolicy(state_dim, seed=seed), eval_states)
-        final = {}
-        for cls in (TRPO, ReplayTRPO):
-            _, policy = train_policy(bandit, cls(GaussianMLPPolicy(state_dim, seed=seed)),
-                                     seed=seed)
-            final[cls] = bandit.expected_reward(policy, eval_states)
-        assert final[ReplayTRPO] > initial + 1.0, seed
-        assert final[ReplayTRPO] > final[TRPO], seed
 
 
 def test_keeps_every_attempt_and_weights_the_first_batch_by_one():
