@@ -136,3 +136,9 @@ def test_plus_algorithms_improve_the_bandit_in_every_seed_and_beat_faithful_trpo
             final[algorithm] = bandit.expected_reward(policy, eval_states)
         assert final[cls] > initial + 1.0, seed
         assert final[cls] > final[TRPO], seed
+
+
+def test_every_registered_algorithm_is_a_module_the_trial_fingerprint_knows():
+    from dppt.reproduce.stages import ALGORITHM_MODULES
+
+    assert sorted(cls.__module__ for cls in ALGORITHMS.values()) == sorted(ALGORITHM_MODULES)

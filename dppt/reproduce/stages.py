@@ -59,12 +59,18 @@ from dppt.io import (
     write_csv,
     write_json,
 )
-from dppt.protocols import changed_knobs, is_reference, protocol_dict, protocol_hash
+from dppt.protocols import (
+    REACHING_ALGORITHMS,
+    changed_knobs,
+    is_reference,
+    protocol_dict,
+    protocol_hash,
+)
 from dppt.reproduce.sweep import SweepResult, Trial
 
-#: the algorithm modules: a trial's code fingerprint includes only the one it trains with
-ALGORITHM_MODULES = ("dppt.algos.trpo", "dppt.algos.vpg", "dppt.algos.reps", "dppt.algos.cem",
-                     "dppt.algos.trpo_replay", "dppt.algos.more")
+#: the algorithm modules, one per algorithm name (``dppt/algos/<name>.py``): a trial's code
+#: fingerprint includes only the one it trains with
+ALGORITHM_MODULES = tuple(f"dppt.algos.{name}" for name in REACHING_ALGORITHMS)
 PEERS_MODULE = "dppt.experiments.peers"
 
 
