@@ -16,22 +16,33 @@ the same run (docs/design.md §10), never a timed unit test.
   forward+backward+step of the same network on in-memory tensors, same batch size.
 - ``perception_train_speedup``: images/s of that loop under bf16 autocast + channels-last over
   float32, same batches, same run (None where the CPU has no native bf16).
+- ``renders_per_robot_run``, ``robot_run_speedup`` (docs/design.md §8, *Render once*): the
+  Table II runs of the paper regime's grasping cell (every policy search, perception variant
+  and training world) for ``robot_seeds`` seeds, once through the per-trial path (every run
+  renders its own observations with tasks of its own) and once through the observation store
+  (cold: each scene rendered once, then the runs; warm: the runs again), in one process, the
+  same runs; seconds per run of each and renders per run.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+import json
+import os
 import time
+from dataclasses import replace
 from typing import Any
 
 import mujoco
 import numpy as np
 
 from dppt.algos.benchmarks import policy_forward_backward_ms, trpo_update_ms
+from dppt.experiments import observations, robot_tasks
 from dppt.hardware import resolve
-from dppt.io import git_commit, machine
+from dppt.io import git_commit, machine, workspace_root
 from dppt.perception.train import measure_precision_speedup, measure_train_ratio
+from dppt.protocols import make_protocol
 from dppt.sim import arm
 from dppt.sim.camera import CAMERA, FRAME_FOVY, FRAME_H, FRAME_W, HEIGHT, WIDTH
 from dppt.sim.execution import CONTROL_FIELDS, Executor
@@ -140,6 +151,67 @@ def bench_limits(n: int, seed: int = 0) -> dict[str, int]:
     return {"random_joint_limit_violations": out.joint_limit_violations}
 
 
+def bench_robot_runs(profile: str = "paper", seeds: int = 3) -> dict[str, Any]:
+    """The per-trial path against the observation store on the same Table II runs (see module
+    docstring); the store is a temporary one, the models come from the cache."""
+    import tempfile
+
+    protocol = make_protocol("robot_tasks", profile, tasks=["grasp"], regimes=["paper"],
+                             seeds=seeds)
+    configs = robot_tasks.plan(protocol)
+    robot_tasks.run(replace(configs[0], n_iterations=1, conditions=("none",)), shared=False)
+
+    def timed(runs: list, shared: bool) -> tuple[float, int]:
+        start = time.perf_counter()
+        renders = sum(robot_tasks.run(c, shared).renders for c in runs)
+        return time.perf_counter() - start, renders
+
+    with tempfile.TemporaryDirectory(prefix="dppt-bench-store-") as store:
+        previous = os.environ.get(observations.STORE_ENV)
+        os.environ[observations.STORE_ENV] = store
+        try:
+            per_trial, per_trial_renders = timed(configs, shared=False)
+            start = time.perf_counter()
+            needs = observations.fill_needs(robot_tasks.observation_needs(configs))
+            fill_renders = 0
+            for job in observations.plan_fill(observations.missing(needs)):
+                result = observations.run_fill(job)
+                observations.store_entries(result["entries"])
+                fill_renders += result["renders"]
+            fill = time.perf_counter() - start
+            cold, cold_renders = timed(configs, shared=True)
+            warm, warm_renders = timed(configs, shared=True)
+            store_bytes = observations.usage()["bytes"]
+        finally:
+            if previous is None:
+                os.environ.pop(observations.STORE_ENV, None)
+            else:
+                os.environ[observations.STORE_ENV] = previous
+    n = len(configs)
+    return {"robot_runs": n, "robot_seeds": seeds, "robot_profile": profile,
+            "renders_per_robot_run_per_trial_path": per_trial_renders / n,
+            "renders_per_robot_run": (fill_renders + cold_renders) / n,
+            "renders_per_robot_run_warm": warm_renders / n,
+            "robot_run_seconds_per_trial_path": per_trial / n,
+            "robot_run_seconds_cold_store": (fill + cold) / n,
+            "robot_run_seconds_warm_store": warm / n,
+            "robot_run_speedup": per_trial / (fill + cold),
+            "robot_run_speedup_warm": per_trial / warm,
+            "observation_store_bytes_per_run": store_bytes / n}
+
+
+def stage_seconds_per_seed() -> dict[str, float]:
+    """Wall seconds per seed of the robot stages' trials in the reference run's provenance
+    (``results/<stage>/provenance.json``; absent stages are left out)."""
+    out = {}
+    for stage in ("robot_tasks", "regimes"):
+        path = workspace_root() / "results" / stage / "provenance.json"
+        record = json.loads(path.read_text()) if path.exists() else None
+        if record and record.get("protocol", {}).get("seeds"):
+            out[stage] = record["duration_seconds"] / record["protocol"]["seeds"]
+    return out
+
+
 def run_bench(quick: bool = False) -> dict[str, Any]:
     """All benchmark figures (``quick``: smaller batches, same measurements)."""
     n_roll, n_render, n_gap = (300, 30, 100) if quick else (1000, 100, 200)
@@ -155,6 +227,8 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     results["perception_train_ratio"] = perception["perception_train_ratio"]
     results["perception_ms_per_batch"] = perception["ms_per_batch_train"]
     results.update(measure_precision_speedup(n_batches=5 if quick else 20))
+    results.update(bench_robot_runs("tiny" if quick else "paper", 1 if quick else 3))
+    results["stage_seconds_per_seed"] = stage_seconds_per_seed()
     results["hardware"] = dataclasses.asdict(resolve())
     results["git_commit"] = git_commit()
     results["machine"] = machine()

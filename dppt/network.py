@@ -30,6 +30,14 @@ def freeze(module: nn.Module) -> nn.Module:
     return module
 
 
+@torch.no_grad()
+def perceive(perception: nn.Module, images: np.ndarray, batch_size: int = 64) -> np.ndarray:
+    """``s = f_p(o)`` with a frozen encoder: mean-centred images ``[N, 200, 200, 3]`` (float32)
+    -> feature points ``[N, 16]`` (float64, in [-1, 1])."""
+    x = torch.as_tensor(np.asarray(images, dtype=np.float32)).permute(0, 3, 1, 2)
+    return encode_images(perception, x, batch_size).double().numpy()
+
+
 class DeepPredictivePolicy:
     """``f_p`` -> ``π'`` -> ``g_b``; ``perception`` may be None when the state is given directly
     (the reaching task's 2-D target)."""
@@ -40,13 +48,11 @@ class DeepPredictivePolicy:
         self.policy = policy
         self.behavior = freeze(behavior)
 
-    @torch.no_grad()
     def states(self, images: np.ndarray, batch_size: int = 64) -> np.ndarray:
         """``s = f_p(o)``: mean-centred images ``[N, 200, 200, 3]`` -> features ``[N, 16]``."""
         if self.perception is None:
             raise ValueError("this network has no perception layer; pass states directly")
-        x = torch.as_tensor(np.asarray(images, dtype=np.float32)).permute(0, 3, 1, 2)
-        return encode_images(self.perception, x, batch_size).double().numpy()
+        return perceive(self.perception, images, batch_size)
 
     def actions(self, states: np.ndarray, deterministic: bool = False,
                 rng: np.random.Generator | None = None) -> np.ndarray:

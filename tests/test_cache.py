@@ -34,6 +34,8 @@ for b in ("grasp", "throw"):
     keys["models"][f"vae/{b}"] = model_key(behavior_model(b, "tiny"))
 for v in ("paper", "robust"):
     keys["models"][f"perception/{v}"] = perception_key(*perception_model(v, "tiny"))
+from dppt.experiments.observations import Batch
+keys["store"] = Batch("grasp", "robot", "pm3cm", "none", (1, 2)).key
 print(json.dumps(keys))
 """
 
@@ -112,6 +114,22 @@ def test_a_report_edit_changes_no_key(package_copy, original_keys):
     with edited(package_copy, "dppt/reproduce/report.py", "EDITED = 1"), \
             edited(package_copy, "dppt/reproduce/tables.py", "EDITED = 1"):
         assert keys_of(package_copy) == original_keys
+
+
+def test_a_camera_edit_invalidates_the_observation_store(package_copy, original_keys):
+    with edited(package_copy, "dppt/sim/camera.py", "EDITED = 1"):
+        keys = keys_of(package_copy)
+    assert keys["store"] != original_keys["store"]
+
+
+@pytest.mark.parametrize("relative", ["dppt/algos/trpo.py", "dppt/behavior/vae.py",
+                                      "dppt/experiments/robot_tasks.py", "dppt/network.py"])
+def test_only_the_render_code_invalidates_the_observation_store(package_copy, original_keys,
+                                                                relative):
+    with edited(package_copy, relative, "EDITED = 1"):
+        keys = keys_of(package_copy)
+    assert keys["store"] == original_keys["store"]
+    assert keys["trials"] != original_keys["trials"]  # the edit itself is seen
 
 
 def test_a_behaviour_edit_retrains_the_vaes_and_reruns_their_users(package_copy,

@@ -16,8 +16,8 @@ LAYERS = (
     ("dppt.sim",),
     ("dppt.behavior", "dppt.perception", "dppt.policy"),
     ("dppt.algos",),
-    ("dppt.network", "dppt.bench"),
-    ("dppt.experiments",),
+    ("dppt.network",),
+    ("dppt.experiments", "dppt.bench"),
     ("dppt.reproduce",),
     ("dppt.cli",),
 )

@@ -1,6 +1,7 @@
 """Grasping and throwing through the full network (paper Sec. IV-C; docs/design.md §8), at the
 tiny profile, run through the stage runner."""
 
+import functools
 import json
 import shutil
 
@@ -12,6 +13,7 @@ import torch
 from dppt.algos import make_algorithm, train_policy
 from dppt.cli import build_parser, main
 from dppt.experiments import robot_tasks as rt
+from dppt.experiments.observations import Observer, perception_key, training_batch
 from dppt.network import DeepPredictivePolicy
 from dppt.policy import GaussianMLPPolicy
 from dppt.protocols import make_protocol
@@ -50,8 +52,12 @@ def test_network_composes_frozen_layers(network):
     frozen = _params(network.perception) + _params(network.behavior)
     buffers = [b.clone() for b in network.perception.buffers()]
     policy_before = network.policy.get_flat().copy()
-    episodes = rt.RobotEpisodes(task, network)
+    observer = Observer(network.perception, perception_key("paper", "tiny"))
+    stream = functools.partial(training_batch, "grasp", "robot", "whole_region", 0)
+    episodes = rt.RobotEpisodes(task, network, observer, stream)
     train_policy(episodes, make_algorithm("trpo", network.policy), 2, 4, seed=1)
+    assert episodes.iteration == 2 and [s.seed for s in episodes.scenes] == list(
+        stream(1, 4).seeds)  # the scenes of the stream's second iteration
     after = _params(network.perception) + _params(network.behavior)
     assert all(torch.equal(a, b) for a, b in zip(frozen, after, strict=True))
     assert all(torch.equal(a, b) for a, b in

@@ -7,7 +7,7 @@ throw VAE, frozen, trained on ``sim`` data only). Only the policy super-layer se
 Protocol, one *run* per (task, seed, perception variant, training world)::
 
     for iteration in range(15):                              # Algorithm 1, faithful TRPO
-        12 attempts: fresh object position -> image o -> s = f_p(o) -> a ~ π'(s)
+        12 attempts: the iteration's scenes -> image o -> s = f_p(o) -> a ~ π'(s)
                      -> u = g_b(a) -> run u on the robot -> reward (+2 / +1 / ...)
         update π' with the 12 triples
     Table II: the deterministic policy μ(s), 12 fresh attempts each with no, known and
@@ -24,10 +24,12 @@ task's region (``Task.region``), ``paper`` at the placement the paper's experime
 plausibly used (``RobotTasksProtocol.paper_placement``, ±3 cm around the region's centre; the
 argument is in docs/design.md §8).
 
-Choices: evaluation scenes are seeded apart from training scenes (``EVAL_SEED_OFFSET``) and are
-the same for every run of a seed, so conditions and variants are compared on identical object
-positions; the "paper" column of Table II is filled for the paper's configuration only
-(``perception_variant == "paper"``, ``trained_in == "robot"``).
+Choices: the training scenes of an iteration come from a stream of their own, and the
+evaluation scenes (seeded apart, ``EVAL_SEED_OFFSET``) are the same for every run of a seed, so
+policy searches, perception variants and conditions meet identical scenes (common random
+numbers; :mod:`dppt.experiments.observations` renders each once); the "paper" column of
+Table II is filled for the paper's configuration only (``perception_variant == "paper"``,
+``trained_in == "robot"``).
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ import functools
 import itertools
 import time
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,13 +48,18 @@ import pandas as pd
 
 from dppt.algos import make_algorithm, train_policy
 from dppt.behavior.model import BehaviorModel, behavior_model, load_behavior
-from dppt.hardware import resolve
+from dppt.experiments.observations import (
+    Batch,
+    Observer,
+    frozen_perception,
+    perception_key,
+    training_batch,
+)
 from dppt.network import DeepPredictivePolicy, evaluate
 from dppt.perception import benchmark
-from dppt.perception.model import load_perception
 from dppt.policy import GaussianMLPPolicy
 from dppt.protocols import ROBOT_TASKS, RobotTasksProtocol
-from dppt.sim.tasks import DISTRACTOR_FAMILIES, make_task
+from dppt.sim.tasks import DISTRACTOR_FAMILIES
 from dppt.sim.tasks import TASKS as TASK_CLASSES
 from dppt.sim.tasks.base import Scene, Task
 from dppt.stats import bootstrap_ci, cell_rng
@@ -104,24 +112,30 @@ class RunConfig:
 class RobotEpisodes:
     """Attempts of a task through the full network (the ``Episodes`` protocol).
 
-    ``reset`` draws fresh object positions, renders the overhead image of each scene and
-    encodes it (``s = f_p(o)``); ``step`` decodes the actions and executes them.
+    ``reset`` takes the next training iteration's scenes from ``stream`` (iteration, n ->
+    :class:`~dppt.experiments.observations.Batch`; the policy search's generator draws none of
+    them) and their states ``s = f_p(o)`` from ``observer``; ``step`` decodes the actions and
+    executes them. ``observe`` sets up given scenes (an evaluation's).
     """
 
-    def __init__(self, task: Task, network: DeepPredictivePolicy,
-                 distractors: str = "none") -> None:
-        self.task, self.network, self.distractors = task, network, distractors
+    def __init__(self, task: Task, network: DeepPredictivePolicy, observer: Observer,
+                 stream: Callable[[int, int], Batch] | None = None) -> None:
+        self.task, self.network, self.observer, self.stream = task, network, observer, stream
         self.state_dim = 2 * 8
+        self.iteration = 0
         self.scenes: list[Scene] = []
         self.outcomes: list[Any] = []
 
-    def observe(self, scenes: list[Scene]) -> np.ndarray:
-        self.scenes = scenes
-        return self.network.states(np.stack([self.task.observe(s).image for s in scenes]))
+    def observe(self, batch: Batch) -> np.ndarray:
+        self.scenes = self.observer.scenes(batch)
+        return self.observer.states(batch)
 
     def reset(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        seeds = rng.integers(0, 2**31 - 1, n)
-        return self.observe(self.task.make_scenes(seeds, self.distractors))
+        if self.stream is None:
+            raise ValueError("these episodes have no scene stream; use observe(batch)")
+        batch = self.stream(self.iteration, n)
+        self.iteration += 1
+        return self.observe(batch)
 
     def execute(self, actions: np.ndarray) -> Any:
         """Decode and run the observed scenes' episodes; the whole outcome."""
@@ -133,59 +147,77 @@ class RobotEpisodes:
         return out.reward
 
 
-@functools.lru_cache(maxsize=4)
-def frozen_perception(variant: str, profile: str):
-    """The trained (frozen) spatial autoencoder of a variant, once per process, on the resolved
-    device (:mod:`dppt.hardware`: batched inference runs there)."""
-    return load_perception(variant, profile).to(resolve().device)
-
-
 @dataclass
 class RunResult:
     config: RunConfig
     curves: pd.DataFrame  #: one row per training iteration
     evaluation: pd.DataFrame  #: one row per attempt of the deterministic policy
     seconds: float
+    renders: int = 0  #: scenes this run rendered (the rest came from the observation store)
 
 
-def run(config: RunConfig) -> RunResult:
+def eval_seeds(config: RunConfig) -> np.ndarray:
+    """The evaluation scenes' seeds of a run: the same for every run of a seed (every task,
+    placement, condition and budget), apart from every training scene."""
+    return EVAL_SEED_OFFSET + 1000 * config.seed + np.arange(config.n_eval)
+
+
+def training_stream(config: RunConfig) -> Callable[[int, int], Batch]:
+    """The run's training scenes: iteration, n -> the batch (a stream per task, placement,
+    seed and iteration; the same for every policy search, perception variant and world)."""
+    c = config
+    return functools.partial(training_batch, c.task, c.trained_in, c.placement, c.seed)
+
+
+def evaluation_batches(config: RunConfig) -> dict[str, Batch]:
+    """The run's evaluation scenes, per distractor condition (always in the robot world)."""
+    seeds = tuple(int(s) for s in eval_seeds(config))
+    return {condition: Batch(config.task, "robot", config.placement, condition, seeds)
+            for condition in config.conditions}
+
+
+def batches(config: RunConfig) -> list[Batch]:
+    """Every scene batch a run observes, in the order it observes them."""
+    stream = training_stream(config)
+    return ([stream(i, config.n_attempts) for i in range(config.n_iterations)]
+            + list(evaluation_batches(config).values()))
+
+
+def run(config: RunConfig, shared: bool = True) -> RunResult:
     """Train the policy super-layer (faithful TRPO or ``policy_search``) and evaluate μ(s).
 
     The deterministic policy is evaluated after ``n_iterations`` and after each of
     ``eval_iterations`` (the same run read at smaller budgets: evaluating does not touch the
-    training's random streams), on the same fresh scenes each time; column ``attempts``.
+    training's random streams), on the same fresh scenes each time (observed once); column
+    ``attempts``. ``shared=False`` renders every observation afresh with tasks of the run's
+    own (the per-trial path ``dppt bench`` compares with); the results are the same.
     """
     start = time.perf_counter()
     c = config
-    train_task = make_task(c.task, c.trained_in, placement=c.placement)
-    eval_task = make_task(c.task, "robot", placement=c.placement)
-    bench_task = (benchmark.benchmark_task(c.task, c.placement)
-                  if benchmark.FAMILY in c.conditions else None)
     behavior, _ = load_behavior(c.behavior_model, progress=False)
     perception = frozen_perception(c.perception_variant, c.perception_profile)
+    observer = Observer(perception, perception_key(c.perception_variant, c.perception_profile),
+                        shared)
+    train_batch = training_stream(c)(0, c.n_attempts)
     seed = zlib.crc32(f"{c.task}/{c.seed}".encode()) % 2**31
     with torch_threads(1):
         policy = GaussianMLPPolicy(16, behavior.config.latent_dim, init_std=c.init_std,
                                    seed=seed)
         network = DeepPredictivePolicy(perception, policy, behavior)
-        episodes = RobotEpisodes(train_task, network)
+        episodes = RobotEpisodes(observer.task(train_batch), network, observer,
+                                 training_stream(c))
         algorithm = (make_algorithm("trpo", policy, max_kl=c.max_kl, baseline=c.baseline)
                      if c.policy_search == "trpo" else make_algorithm(c.policy_search, policy))
         rows: list[dict[str, Any]] = []
         checkpoints = set(c.eval_iterations) | {c.n_iterations}
+        evaluations = {condition: (RobotEpisodes(observer.task(batch), network, observer), batch)
+                       for condition, batch in evaluation_batches(c).items()}
 
         def evaluate_at(done: int, policy: GaussianMLPPolicy) -> None:
             if done not in checkpoints:
                 return
-            for condition in c.conditions:
-                seeds = EVAL_SEED_OFFSET + 1000 * c.seed + np.arange(c.n_eval)
-                if condition == benchmark.FAMILY:  # same object positions, benchmark objects
-                    attempts = RobotEpisodes(bench_task, network)
-                    scenes = [benchmark.benchmark_scene(bench_task, int(s)) for s in seeds]
-                else:
-                    attempts = RobotEpisodes(eval_task, network, condition)
-                    scenes = eval_task.make_scenes(seeds, condition)
-                out = evaluate(policy.mean_action, attempts, scenes)
+            for condition, (attempts, batch) in evaluations.items():
+                out = evaluate(policy.mean_action, attempts, batch)  # observed once per run
                 for i, scene in enumerate(attempts.scenes):
                     rows.append({"attempts": done * c.n_attempts, "distractors": condition,
                                  "attempt": i, "scene_seed": scene.seed,
@@ -193,14 +225,18 @@ def run(config: RunConfig) -> RunResult:
 
         record, policy = train_policy(episodes, algorithm, c.n_iterations, c.n_attempts, seed=seed,
                                       callback=evaluate_at)
-    for task in (train_task, eval_task, bench_task):
-        if task is not None:
-            task.close()
+    observer.close()
     key = pd.DataFrame([c.key])
     curves = key.merge(record[["iteration", "mean_reward", "std_reward", "policy_std", "kl"]],
                        how="cross")
     evaluation = key.merge(pd.DataFrame(rows), how="cross")
-    return RunResult(c, curves, evaluation, time.perf_counter() - start)
+    return RunResult(c, curves, evaluation, time.perf_counter() - start, observer.renders)
+
+
+def observation_needs(configs: list[RunConfig]) -> list[tuple[Batch, tuple[str, str]]]:
+    """``(batch, (perception variant, profile))`` for every batch the runs observe."""
+    return [(batch, (c.perception_variant, c.perception_profile))
+            for c in configs for batch in batches(c)]
 
 
 def regime_placement(regime: str, protocol: RobotTasksProtocol) -> str:

@@ -100,6 +100,7 @@ def run_stage(name: str, profile: str = "paper", out: str | Path | None = None, 
     set_progress(progress and jobs == 1 and backend == "loky")
     try:
         trials, extra = stage.prepare(trials, progress and jobs == 1)
+        extra |= stage.precompute(trials, jobs, backend, ray_address, progress)
         sweep = run_trials(trials, jobs, backend, progress, f"{name} trials", ray_address)
     finally:
         set_progress(False)

@@ -47,6 +47,7 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
+from tqdm.auto import tqdm
 
 from dppt.fingerprint import code_fingerprint, imports
 from dppt.hardware import resolve
@@ -66,7 +67,7 @@ from dppt.protocols import (
     protocol_dict,
     protocol_hash,
 )
-from dppt.reproduce.sweep import SweepResult, Trial
+from dppt.reproduce.sweep import SweepResult, Trial, execute_trials
 
 #: the algorithm modules, one per algorithm name (``dppt/algos/<name>.py``): a trial's code
 #: fingerprint includes only the one it trains with
@@ -136,6 +137,12 @@ class Stage:
         """:meth:`train_models`, then :meth:`dependencies`: trials ready to be dispatched."""
         self.train_models(trials, progress)
         return self.dependencies(trials)
+
+    def precompute(self, trials: list[Trial], jobs: int, backend: str,
+                   ray_address: str | None = None, progress: bool = False) -> dict[str, Any]:
+        """Work the unfinished trials share, done once before they run (on ``jobs``); returns
+        provenance extras. Nothing by default."""
+        return {}
 
     def assemble(self, sweep: SweepResult, protocol: Any, extra: dict[str, Any]) -> StageOutput:
         raise NotImplementedError
@@ -434,6 +441,29 @@ class RobotTasksStage(Stage):
         return trials, {"behavior_checkpoints": {s.behavior: k for s, k in checkpoints.items()},
                         "perception": perception}
 
+    def precompute(self, trials, jobs, backend, ray_address=None, progress=False):
+        """Render each scene the unfinished runs observe once and encode it once per ``f_p``
+        (:func:`dppt.experiments.observations.fill`); the runs then read the states."""
+        from dppt.experiments import observations, robot_tasks
+
+        configs = [t.config for t in trials if isinstance(t.config, robot_tasks.RunConfig)
+                   and not t.path.exists()]
+        needs = observations.missing(observations.fill_needs(
+            robot_tasks.observation_needs(configs)))
+        jobs_ = observations.plan_fill(needs, max(1, -(-len(needs) // (4 * jobs))))
+        start, renders = time.perf_counter(), 0
+        fills = [Trial("observations", observations.run_fill, job) for job in jobs_]
+        bar = tqdm(total=len(fills), desc=f"{self.name} observations", unit="job",
+                   disable=not progress or not fills, leave=False)
+        for _, result, _ in execute_trials(fills, jobs, backend, ray_address):
+            observations.store_entries(result["entries"])
+            renders += result["renders"]
+            bar.update()
+        bar.close()
+        return {"observations": {"batches": len(needs), "renders": renders,
+                                 "seconds": round(time.perf_counter() - start, 3),
+                                 "store": observations.usage()}}
+
     def assemble(self, sweep, protocol, extra) -> StageOutput:
         from dppt.experiments import robot_tasks
 
@@ -463,7 +493,7 @@ class RobotTasksStage(Stage):
             "seeds": sorted({c.seed for c in configs}),
             "runs": [{**asdict(c), "behavior": c.behavior_model.behavior} for c in configs],
             "run_seconds": [round(s, 3) for s in seconds],
-            "duration_seconds": round(sweep.wall_seconds, 3),
+            "duration_seconds": observed_duration(sweep, extra),
             "paper_table2": robot_tasks.PAPER_TABLE2,
         }
         return StageOutput(self.name, tables, provenance, payload=tables.get("curves"),
@@ -486,6 +516,11 @@ class RobotTasksStage(Stage):
                 *(["fig6.png"] if output.payload is not None else []),
                 *(["efficiency.png"] if "efficiency" in output.tables else []),
                 "config.json", "provenance.json"]
+
+
+def observed_duration(sweep: SweepResult, extra: dict[str, Any]) -> float:
+    """A robot stage's wall seconds: rendering the observations once, then the trials."""
+    return round(sweep.wall_seconds + extra.get("observations", {}).get("seconds", 0.0), 3)
 
 
 # ---------------------------------------------------------------------------------- regimes
@@ -520,7 +555,7 @@ class RegimesStage(RobotTasksStage):
         provenance = {
             "experiment": "regime map (beyond the paper)",
             **base_provenance(self, protocol, sweep), **extra,
-            "duration_seconds": round(sweep.wall_seconds, 3),
+            "duration_seconds": observed_duration(sweep, extra),
             "paper": {"table2_none": regimes.PAPER_ROBOT, "table1_trpo_novel_continuous":
                       regimes.PAPER_REACHING},
         }

@@ -45,7 +45,8 @@ BACKENDS = ("loky", "ray")
 TRIAL_FORMAT = 1
 #: environment variables forwarded to workers (rendering backend, caches)
 FORWARDED_ENV = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DPPT_CACHE", "DPPT_DEVICE", "DPPT_PRECISION")
-THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "DPPT_THREADS")
+THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "DPPT_THREADS",
+              "LP_NUM_THREADS")
 
 
 @dataclass(frozen=True)
@@ -114,9 +115,24 @@ def execute(fn: Callable[[Any], Any], config: Any, env: dict[str, str] | None = 
         os.environ.update(env)
         if "torch" in sys.modules:
             sys.modules["torch"].set_num_threads(int(env["OMP_NUM_THREADS"]))
+        _keep_worker()
     start = time.perf_counter()
     result = fn(config)
     return result, time.perf_counter() - start
+
+
+#: a worker's memory may grow this much before loky replaces it (its default, 300 MB, is less
+#: than the process's caches of models and tasks, which are bounded, not leaks)
+WORKER_MEMORY_GROWTH = 4_000_000_000
+
+
+def _keep_worker() -> None:
+    """Let a loky worker keep its caches (renderers, rollout pools, frozen models) between
+    trials instead of being restarted as a presumed memory leak."""
+    executor = sys.modules.get("joblib.externals.loky.process_executor")
+    if executor is not None and getattr(executor, "_MAX_MEMORY_LEAK_SIZE", 0) < \
+            WORKER_MEMORY_GROWTH:
+        executor._MAX_MEMORY_LEAK_SIZE = WORKER_MEMORY_GROWTH
 
 
 def load_trial(trial: Trial) -> dict[str, Any] | None:
@@ -195,7 +211,8 @@ def run_trials(trials: Sequence[Trial], jobs: int = 1, backend: str = "loky",
     cached = len(records)
     bar = tqdm(total=len(records) + len(todo), initial=cached, desc=desc, unit="trial",
                disable=not progress, leave=False)
-    for trial, result, seconds in _execute_all(list(todo.values()), jobs, backend, ray_address):
+    for trial, result, seconds in execute_trials(list(todo.values()), jobs, backend,
+                                                 ray_address):
         records[trial.key] = save_trial(trial, result, seconds)
         bar.update()
     bar.close()
@@ -204,9 +221,10 @@ def run_trials(trials: Sequence[Trial], jobs: int = 1, backend: str = "loky",
                        [r["seconds"] for r in ordered], cached, time.perf_counter() - start)
 
 
-def _execute_all(todo: list[Trial], jobs: int, backend: str, ray_address: str | None
-                 ) -> Iterator[tuple[Trial, Any, float]]:
-    """Yield ``(trial, result, seconds)`` as trials finish, on the chosen backend."""
+def execute_trials(todo: list[Trial], jobs: int, backend: str, ray_address: str | None = None
+                   ) -> Iterator[tuple[Trial, Any, float]]:
+    """Run ``todo`` (nothing cached) and yield ``(trial, result, seconds)`` as trials finish,
+    on the chosen backend (:func:`run_trials` caches them; a stage's pre-work need not)."""
     if not todo:
         return
     if backend == "ray":
