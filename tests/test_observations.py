@@ -44,13 +44,16 @@ def observer(variant: str = "paper", shared: bool = True) -> obs.Observer:
                         obs.perception_key(variant, "tiny"), shared)
 
 
-@pytest.mark.parametrize("world, condition", [("robot", "none"), ("sim", "none"),
-                                              ("robot", "unknown"), ("robot", "benchmark")])
-def test_a_stored_observation_equals_a_fresh_render_bit_for_bit(cache, world, condition):
-    batch = obs.Batch("grasp", world, "pm3cm", condition, (3, 17, 4242))
+@pytest.mark.parametrize("world, placement, condition, renders", [
+    ("robot", "pm3cm", "none", 3), ("sim", "pm3cm", "none", 3), ("robot", "pm3cm", "unknown", 3),
+    ("robot", "pm3cm", "benchmark", 3),
+    ("robot", "fixed", "none", 1)])  # one layout: rendered once, noised three times
+def test_a_stored_observation_equals_a_fresh_render_bit_for_bit(cache, world, placement,
+                                                                 condition, renders):
+    batch = obs.Batch("grasp", world, placement, condition, (3, 17, 4242))
     first = observer()
     made = first.states(batch)
-    assert first.renders == 3 and obs.entry_path(batch, first.model).exists()
+    assert first.renders == renders and obs.entry_path(batch, first.model).exists()
     again = observer()
     stored = again.states(batch)
     assert again.renders == 0  # read from the store

@@ -143,9 +143,18 @@ def scenes(batch: Batch, task: Task) -> list[Scene]:
 
 
 # ------------------------------------------------------------------------------ rendering
-def render(batch: Batch, task: Task) -> np.ndarray:
-    """The batch's 200x200x3 ``uint8`` images before noise (``[n, 200, 200, 3]``)."""
-    return np.stack([resize_uint8(task.render(s)) for s in scenes(batch, task)])
+def render(batch: Batch, task: Task) -> tuple[np.ndarray, int]:
+    """The batch's 200x200x3 ``uint8`` images before noise (``[n, 200, 200, 3]``) and how many
+    renders they took: scenes of the same layout (a fixed object without distractors) are
+    rendered once, their noise differs."""
+    layouts: dict[tuple[bytes, tuple], np.ndarray] = {}
+    images = []
+    for scene in scenes(batch, task):
+        layout = (np.asarray(scene.object_pos).tobytes(), scene.distractors)
+        if layout not in layouts:
+            layouts[layout] = resize_uint8(task.render(scene))
+        images.append(layouts[layout])
+    return np.stack(images), len(layouts)
 
 
 def network_inputs(batch: Batch, task: Task, images: np.ndarray) -> np.ndarray:
@@ -236,8 +245,8 @@ class Observer:
         if self.shared and (states := load_entry(path)) is not None:
             return states
         task = self.task(batch)
-        images = render(batch, task)
-        self.renders += len(images)
+        images, renders = render(batch, task)
+        self.renders += renders
         states = encode(self.perception, batch, task, images)
         if self.shared:
             save_entry(path, states)
@@ -295,8 +304,8 @@ def run_fill(job: FillJob) -> dict[str, Any]:
     keys = {m: perception_key(*m) for models in job.needs for m in models}
     for batch, models in zip(job.batches, job.needs, strict=True):
         task = batch_task(batch)
-        images = render(batch, task)
-        renders += len(images)
+        images, rendered = render(batch, task)
+        renders += rendered
         for model in models:
             states = encode(frozen_perception(*model), batch, task, images)
             entries[entry_path(batch, keys[model]).name] = states
