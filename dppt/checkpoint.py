@@ -3,10 +3,14 @@
 A checkpoint is a pair of files: ``<stem>.pt`` (the ``state_dict``) and ``<stem>.json`` (metadata:
 kind, config, data hash, package version, parameter shapes). ``load_checkpoint`` refuses a file
 whose kind, config or shapes differ from what the caller expects, with an error naming the field.
+Both files are written with their SHA-256 digests (:func:`dppt.io.write_artefact`) and checked
+against them on load: a truncated or altered file is a :class:`CorruptCheckpoint` naming it,
+which the model caches delete and retrain.
 """
 
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 from typing import Any
@@ -14,7 +18,7 @@ from typing import Any
 import torch
 
 from dppt import __version__
-from dppt.io import CORRUPT_FILE_ERRORS, _jsonable, atomic_write, write_json
+from dppt.io import CORRUPT_FILE_ERRORS, _jsonable, read_verified, write_artefact
 
 
 class CheckpointError(ValueError):
@@ -31,25 +35,30 @@ class CorruptCheckpoint(CheckpointError):
 
 def save_checkpoint(stem: str | Path, module: torch.nn.Module, *, kind: str,
                     config: Any, data_hash: str = "", extra: dict | None = None) -> Path:
-    """Write ``module``'s weights and metadata atomically; returns the ``.pt`` path."""
+    """Write ``module``'s weights and metadata, each atomically with its digest; returns the
+    ``.pt`` path. Raises :class:`dppt.io.StorageError` when the folder cannot be written."""
     stem = Path(stem)
     state = {k: v.detach().cpu().clone() for k, v in module.state_dict().items()}
     meta = {"kind": kind, "config": _jsonable(config), "data_hash": data_hash,
             "version": __version__, "shapes": {k: list(v.shape) for k, v in state.items()},
             "extra": _jsonable(extra or {})}
-    pt = atomic_write(stem.with_suffix(".pt"), lambda p: torch.save(state, p))
-    write_json(stem.with_suffix(".json"), meta)
+    buffer = io.BytesIO()  # in memory: a full disk is an OSError of the write, not torch's
+    torch.save(state, buffer)
+    pt = stem.with_suffix(".pt")
+    write_artefact(pt, buffer.getvalue())
+    write_artefact(stem.with_suffix(".json"), (json.dumps(meta, indent=2) + "\n").encode())
     return pt
 
 
 def read_metadata(stem: str | Path) -> dict:
-    """The JSON metadata of a checkpoint."""
+    """The JSON metadata of a checkpoint, checked against its digest (:class:`CorruptCheckpoint`
+    naming the file if it does not match)."""
     path = Path(stem).with_suffix(".json")
     if not path.exists():
         raise CheckpointError(f"checkpoint metadata {path} does not exist")
     try:
-        return json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        return json.loads(read_verified(path).decode())
+    except (OSError, UnicodeDecodeError, ValueError) as err:  # CorruptArtefact, JSONDecodeError
         raise CorruptCheckpoint(path, err) from err
 
 
@@ -57,7 +66,8 @@ def load_checkpoint(stem: str | Path, module: torch.nn.Module, *, kind: str,
                     config: Any = None, data_hash: str | None = None) -> dict:
     """Load weights into ``module`` after validating kind, config, data hash and shapes.
 
-    Returns the metadata. Raises :class:`CheckpointError` naming the first mismatch.
+    Returns the metadata. Raises :class:`CheckpointError` naming the first mismatch, and
+    :class:`CorruptCheckpoint` naming a file that is truncated or does not match its digest.
     """
     stem = Path(stem)
     meta = read_metadata(stem)
@@ -75,8 +85,9 @@ def load_checkpoint(stem: str | Path, module: torch.nn.Module, *, kind: str,
                               f"expected {data_hash!r}")
     pt = stem.with_suffix(".pt")
     try:
-        state = torch.load(pt, map_location="cpu", weights_only=True)
-    except CORRUPT_FILE_ERRORS as err:  # a truncated file: torch names no file in its error
+        state = torch.load(io.BytesIO(read_verified(pt)), map_location="cpu",
+                           weights_only=True)
+    except CORRUPT_FILE_ERRORS as err:  # truncated or altered: torch names no file in its error
         raise CorruptCheckpoint(pt, err) from err
     expected = {k: list(v.shape) for k, v in module.state_dict().items()}
     got_shapes = {k: list(v.shape) for k, v in state.items()}

@@ -11,19 +11,31 @@ In a checkout the cache is ``<repo>/.cache`` and outputs go under the repository
 (``$XDG_CACHE_HOME/dppt`` or ``~/.cache/dppt``) and outputs go under the current working
 directory, so nothing is ever written inside the installed package. ``$DPPT_CACHE`` overrides
 the cache in both cases.
+
+Integrity (docs/design.md §10): every cached artefact (checkpoint, dataset, trial file,
+observation) is written with :func:`write_artefact`, which stores a SHA-256 digest of its
+content beside it (``<file>.sha256``), and read back through :func:`verify_digest` or
+:func:`read_verified`, which raise :class:`CorruptArtefact` naming the file when the content no
+longer matches (``$DPPT_VERIFY=0`` skips the check, to measure its cost). Writes that fail for
+lack of space or permission raise :class:`StorageError`: one line naming the folder and what
+the error means. :func:`remove_stale_temporaries` deletes the temp files of writes that were
+killed.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import errno
 import functools
 import hashlib
 import json
 import os
 import pickle
 import platform
+import re
 import subprocess
 import tempfile
+import time
 import tomllib
 import warnings
 import zipfile
@@ -32,6 +44,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: stale temp files are recognised by age instead
+    fcntl = None  # type: ignore[assignment]
 
 #: the folder that holds the ``dppt`` package: the repository in a checkout (or an editable
 #: install of one), ``site-packages`` (or a ``--target`` folder) when installed
@@ -44,12 +61,73 @@ CORRUPT_FILE_ERRORS = (OSError, EOFError, ValueError, KeyError, RuntimeError, zi
 
 
 def discard_corrupt(path: str | Path, error: BaseException, *others: str | Path) -> None:
-    """Warn that a cache file is unreadable (naming it) and delete it (and ``others``) so the
-    caller rebuilds it, as a truncated trial file is re-run."""
+    """Warn that a cache file is unreadable (naming it) and delete it (and ``others``, and
+    their digests) so the caller rebuilds it, as a truncated trial file is re-run."""
     warnings.warn(f"corrupt or truncated cache file {path} ({type(error).__name__}: {error}); "
                   "deleting it and rebuilding", RuntimeWarning, stacklevel=3)
     for p in (path, *others):
         Path(p).unlink(missing_ok=True)
+        digest_path(p).unlink(missing_ok=True)
+
+
+# ------------------------------------------------------------------------------ storage errors
+#: what an errno of a failed write means, in words (the errors a full or locked disk gives)
+STORAGE_ERRNOS = {errno.ENOSPC: "no space left on device", errno.EDQUOT: "disk quota exceeded",
+                  errno.EACCES: "permission denied", errno.EPERM: "operation not permitted",
+                  errno.EROFS: "read-only file system",
+                  errno.ENOTDIR: "a component of the path is not a directory",
+                  errno.EEXIST: "a file of that name exists (not a directory)"}
+
+
+class StorageError(OSError):
+    """A folder ``dppt`` must write to cannot be written: full, read-only, not permitted, or
+    not a directory. ``str()`` is one line naming the folder and the errno's meaning; ``errno``
+    is the errno and ``filename`` the folder. The command line prints it without a traceback.
+    """
+
+    def __str__(self) -> str:
+        return str(self.strerror)
+
+
+def storage_error(err: OSError, folder: str | Path, role: str = "") -> OSError:
+    """``err`` as a :class:`StorageError` naming ``folder`` (and its ``role``, e.g. "the
+    cache") when its errno is one of :data:`STORAGE_ERRNOS`; otherwise ``err`` unchanged."""
+    if isinstance(err, StorageError) or err.errno not in STORAGE_ERRNOS:
+        return err
+    name = errno.errorcode.get(err.errno, str(err.errno))
+    where = f"{folder}" + (f" ({role})" if role else "")
+    return StorageError(err.errno, f"cannot write in {where}: {STORAGE_ERRNOS[err.errno]} "
+                                   f"({name})", str(folder))
+
+
+def _reraise(err: OSError, folder: str | Path, role: str = "") -> None:
+    """Raise ``err``, as a :class:`StorageError` if it is one (:func:`storage_error`)."""
+    new = storage_error(err, folder, role)
+    if new is err:
+        raise err
+    raise new from err
+
+
+def ensure_writable(folder: str | Path, role: str = "") -> Path:
+    """Create ``folder`` (and its parents) and check a file can be written in it (a probe file,
+    written and deleted). Returns the folder; raises :class:`StorageError` naming it (and its
+    ``role``) if it cannot be created or written."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".dppt-probe-")
+        try:
+            os.write(fd, b"probe")
+        finally:
+            os.close(fd)
+            os.unlink(probe)
+    except FileExistsError as err:  # a regular file where the folder should be
+        raise StorageError(errno.ENOTDIR, f"cannot write in {folder}"
+                           + (f" ({role})" if role else "") + ": it is a file, not a directory",
+                           str(folder)) from err
+    except OSError as err:
+        _reraise(err, folder, role)
+    return folder
 
 
 @functools.cache
@@ -92,12 +170,19 @@ def cache_dir() -> Path:
     ``$DPPT_CACHE`` if set; else ``<repo>/.cache`` in a checkout (git-ignored) and the user's
     cache directory (:func:`user_cache_dir`) for an installed ``dppt``, so a read-only or
     shared environment still works and nothing is written inside the installed package.
+    Raises :class:`StorageError` naming it when it cannot be created.
     """
     if os.environ.get("DPPT_CACHE"):
         path = Path(os.environ["DPPT_CACHE"])
     else:
         path = REPO_ROOT / ".cache" if in_checkout() else user_cache_dir()
-    path.mkdir(parents=True, exist_ok=True)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError as err:
+        raise StorageError(errno.ENOTDIR, f"cannot write in {path} (the cache, $DPPT_CACHE): "
+                           "it is a file, not a directory", str(path)) from err
+    except OSError as err:
+        _reraise(err, path, "the cache, $DPPT_CACHE")
     return path
 
 
@@ -128,27 +213,205 @@ def config_hash(*parts: Any, length: int = 16) -> str:
     return h.hexdigest()[:length]
 
 
+# ----------------------------------------------------------------------------- atomic writes
+#: a temp file of :func:`atomic_write`: ``.<name>.<8 random characters><suffix of name>``
+TEMP_PATTERN = re.compile(r"^\.(?P<name>.+)\.[a-z0-9_]{8}(?P<suffix>\.[^.]*)?$")
+
+
+def _locked_temp(path: Path) -> tuple[int, str]:
+    """A new temp file beside ``path``, open and ``flock``-ed while it is written (a killed
+    writer's lock goes with it: :func:`remove_stale_temporaries` may then delete the file)."""
+    while True:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+        if fcntl is None:
+            return fd, tmp
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        try:  # a cleaner may have deleted it between mkstemp and flock: then take another
+            if os.stat(tmp).st_ino == os.fstat(fd).st_ino:
+                return fd, tmp
+        except FileNotFoundError:
+            pass
+        os.close(fd)
+
+
 def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp_path)`` then atomically move the temp file to ``path``."""
+    """Call ``write(tmp_path)`` then atomically move the temp file to ``path``.
+
+    The temp file (``.<name>.<random><suffix>`` beside ``path``) is deleted on any exception.
+    A write that fails for lack of space or permission raises :class:`StorageError` naming
+    the folder.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = _locked_temp(path)
+    except OSError as err:
+        _reraise(err, path.parent)
     try:
         write(Path(tmp))
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; results are ordinary files
         os.replace(tmp, path)
+    except OSError as err:
+        Path(tmp).unlink(missing_ok=True)
+        _reraise(err, path.parent)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    finally:
+        os.close(fd)  # releases the lock
     return path
 
 
-def write_json(path: str | Path, obj: Any) -> Path:
-    """Atomically write ``obj`` as indented JSON."""
-    text = json.dumps(_jsonable(obj), indent=2, sort_keys=False) + "\n"
+def remove_stale_temporaries(folder: str | Path) -> list[Path]:
+    """Delete the temp files of :func:`atomic_write` in ``folder`` whose writer is gone
+    (killed mid-write: its ``flock`` was released); files still being written are kept.
+    Returns the deleted paths (none if ``folder`` does not exist)."""
+    removed = []
+    try:
+        entries = list(Path(folder).iterdir())
+    except (FileNotFoundError, NotADirectoryError):
+        return removed
+    for tmp in entries:
+        match = TEMP_PATTERN.match(tmp.name)
+        if not match or (match["suffix"] or "") != Path(match["name"]).suffix:
+            continue
+        try:
+            fd = os.open(tmp, os.O_RDONLY)
+        except (FileNotFoundError, IsADirectoryError, PermissionError):
+            continue
+        try:
+            if fcntl is not None:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # held by a live writer: skip
+            elif time.time() - os.fstat(fd).st_mtime < 600:
+                continue
+            tmp.unlink(missing_ok=True)
+            removed.append(tmp)
+        except BlockingIOError:
+            pass
+        finally:
+            os.close(fd)
+    return removed
+
+
+# --------------------------------------------------------------------------------- checksums
+#: the content digest of cached artefacts and stage outputs
+DIGEST = "sha256"
+
+
+class CorruptArtefact(ValueError):
+    """A file whose content does not match its recorded digest (or has none): ``path`` names
+    it. A cache reader deletes it and rebuilds (:func:`discard_corrupt`); an output reader
+    refuses it."""
+
+    def __init__(self, path: str | Path, reason: str) -> None:
+        super().__init__(f"{path}: {reason}")
+        self.path = Path(path)
+
+
+def verification_enabled() -> bool:
+    """Whether digests are checked on load: yes unless ``$DPPT_VERIFY`` is ``0`` (or ``false``,
+    ``no``, ``off``), the switch that measures their cost. Digests are always written."""
+    return os.environ.get("DPPT_VERIFY", "1").strip().lower() not in ("0", "false", "no", "off")
+
+
+def digest_path(path: str | Path) -> Path:
+    """Where the digest of ``path`` is kept: ``<path>.sha256`` beside it."""
+    path = Path(path)
+    return path.with_name(f"{path.name}.{DIGEST}")
+
+
+def file_digest(path: str | Path) -> str:
+    """The hex SHA-256 of a file's content (read in chunks, constant memory)."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, DIGEST).hexdigest()
+
+
+def bytes_digest(data: bytes) -> str:
+    """The hex SHA-256 of ``data``."""
+    return hashlib.new(DIGEST, data).hexdigest()
+
+
+def stored_digest(path: str | Path) -> str | None:
+    """The digest recorded for ``path`` (from its ``.sha256`` file, not recomputed), or None."""
+    try:
+        return digest_path(path).read_text().split()[0]
+    except (OSError, IndexError, UnicodeDecodeError):
+        return None
+
+
+def write_artefact(path: str | Path, data: bytes | Callable[[Path], None]) -> str:
+    """Write a cached artefact and its digest; return the digest.
+
+    ``data`` is the file's bytes, or a writer ``write(tmp_path)`` as for :func:`atomic_write`.
+    The digest (``<path>.sha256``: ``<hex>  <name>``, ``sha256sum``'s format) is written
+    first, then the file, each atomically: a new artefact appears only once its digest is in
+    place, and an interrupted overwrite leaves a pair that fails :func:`verify_digest` (so it is
+    rebuilt), never a file that passes with other content. Raises :class:`StorageError` when
+    the folder cannot be written.
+    """
+    path = Path(path)
+    if isinstance(data, bytes | bytearray | memoryview):
+        digest = bytes_digest(bytes(data))
+        atomic_write(digest_path(path), lambda p: p.write_text(f"{digest}  {path.name}\n"))
+        atomic_write(path, lambda p: p.write_bytes(data))
+        return digest
+    holder: dict[str, str] = {}
+
+    def write_both(tmp: Path) -> None:
+        data(tmp)
+        holder["digest"] = file_digest(tmp)
+        atomic_write(digest_path(path),
+                     lambda p: p.write_text(f"{holder['digest']}  {path.name}\n"))
+
+    atomic_write(path, write_both)
+    return holder["digest"]
+
+
+def verify_digest(path: str | Path) -> str | None:
+    """Check that ``path``'s content matches its recorded digest; return the digest.
+
+    Raises :class:`CorruptArtefact` naming the file when the digest differs or is missing, and
+    FileNotFoundError when the file is. With ``$DPPT_VERIFY=0`` nothing is read or checked
+    and the recorded digest (or None) is returned.
+    """
+    path = Path(path)
+    expected = stored_digest(path)
+    if not verification_enabled():
+        return expected
+    actual = file_digest(path)
+    if expected is None:
+        raise CorruptArtefact(path, f"no {DIGEST} digest beside it ({digest_path(path).name})")
+    if actual != expected:
+        raise CorruptArtefact(path, f"content does not match its {DIGEST} digest (recorded "
+                                    f"{expected[:12]}..., found {actual[:12]}...)")
+    return actual
+
+
+def read_verified(path: str | Path) -> bytes:
+    """The bytes of ``path`` after checking them against its recorded digest.
+
+    Raises :class:`CorruptArtefact` (naming the file) on a mismatch or a missing digest,
+    FileNotFoundError when the file is absent. ``$DPPT_VERIFY=0`` skips the check.
+    """
+    path = Path(path)
+    data = path.read_bytes()
+    if verification_enabled():
+        expected = stored_digest(path)
+        if expected is None:
+            raise CorruptArtefact(path, f"no {DIGEST} digest beside it "
+                                        f"({digest_path(path).name})")
+        if (actual := bytes_digest(data)) != expected:
+            raise CorruptArtefact(path, f"content does not match its {DIGEST} digest "
+                                        f"(recorded {expected[:12]}..., found {actual[:12]}...)")
+    return data
+
+
+def write_json(path: str | Path, obj: Any, allow_nan: bool = True) -> Path:
+    """Atomically write ``obj`` as indented JSON (``allow_nan=False``: a non-finite float is
+    a ValueError instead of the non-JSON ``NaN``/``Infinity``)."""
+    text = json.dumps(_jsonable(obj), indent=2, sort_keys=False, allow_nan=allow_nan) + "\n"
     return atomic_write(path, lambda p: p.write_text(text))
 
 

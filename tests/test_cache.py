@@ -123,7 +123,20 @@ def test_a_behaviour_edit_retrains_the_vaes_and_reruns_their_users(package_copy,
 
 
 # ------------------------------------------------------------------------- corrupt files
-def test_truncated_vae_checkpoint_is_rebuilt_with_a_warning_naming_it(tmp_path, monkeypatch):
+def truncate(path: Path) -> None:
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 3])
+
+
+def flip_byte(path: Path) -> None:
+    """Flip one byte in the middle of a file, keeping its size (what only a digest catches)."""
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("damage", [truncate, flip_byte], ids=["truncated", "flipped"])
+def test_corrupt_vae_checkpoint_is_rebuilt_with_a_warning_naming_it(tmp_path, monkeypatch,
+                                                                   damage):
     import torch
 
     from dppt.behavior.model import checkpoint_stem, load_behavior
@@ -132,7 +145,7 @@ def test_truncated_vae_checkpoint_is_rebuilt_with_a_warning_naming_it(tmp_path, 
     model, info = load_behavior("grasp", "tiny", progress=False)
     weights = {k: v.clone() for k, v in model.state_dict().items()}
     pt = checkpoint_stem(info["spec"]).with_suffix(".pt")
-    pt.write_bytes(pt.read_bytes()[:100])  # truncated
+    damage(pt)
     with pytest.warns(RuntimeWarning, match=rf"corrupt or truncated cache file {pt}"):
         again, info2 = load_behavior("grasp", "tiny", progress=False)
     assert info2["trained"]
@@ -142,8 +155,31 @@ def test_truncated_vae_checkpoint_is_rebuilt_with_a_warning_naming_it(tmp_path, 
         assert not load_behavior("grasp", "tiny", progress=False)[1]["trained"]
 
 
-def test_truncated_behaviour_dataset_is_rebuilt_with_a_warning_naming_it(tmp_path,
-                                                                        monkeypatch):
+def test_a_flipped_byte_in_the_weights_is_caught_only_by_the_digest(tmp_path):
+    """Inside a tensor's data a flipped byte still loads (torch checks no CRC): the digest
+    refuses it, naming the file; ``$DPPT_VERIFY=0`` (measuring the cost) loads it as it is."""
+    import torch
+
+    from dppt.checkpoint import CorruptCheckpoint, load_checkpoint, save_checkpoint
+
+    module = torch.nn.Linear(64, 64)
+    pt = save_checkpoint(tmp_path / "m", module, kind="linear", config={})
+    data = bytearray(pt.read_bytes())
+    offset = data.index(module.weight.detach().numpy().tobytes()[:16]) + 8
+    data[offset] ^= 0x40
+    pt.write_bytes(bytes(data))
+    with pytest.raises(CorruptCheckpoint, match=rf"{pt}.*does not match its sha256 digest"):
+        load_checkpoint(tmp_path / "m", torch.nn.Linear(64, 64), kind="linear")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DPPT_VERIFY", "0")
+        other = torch.nn.Linear(64, 64)
+        load_checkpoint(tmp_path / "m", other, kind="linear")
+        assert not torch.equal(other.weight, module.weight)
+
+
+@pytest.mark.parametrize("damage", [truncate, flip_byte], ids=["truncated", "flipped"])
+def test_corrupt_behaviour_dataset_is_rebuilt_with_a_warning_naming_it(tmp_path, monkeypatch,
+                                                                      damage):
     import numpy as np
 
     from dppt.behavior.dataset import build_dataset
@@ -151,10 +187,28 @@ def test_truncated_behaviour_dataset_is_rebuilt_with_a_warning_naming_it(tmp_pat
     monkeypatch.setenv("DPPT_CACHE", str(tmp_path))
     first = build_dataset("grasp", 50, progress=False)
     (path,) = (tmp_path / "behavior").glob("grasp-*.npz")
-    path.write_bytes(path.read_bytes()[: path.stat().st_size // 3])
+    damage(path)
     with pytest.warns(RuntimeWarning, match=rf"corrupt or truncated cache file {path}"):
         again = build_dataset("grasp", 50, progress=False)
     assert np.array_equal(first.trajectories, again.trajectories) and path.exists()
+    assert np.array_equal(first.outcomes, again.outcomes)
+
+
+def test_corrupt_perception_dataset_is_rebuilt_with_a_warning_naming_it(tmp_path, monkeypatch):
+    import numpy as np
+
+    from dppt.perception.dataset import build_dataset, dataset_path
+    from dppt.perception.model import perception_model
+
+    monkeypatch.setenv("DPPT_CACHE", str(tmp_path))
+    config, _ = perception_model("paper", "tiny")
+    first = build_dataset(config, progress=False)
+    path = dataset_path(config)
+    flip_byte(path)
+    with pytest.warns(RuntimeWarning, match=rf"corrupt or truncated cache file {path}"):
+        again = build_dataset(config, progress=False)
+    assert not again.cached and np.array_equal(first.images, again.images)
+    assert build_dataset(config, progress=False).cached
 
 
 def test_corrupt_checkpoint_metadata_is_reported_with_its_path(tmp_path):

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pytest
 
-from dppt.io import REPO_ROOT
+from dppt.io import REPO_ROOT, write_artefact
 from dppt.protocols import make_protocol
 from dppt.reproduce import STAGES, run_stage
 from dppt.reproduce.stages import ReachingStage
@@ -130,12 +130,66 @@ def test_sweep_rejects_a_trial_file_of_another_config(tmp_path, monkeypatch):
     trial = Trial("unit", square, Square(2))
     run_trials([trial], progress=False)
     record = pickle.loads(trial.path.read_bytes())
-    trial.path.write_bytes(pickle.dumps({**record, "config": Square(3)}))
+    # a well-formed file (with its digest) of another config: an error
+    write_artefact(trial.path, pickle.dumps({**record, "config": Square(3)}))
     with pytest.raises(ValueError, match="holds Square"):
         run_trials([trial], progress=False)
     trial.path.write_bytes(b"truncated")  # unreadable: warned about and run again
     with pytest.warns(RuntimeWarning, match="unreadable trial file"):
         assert run_trials([trial], progress=False).results == [4]
+
+
+def flip_byte(path: Path, offset: int | None = None) -> None:
+    """Flip one byte of a file in place (by default in its middle), keeping its size."""
+    data = bytearray(path.read_bytes())
+    offset = len(data) // 2 if offset is None else offset
+    data[offset] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+def test_a_trial_file_with_a_flipped_byte_is_reported_deleted_and_rerun(tmp_path, monkeypatch):
+    from dppt.io import digest_path
+    from dppt.reproduce.sweep import Trial, run_trials
+
+    monkeypatch.setenv("DPPT_CACHE", str(tmp_path))
+    trial = Trial("unit", square, Square(7))
+    run_trials([trial], progress=False)
+    assert digest_path(trial.path).exists()  # written with its digest
+    # a flip inside the pickled result: the file still unpickles, to a wrong result
+    data = trial.path.read_bytes()
+    offset = data.index(b"K1", data.index(b"result")) + 1  # BININT1 49, its value byte
+    flip_byte(trial.path, offset)
+    assert pickle.loads(trial.path.read_bytes())["result"] != 49
+    with pytest.warns(RuntimeWarning, match=rf"unreadable trial file {trial.path} .*sha256"):
+        again = run_trials([trial], progress=False)
+    assert again.results == [49] and again.ran == 1
+    assert run_trials([Trial("unit", must_not_run, Square(7))], progress=False).results == [49]
+    # with verification off (to measure its cost), the altered file is read as it is
+    flip_byte(trial.path, offset)
+    monkeypatch.setenv("DPPT_VERIFY", "0")
+    assert run_trials([Trial("unit", must_not_run, Square(7))],
+                      progress=False).results != [49]
+
+
+def test_a_trial_whose_models_digest_changed_is_rerun(tmp_path, monkeypatch):
+    from dppt.reproduce.sweep import Trial, run_trials
+
+    monkeypatch.setenv("DPPT_CACHE", str(tmp_path))
+    deps = {"vae": "vae-grasp-0123"}
+    first = run_trials([Trial("unit", square, Square(3), deps, models={"vae": "aa" * 32})],
+                       progress=False)
+    assert first.ran == 1
+    same = run_trials([Trial("unit", must_not_run, Square(3), deps, models={"vae": "aa" * 32})],
+                      progress=False)
+    assert same.cached == 1  # same key, same model content: loaded
+    # same key (same configs, code and model cache key) but the model's content changed
+    rebuilt = Trial("unit", square, Square(3), deps, models={"vae": "bb" * 32})
+    assert rebuilt.key == first.trials[0].key
+    with pytest.warns(RuntimeWarning, match=r"computed with models .* \(a model was rebuilt\)"):
+        again = run_trials([rebuilt], progress=False)
+    assert again.ran == 1 and again.results == [9]
+    assert run_trials([Trial("unit", must_not_run, Square(3), deps, models={"vae": "bb" * 32})],
+                      progress=False).cached == 1
 
 
 # --------------------------------------------------------------------------- resumability

@@ -5,7 +5,8 @@ paper's Gazebo), batched through ``mujoco.rollout``. The outcome stored with eac
 what the coverage metric needs: the final tool-frame position (``grasp``) or the ball's first
 landing point (``throw``). Datasets are cached outside git under a key that hashes the generator
 config, size, seed and the scene description, so a changed config regenerates instead of
-loading a stale file.
+loading a stale file; the file is checked against its SHA-256 digest on load (a corrupt one is
+reported and rebuilt).
 """
 
 from __future__ import annotations
@@ -26,7 +27,14 @@ from dppt.behavior.blind import (
     throw_trajectories,
 )
 from dppt.fingerprint import code_fingerprint
-from dppt.io import CORRUPT_FILE_ERRORS, atomic_write, cache_dir, config_hash, discard_corrupt
+from dppt.io import (
+    CORRUPT_FILE_ERRORS,
+    cache_dir,
+    config_hash,
+    discard_corrupt,
+    verify_digest,
+    write_artefact,
+)
 from dppt.sim import arm
 from dppt.sim.tasks import make_task
 from dppt.sim.tasks.base import PARK, Scene
@@ -95,6 +103,7 @@ def build_dataset(behavior: str, n: int = 10_000, seed: int = 0, config=None,
     path = cache_dir() / "behavior" / f"{behavior}-{key}.npz"
     if use_cache and path.exists():
         try:
+            verify_digest(path)  # a flipped byte: CorruptArtefact, reported and rebuilt
             with np.load(path) as f:
                 return TrajectoryDataset(behavior, f["trajectories"], f["outcomes"], key,
                                          float(f["seconds"]) if "seconds" in f else 0.0)
@@ -113,6 +122,6 @@ def build_dataset(behavior: str, n: int = 10_000, seed: int = 0, config=None,
     ds = TrajectoryDataset(behavior, u.astype(np.float32), outcomes.astype(np.float32), key,
                            time.perf_counter() - t0)
     if use_cache:
-        atomic_write(path, lambda p: np.savez(p, trajectories=ds.trajectories,
-                                              outcomes=ds.outcomes, seconds=ds.seconds))
+        write_artefact(path, lambda p: np.savez(p, trajectories=ds.trajectories,
+                                                outcomes=ds.outcomes, seconds=ds.seconds))
     return ds

@@ -86,7 +86,14 @@ import torch.nn.functional as F
 from tqdm.auto import tqdm
 
 from dppt.fingerprint import code_fingerprint
-from dppt.io import CORRUPT_FILE_ERRORS, atomic_write, cache_dir, config_hash, discard_corrupt
+from dppt.io import (
+    CORRUPT_FILE_ERRORS,
+    cache_dir,
+    config_hash,
+    discard_corrupt,
+    verify_digest,
+    write_artefact,
+)
 from dppt.sim.camera import finish, project, resize_uint8
 from dppt.sim.tasks import TASKS, make_task
 from dppt.sim.tasks.base import TABLE_Z, Scene, Task
@@ -681,6 +688,7 @@ def build_dataset(config: DatasetConfig | None = None, progress: bool = True,
     if use_cache and path.exists():
         start = time.perf_counter()
         try:
+            verify_digest(path)  # a flipped byte: CorruptArtefact, reported and rebuilt
             with np.load(path) as npz:
                 loaded = {k: npz[k] for k in _ARRAYS}, json.loads(str(npz["meta"]))
         except CORRUPT_FILE_ERRORS as err:
@@ -699,7 +707,7 @@ def build_dataset(config: DatasetConfig | None = None, progress: bool = True,
                 "seconds": data.seconds, "content_hash": data.content_hash,
                 "generator_version": GENERATOR_VERSION}
         arrays = {k: getattr(data, k) for k in _ARRAYS}
-        atomic_write(path, lambda p: np.savez(p, meta=np.array(json.dumps(meta)), **arrays))
+        write_artefact(path, lambda p: np.savez(p, meta=np.array(json.dumps(meta)), **arrays))
     return data
 
 

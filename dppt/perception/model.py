@@ -82,6 +82,30 @@ def _load(stem: Path, config: PerceptionTrainConfig, content_hash: str
         return None
 
 
+def _cached_hash(data_config: DatasetConfig) -> str | None:
+    """The content hash of the cached dataset of ``data_config`` from its metadata alone, or
+    None (not cached, or unreadable: :func:`build_dataset` then reports and rebuilds it). The
+    metadata is not verified: a corrupt one names no cached model, and then
+    :func:`build_dataset` verifies the whole file."""
+    path = dataset_path(data_config)
+    if not path.exists():
+        return None
+    try:
+        with np.load(path) as npz:
+            return json.loads(str(npz["meta"]))["content_hash"]
+    except CORRUPT_FILE_ERRORS:
+        return None
+
+
+def cached_stem(variant: str, protocol: PerceptionProtocol | str = "paper") -> Path | None:
+    """The checkpoint stem :func:`load_perception` loads for a variant (its ``.pt`` may not
+    exist yet), or None when its dataset is not cached."""
+    data_config, train_config = perception_model(variant, protocol)
+    content_hash = _cached_hash(data_config)
+    return None if content_hash is None else checkpoint_stem(variant, train_config,
+                                                             content_hash)
+
+
 def load_perception(variant: str, protocol: PerceptionProtocol | str = "paper",
                     progress: bool = False) -> SpatialAutoencoder:
     """The trained spatial autoencoder ``f_p`` of a variant (eval mode, for frozen use).
@@ -90,18 +114,12 @@ def load_perception(variant: str, protocol: PerceptionProtocol | str = "paper",
     images; otherwise the dataset is built (or loaded) and the model trained and cached.
     """
     data_config, train_config = perception_model(variant, protocol)
-    path = dataset_path(data_config)
-    if path.exists():
-        try:
-            with np.load(path) as npz:
-                content_hash = json.loads(str(npz["meta"]))["content_hash"]
-        except CORRUPT_FILE_ERRORS:
-            content_hash = None  # build_dataset reports and rebuilds it
-        if content_hash is not None:
-            model = _load(checkpoint_stem(variant, train_config, content_hash), train_config,
-                          content_hash)
-            if model is not None:
-                return model
+    content_hash = _cached_hash(data_config)
+    if content_hash is not None:
+        model = _load(checkpoint_stem(variant, train_config, content_hash), train_config,
+                      content_hash)
+        if model is not None:
+            return model
     model, _, _ = train_or_load(build_dataset(data_config, progress), train_config, progress)
     return model
 
@@ -128,5 +146,5 @@ def train_or_load(data: PerceptionDataset, config: PerceptionTrainConfig,
     return model, history, False
 
 
-__all__ = ["checkpoint_stem", "load_perception", "model_key", "perception_model",
+__all__ = ["cached_stem", "checkpoint_stem", "load_perception", "model_key", "perception_model",
            "train_or_load"]

@@ -13,8 +13,11 @@ models the trial loads and a fingerprint of the source code it runs (:func:`tria
 others, so a re-run skips finished work and a run killed at any point (even by SIGKILL: a file
 is either complete or absent) resumes where it stopped and ends with exactly the results of an
 uninterrupted run. A retrained upstream model (new behaviour data, say) or an edit to the code
-a trial runs changes its key, so it runs again; an unreadable (truncated) trial file is
-reported and re-run.
+a trial runs changes its key, so it runs again. Each trial file is written with its SHA-256
+digest (:func:`dppt.io.write_artefact`) and checked on load: an unreadable (truncated or
+altered) trial file is reported, deleted and re-run. A trial also records the digests of the
+model files it loaded (``Trial.models``); a finished trial whose models' content has changed
+since (a checkpoint found corrupt and rebuilt, say) is re-run.
 
 Backends: in-process when ``jobs == 1``; ``loky`` (joblib's process pool) for ``jobs > 1``;
 ``ray`` (``ray.init(address)`` of a running cluster, or a local instance with ``jobs`` CPUs).
@@ -38,13 +41,22 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from dppt.io import atomic_write, cache_dir, config_hash
+from dppt.io import (
+    CorruptArtefact,
+    cache_dir,
+    config_hash,
+    digest_path,
+    read_verified,
+    remove_stale_temporaries,
+    write_artefact,
+)
 
 BACKENDS = ("loky", "ray")
 #: bump when the layout of a trial file changes (it is part of every key)
-TRIAL_FORMAT = 1
-#: environment variables forwarded to workers (rendering backend, caches)
-FORWARDED_ENV = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DPPT_CACHE", "DPPT_DEVICE", "DPPT_PRECISION")
+TRIAL_FORMAT = 2
+#: environment variables forwarded to workers (rendering backend, caches, verification)
+FORWARDED_ENV = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DPPT_CACHE", "DPPT_DEVICE", "DPPT_PRECISION",
+                 "DPPT_VERIFY")
 THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "DPPT_THREADS")
 
 
@@ -55,7 +67,9 @@ class Trial:
     ``deps`` names what the result depends on besides its config: the cache keys of the frozen
     models it loads (a behaviour VAE, a perception model). Those keys change when the models'
     data or configs do, so a trial computed with an older model is not mistaken for a finished
-    one.
+    one. ``models`` holds the content digests of the model files it loads (``{name: sha256}``,
+    set once they are trained, :meth:`dppt.reproduce.stages.Stage.prepare`); it is not part of
+    the key but is stored with the result, and a stored trial whose ``models`` differ is re-run.
     """
 
     stage: str
@@ -63,6 +77,7 @@ class Trial:
     config: Any
     deps: Any = None
     code: str = ""  #: fingerprint of the source the trial runs (``dppt.fingerprint``)
+    models: Any = None  #: digests of the model files it loads (not in the key)
 
     @cached_property
     def key(self) -> str:
@@ -120,42 +135,43 @@ def execute(fn: Callable[[Any], Any], config: Any, env: dict[str, str] | None = 
 
 
 def load_trial(trial: Trial) -> dict[str, Any] | None:
-    """The stored record of a finished trial, or None; a file of another config is an error."""
+    """The stored record of a finished trial, or None (not run yet, or to be re-run).
+
+    A file that is unreadable or does not match its digest is reported (a RuntimeWarning
+    naming it), deleted and re-run; so is a trial whose ``models`` digests differ from the
+    ones it was computed with. A file of another config is an error.
+    """
     try:
-        with open(trial.path, "rb") as f:
-            record = pickle.load(f)
+        record = pickle.loads(read_verified(trial.path))
     except FileNotFoundError:
         return None
-    except (EOFError, pickle.UnpicklingError, AttributeError, ImportError) as err:
+    except (CorruptArtefact, EOFError, pickle.UnpicklingError, AttributeError, ImportError,
+            IndexError, ValueError) as err:
         warnings.warn(f"ignoring unreadable trial file {trial.path} ({err}); re-running it",
                       RuntimeWarning, stacklevel=2)
+        trial.path.unlink(missing_ok=True)
+        digest_path(trial.path).unlink(missing_ok=True)
         return None
     if (record.get("config"), record.get("stage"), record.get("deps")) != (
             trial.config, trial.stage, trial.deps):
         raise ValueError(f"trial file {trial.path} holds {record.get('config')!r}, expected "
                          f"{trial.config!r}; delete it")
+    if record.get("models") != trial.models:
+        warnings.warn(f"trial file {trial.path} was computed with models {record.get('models')}"
+                      f", now {trial.models} (a model was rebuilt); re-running it",
+                      RuntimeWarning, stacklevel=2)
+        return None
     return record
 
 
 def save_trial(trial: Trial, result: Any, seconds: float) -> dict[str, Any]:
-    """Atomically store a finished trial (the file appears complete or not at all)."""
+    """Atomically store a finished trial with its digest (the file appears complete or not at
+    all; :func:`dppt.io.write_artefact`)."""
     record = {"stage": trial.stage, "key": trial.key, "config": trial.config,
-              "deps": trial.deps, "result": result, "seconds": seconds,
+              "deps": trial.deps, "models": trial.models, "result": result, "seconds": seconds,
               "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-    data = pickle.dumps(record, protocol=pickle.HIGHEST_PROTOCOL)
-    atomic_write(trial.path, lambda p: p.write_bytes(data))
+    write_artefact(trial.path, pickle.dumps(record, protocol=pickle.HIGHEST_PROTOCOL))
     return record
-
-
-def _remove_stale_temporaries(folder: Path, age_s: float = 600.0) -> None:
-    """Delete temp files an interrupted :func:`save_trial` left behind (older than ``age_s``)."""
-    now = time.time()
-    for tmp in folder.glob(".*.pkl"):
-        try:
-            if now - tmp.stat().st_mtime > age_s:
-                tmp.unlink()
-        except FileNotFoundError:
-            pass
 
 
 @dataclass
@@ -181,8 +197,7 @@ def run_trials(trials: Sequence[Trial], jobs: int = 1, backend: str = "loky",
     start = time.perf_counter()
     records: dict[str, dict[str, Any]] = {}
     for folder in {trials_dir(t.stage) for t in trials}:
-        if folder.exists():
-            _remove_stale_temporaries(folder)
+        remove_stale_temporaries(folder)  # of writes that were killed
     todo: dict[str, Trial] = {}  # unfinished trials by key (a repeated config runs once)
     for trial in trials:
         if trial.key in records or trial.key in todo:
