@@ -595,8 +595,11 @@ def peers_missing() -> str | None:
     return None
 
 
-def write_outputs(out: str | Path, result: dict[str, Any]) -> list[Path]:
-    """Write the CSVs, Table I markdown, figures and provenance (each atomically)."""
+def write_outputs(out: str | Path, result: dict[str, Any], provenance: bool = True
+                  ) -> list[Path]:
+    """Write the CSVs, Table I markdown, figures and (``provenance``) the provenance, last
+    (each atomically). The stage runner writes the provenance itself, with the files' digests
+    (:func:`dppt.reproduce.stages.write_provenance`)."""
     out = Path(out)
     seed = result["provenance"]["seed"]
     paths = [write_csv(out / "curves.csv", result["curves"]),
@@ -611,5 +614,6 @@ def write_outputs(out: str | Path, result: dict[str, Any]) -> list[Path]:
         paths.append(fig5(result["curves"], out / "fig5.png", ("faithful",), seed))
     if variants != {"faithful"}:
         paths.append(fig5(result["curves"], out / "fig5_extended.png", VARIANTS, seed))
-    paths.append(write_json(out / "provenance.json", result["provenance"]))
+    if provenance:
+        paths.append(write_json(out / "provenance.json", result["provenance"]))
     return paths

@@ -12,7 +12,9 @@
 """
 
 from dppt.reproduce.runner import (
+    OutputError,
     StageUnavailable,
+    check_outputs,
     notebook_stage,
     read_stage,
     reproduce,
@@ -23,5 +25,6 @@ from dppt.reproduce.runner import (
 from dppt.reproduce.runs import default_out, list_runs
 from dppt.reproduce.stages import STAGES
 
-__all__ = ["STAGES", "StageUnavailable", "default_out", "list_runs", "notebook_stage",
-           "read_stage", "reproduce", "run_stage", "stage_results", "validate"]
+__all__ = ["STAGES", "OutputError", "StageUnavailable", "check_outputs", "default_out",
+           "list_runs", "notebook_stage", "read_stage", "reproduce", "run_stage",
+           "stage_results", "validate"]

@@ -18,6 +18,14 @@ in dependency order, executes each stage's notebook with papermill (the notebook
 stage's outputs, it does not run the stage again), exports the HTML reports and writes the
 index: ``reports/`` for the reference run, ``runs/reports/<profile>-<hash>/`` otherwise.
 
+Before the first trial, :func:`run_stage` and :func:`reproduce` create the output folders and
+the cache and check that they can be written (:func:`dppt.io.ensure_writable`: a
+:class:`dppt.io.StorageError` naming the folder otherwise), and remove the temp files that
+killed writes left in the output folder. :func:`read_stage` checks what it reads against the
+``outputs`` the provenance lists (each file's SHA-256, each table's rows and columns): a
+missing, truncated or altered output is an :class:`OutputError` naming the file, never a
+partial table.
+
 These default folders are under the workspace (:func:`dppt.io.workspace_root`): the repository
 in a checkout, the current working directory for an installed ``dppt``. The reports need the
 stage notebooks, which only a checkout has: outside one, ``reproduce(reports=True)`` is refused
@@ -40,10 +48,14 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from dppt.io import (
+    cache_dir,
     config_hash,
+    ensure_writable,
+    file_digest,
     git_commit,
     in_checkout,
     machine,
+    remove_stale_temporaries,
     set_progress,
     workspace_root,
     write_json,
@@ -58,14 +70,59 @@ class StageUnavailable(ValueError):
     """A stage whose code is not installed in this environment."""
 
 
+class OutputError(ValueError):
+    """A stage output that is missing, truncated or altered (its digest, rows or columns differ
+    from what its provenance lists); the message names the file."""
+
+
+def check_outputs(out: Path, provenance: Mapping[str, Any]) -> None:
+    """Check every file the provenance's ``outputs`` lists: present, its SHA-256 as recorded
+    and, for a table, its rows and columns. Raises :class:`OutputError` naming the first bad
+    file. Outputs written before digests were recorded (no ``outputs``) are not checked."""
+    for name, entry in (provenance.get("outputs") or {}).items():
+        path = Path(out) / name
+        if not path.is_file():
+            raise OutputError(f"{path} is missing (listed in {out / 'provenance.json'})")
+        if "sha256" in entry and file_digest(path) != entry["sha256"]:
+            raise OutputError(f"{path} was altered or is incomplete: its sha256 differs from "
+                              f"the one {out / 'provenance.json'} records")
+        if "rows" in entry:
+            try:
+                table = pd.read_csv(path)
+            except (ValueError, pd.errors.ParserError) as err:
+                raise OutputError(f"{path} cannot be read as a table: {err}") from err
+            shape = (len(table), [str(c) for c in table.columns])
+            if shape != (entry["rows"], entry.get("columns")):
+                raise OutputError(f"{path} has {shape[0]} rows and columns {shape[1]}, "
+                                  f"expected {entry['rows']} rows and {entry.get('columns')}")
+
+
 def _up_to_date(stage: Stage, output: StageOutput, out: Path) -> dict[str, Any] | None:
-    """The provenance on disk if ``out`` already holds this exact sweep's outputs, else None."""
+    """The provenance on disk if ``out`` already holds this exact sweep's outputs, intact (as
+    :func:`check_outputs` finds them), else None (then they are written again)."""
     written = read_json(out / "provenance.json")
     if not written or written.get("sweep", {}).get("key") != output.provenance["sweep"]["key"]:
+        return None
+    if "outputs" not in written:  # written before digests were recorded
+        return None
+    try:
+        check_outputs(out, written)
+    except OutputError as err:
+        warnings.warn(f"rewriting the outputs in {out}: {err}", RuntimeWarning, stacklevel=3)
         return None
     if not all((out / name).exists() for name in stage.expected_files(output)):
         return None
     return written
+
+
+def prepare_folders(*outs: Path) -> None:
+    """Create the output folders and the cache and check each can be written (a probe file),
+    before any work: :class:`dppt.io.StorageError` naming the folder otherwise. Also removes
+    the temp files that killed writes left in the output folders."""
+    for out in outs:
+        ensure_writable(out, "the output folder")
+        remove_stale_temporaries(out)
+    ensure_writable(cache_dir(), "the cache, $DPPT_CACHE")
 
 
 def _stage(name: str) -> Stage:
@@ -92,11 +149,16 @@ def run_stage(name: str, profile: str = "paper", out: str | Path | None = None, 
     time in this process whatever ``jobs``. Finished trials are loaded from the cache;
     if none had to run and ``out`` already holds this sweep's outputs, nothing is rewritten.
     Returns the tables, the provenance and where they were written (``output.out``).
+    Bad knobs raise a ValueError and an unwritable ``out`` or cache a
+    :class:`dppt.io.StorageError`, both before any work.
     """
-    stage, protocol, trials = plan_stage(name, profile, **knobs)
+    stage = _stage(name)
+    protocol = make_protocol(name, profile, **knobs)
     validate_execution(jobs, backend)
-    jobs = 1 if stage.serial and backend == "loky" else jobs
     out = Path(out) if out is not None else default_out(name, protocol)
+    prepare_folders(out)
+    trials = stage.plan(protocol)
+    jobs = 1 if stage.serial and backend == "loky" else jobs
     set_progress(progress and jobs == 1 and backend == "loky")
     try:
         trials, extra = stage.prepare(trials, progress and jobs == 1)
@@ -124,7 +186,12 @@ class StageResults:
 
     @cached_property
     def tables(self) -> dict[str, pd.DataFrame]:
-        return {p.stem: pd.read_csv(p) for p in sorted(self.out.glob("*.csv"))}
+        """The CSV tables by name: those the provenance lists (checked by :func:`read_stage`),
+        or every CSV of outputs written before digests were recorded."""
+        listed = self.provenance.get("outputs")
+        paths = ([self.out / n for n in listed if n.endswith(".csv")] if listed is not None
+                 else self.out.glob("*.csv"))
+        return {p.stem: pd.read_csv(p) for p in sorted(paths)}
 
     @property
     def protocol(self) -> dict[str, Any]:
@@ -132,11 +199,22 @@ class StageResults:
 
 
 def read_stage(name: str, out: str | Path) -> StageResults:
-    """The outputs a stage wrote under ``out`` (ValueError if there are none)."""
+    """The outputs a stage wrote under ``out``, checked (:func:`check_outputs`).
+
+    Raises ValueError if there are none, :class:`OutputError` naming a file that is missing,
+    incomplete or altered. Outputs written before digests were recorded (no ``outputs`` in
+    their provenance) are read with a RuntimeWarning that they cannot be checked.
+    """
     out = Path(out)
     provenance = read_json(out / "provenance.json")
     if provenance is None or provenance.get("stage", name) != name:
         raise ValueError(f"no {name} outputs in {out} (no provenance.json of that stage)")
+    if "outputs" in provenance:
+        check_outputs(out, provenance)
+    else:
+        warnings.warn(f"{out / 'provenance.json'} lists no output digests (written before "
+                      "they were recorded): its tables are read unchecked", RuntimeWarning,
+                      stacklevel=2)
     return StageResults(name, out, provenance)
 
 
@@ -261,6 +339,7 @@ def reproduce(profile: str = "paper", only: Sequence[str] | None = None, jobs: i
     the run record written to ``<reports>/provenance.json``.
     """
     request = validate(profile, only, jobs, backend, stage_knobs, reports, out)
+    prepare_folders(*request.outs.values(), *([request.reports_dir] if reports else []))
     for name, reason in request.skipped.items():
         warnings.warn(f"skipping stage {name!r}: {reason}", RuntimeWarning, stacklevel=2)
     started, start = time.strftime("%Y-%m-%dT%H:%M:%S%z"), time.perf_counter()

@@ -24,15 +24,19 @@ their results into the stage's tables and figures:
 
 Every stage also writes ``config.json`` (the protocol, its hash and the knobs that differ from
 the paper's) and ``provenance.json`` (commit, protocol, machine, how many trials were cached,
-compute and wall seconds, and the *sweep key*: a hash of all trial keys). Tables are assembled
-from the per-trial results in plan order, so they do not depend on the order in which trials
-finished, on ``jobs`` or on the backend.
+compute and wall seconds, the *sweep key*: a hash of all trial keys, and ``outputs``: the
+SHA-256 of every file written, and the rows and columns of every table, :func:`manifest`),
+which :func:`dppt.reproduce.runner.read_stage` checks when the outputs are read. Tables are
+assembled from the per-trial results in plan order, so they do not depend on the order in
+which trials finished, on ``jobs`` or on the backend.
 
 A trial's key (:mod:`dppt.reproduce.sweep`) holds its config, the cache keys of the models it
 loads (``Trial.deps``, set by :meth:`Stage.prepare`, which trains or loads those models in the
 driver before trials are dispatched) and a fingerprint of the code it runs (``Trial.code``,
 :func:`dppt.fingerprint.code_fingerprint`): a reaching or robot trial depends on the one
-algorithm module it trains with.
+algorithm module it trains with. Besides the key, a trial carries the content digests of the
+model files it loads (``Trial.models``, :meth:`Stage.model_files`), so a trial computed with a
+model that was later rebuilt with other content is re-run.
 """
 
 from __future__ import annotations
@@ -52,10 +56,13 @@ from dppt.fingerprint import code_fingerprint, imports
 from dppt.hardware import resolve
 from dppt.io import (
     atomic_write,
+    cache_dir,
     config_hash,
+    file_digest,
     git_commit,
     library_versions,
     machine,
+    stored_digest,
     write_csv,
     write_json,
 )
@@ -131,22 +138,44 @@ class Stage:
     def train_models(self, trials: list[Trial], progress: bool = False) -> None:
         """Train (or load) the models the trials load, in this process, before they run."""
 
+    def model_files(self, trials: list[Trial]) -> list[dict[str, Path]]:
+        """Per trial (with its ``deps``), the model files it loads (``{name: path}``): the
+        ones :meth:`train_models` trained or loaded, whose digests the trial records."""
+        return [{} for _ in trials]
+
     def prepare(self, trials: list[Trial], progress: bool = False
                 ) -> tuple[list[Trial], dict[str, Any]]:
-        """:meth:`train_models`, then :meth:`dependencies`: trials ready to be dispatched."""
+        """:meth:`train_models`, then :meth:`dependencies`, then each trial's ``models``: the
+        digests of its :meth:`model_files`, as recorded beside them (and just verified, when
+        the models were loaded): trials ready to be dispatched."""
         self.train_models(trials, progress)
-        return self.dependencies(trials)
+        trials, extra = self.dependencies(trials)
+        digests: dict[Path, str | None] = {}
+        ready = []
+        for trial, files in zip(trials, self.model_files(trials), strict=True):
+            for path in files.values():
+                if path not in digests:
+                    digests[path] = stored_digest(path)
+            ready.append(replace(trial, models={n: digests[p] for n, p in files.items()}
+                                 or None))
+        return ready, extra
 
     def assemble(self, sweep: SweepResult, protocol: Any, extra: dict[str, Any]) -> StageOutput:
         raise NotImplementedError
 
     def write(self, output: StageOutput, out: Path) -> list[Path]:
-        """Write the stage's outputs under ``out`` (each file atomically, provenance last)."""
+        """Write the stage's outputs under ``out`` (each file atomically), then
+        ``provenance.json`` with their :func:`manifest`; returns the paths."""
+        paths = self.write_files(output, out)
+        paths.append(write_provenance(out, output, paths))
+        return paths
+
+    def write_files(self, output: StageOutput, out: Path) -> list[Path]:
+        """Write every output but ``provenance.json`` (each atomically); returns the paths."""
         paths = [atomic_write(out / name, lambda p, d=data: p.write_bytes(d))
                  for name, data in output.files.items()]
         paths += [write_csv(out / f"{name}.csv", table) for name, table in output.tables.items()]
         paths.append(write_config(out, output.protocol, self.name))
-        paths.append(write_json(out / "provenance.json", output.provenance))
         return paths
 
     def expected_files(self, output: StageOutput) -> list[str]:
@@ -155,11 +184,37 @@ class Stage:
 
 
 def write_config(out: Path, protocol: Any, stage: str) -> Path:
-    """``config.json``: the protocol a stage ran, its hash and what differs from its profile."""
+    """``config.json``: the protocol a stage ran, its hash and what differs from its profile
+    (strict JSON: a non-finite value, which validation refuses, would be a ValueError)."""
     return write_json(out / "config.json", {"stage": stage, "hash": protocol_hash(protocol),
                                             "reference": is_reference(protocol),
                                             "changed": changed_knobs(protocol),
-                                            "protocol": protocol_dict(protocol)})
+                                            "protocol": protocol_dict(protocol)},
+                      allow_nan=False)
+
+
+def manifest(out: Path, paths: Sequence[Path], tables: dict[str, pd.DataFrame]
+             ) -> dict[str, dict[str, Any]]:
+    """``{file name: {"sha256": hex, ["rows": n, "columns": [...]]}}`` of the files a stage
+    wrote in ``out`` (``provenance.json`` aside); a CSV also records its expected shape: the
+    rows and columns of its table in ``tables`` (else as written)."""
+    entries: dict[str, dict[str, Any]] = {}
+    for path in sorted({Path(p) for p in paths}, key=lambda p: p.name):
+        if path.name == "provenance.json":
+            continue
+        entry: dict[str, Any] = {"sha256": file_digest(path)}
+        if path.suffix == ".csv":
+            table = tables[path.stem] if path.stem in tables else pd.read_csv(path)
+            entry.update(rows=len(table), columns=[str(c) for c in table.columns])
+        entries[path.name] = entry
+    return entries
+
+
+def write_provenance(out: Path, output: StageOutput, paths: Sequence[Path]) -> Path:
+    """``provenance.json`` (written last) with ``outputs``: the :func:`manifest` of ``paths``."""
+    output.provenance = {**output.provenance,
+                         "outputs": manifest(Path(out), paths, output.tables)}
+    return write_json(Path(out) / "provenance.json", output.provenance)
 
 
 def base_provenance(stage: Stage, protocol: Any, sweep: SweepResult) -> dict[str, Any]:
@@ -197,6 +252,11 @@ def vae_key(spec: Any) -> str:
     from dppt.behavior.model import checkpoint_stem
 
     return checkpoint_stem(spec).name
+
+
+def vae_file(key: str) -> Path:
+    """The weights file of the behaviour model of cache key ``key`` (:func:`vae_key`)."""
+    return cache_dir() / "behavior" / f"{key}.pt"
 
 
 class BehaviorStage(Stage):
@@ -327,6 +387,9 @@ class ReachingStage(Stage):
 
         load_behavior(trials[0].config.behavior, progress=progress)
 
+    def model_files(self, trials):
+        return [{"vae": vae_file(t.deps["vae"])} for t in trials]
+
     def assemble(self, sweep, protocol, extra) -> StageOutput:
         from dppt.experiments import reaching
         from dppt.sim.tasks.reach import REWARD_TYPES
@@ -373,11 +436,11 @@ class ReachingStage(Stage):
                                        "evaluation": evaluation, "references": refs},
                            provenance, payload=payload, protocol=protocol)
 
-    def write(self, output: StageOutput, out: Path) -> list[Path]:
+    def write_files(self, output: StageOutput, out: Path) -> list[Path]:
         from dppt.experiments.reaching import write_outputs
 
-        write_config(out, output.protocol, self.name)
-        return write_outputs(out, output.payload)  # provenance.json is written last
+        config = write_config(out, output.protocol, self.name)
+        return [config, *write_outputs(out, output.payload, provenance=False)]
 
     def expected_files(self, output: StageOutput) -> list[str]:
         return ["curves.csv", "evaluation.csv", "table1.csv", "table1.md", "references.csv",
@@ -434,6 +497,23 @@ class RobotTasksStage(Stage):
         return trials, {"behavior_checkpoints": {s.behavior: k for s, k in checkpoints.items()},
                         "perception": perception}
 
+    def model_files(self, trials):
+        from dppt.experiments import robot_tasks
+        from dppt.perception.model import cached_stem
+
+        stems: dict[tuple[str, str], Path | None] = {}
+        files = []
+        for t in trials:
+            entry = {"vae": vae_file(t.deps["vae"])}
+            if isinstance(t.config, robot_tasks.RunConfig):
+                which = (t.config.perception_variant, t.config.perception_profile)
+                if which not in stems:
+                    stems[which] = cached_stem(*which)
+                if stems[which] is not None:
+                    entry["perception"] = stems[which].with_suffix(".pt")
+            files.append(entry)
+        return files
+
     def assemble(self, sweep, protocol, extra) -> StageOutput:
         from dppt.experiments import robot_tasks
 
@@ -469,7 +549,7 @@ class RobotTasksStage(Stage):
         return StageOutput(self.name, tables, provenance, payload=tables.get("curves"),
                            protocol=protocol)
 
-    def write(self, output: StageOutput, out: Path) -> list[Path]:
+    def write_files(self, output: StageOutput, out: Path) -> list[Path]:
         from dppt.experiments.robot_tasks import efficiency_figure, fig6
 
         paths = [write_csv(out / f"{n}.csv", table) for n, table in output.tables.items()]
@@ -478,7 +558,6 @@ class RobotTasksStage(Stage):
         if "efficiency" in output.tables:
             paths.append(efficiency_figure(output.tables["efficiency"], out / "efficiency.png"))
         paths.append(write_config(out, output.protocol, self.name))
-        paths.append(write_json(out / "provenance.json", output.provenance))
         return paths
 
     def expected_files(self, output: StageOutput) -> list[str]:
@@ -526,13 +605,12 @@ class RegimesStage(RobotTasksStage):
         }
         return StageOutput(self.name, tables, provenance, protocol=protocol)
 
-    def write(self, output: StageOutput, out: Path) -> list[Path]:
+    def write_files(self, output: StageOutput, out: Path) -> list[Path]:
         from dppt.experiments.regimes import write_outputs
 
         paths = [write_csv(out / f"{n}.csv", table) for n, table in output.tables.items()]
         paths += write_outputs(out, output.tables)
         paths.append(write_config(out, output.protocol, self.name))
-        paths.append(write_json(out / "provenance.json", output.provenance))
         return paths
 
     def expected_files(self, output: StageOutput) -> list[str]:
