@@ -10,7 +10,9 @@ sizes only, never code paths.
 :func:`make_protocol` is the one way to build a protocol: the profile's sizes, then the caller's
 knobs, each validated against the dataclass (an unknown name or a value of the wrong type is a
 ValueError naming it and the allowed names or type) before any work. The command line
-(``dppt.cli``) and the notebooks' parameter cells are derived from these fields.
+(``dppt.cli``) and the notebooks' parameter cells are derived from these fields. Every float
+knob must be finite (``inf``, ``-inf`` and ``nan`` are refused) and ``> 0`` (``>= 0`` for those
+of :data:`ZERO_ALLOWED`).
 
 A protocol that equals the paper profile's defaults is the *reference* run: only it writes the
 committed ``results/<stage>/``; any other writes to ``runs/<stage>/<hash>/``
@@ -24,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import typing
 from dataclasses import dataclass, field
 from typing import Any
@@ -277,8 +280,11 @@ def _coerce(name: str, value: Any, annotation: Any, choices: tuple[str, ...] | N
     if annotation is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise wrong
-        if not value >= 0:
-            raise ValueError(f"{name} must be >= 0, got {value!r}")
+        bound = ">= 0" if name in ZERO_ALLOWED else "> 0"
+        if not math.isfinite(value):
+            raise ValueError(f"{name} must be a finite number {bound}, got {value!r}")
+        if value < 0:
+            raise ValueError(f"{name} must be {bound}, got {value!r}")
         return float(value)
     if annotation is str:
         if not isinstance(value, str) or (choices and value not in choices):
