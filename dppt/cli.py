@@ -15,6 +15,10 @@ argparse rejects an unknown flag or a value of the wrong type before any work.
     dppt bench [--quick] [--out FILE]                (speed and sim-to-robot gap)
     dppt render-scenes [--out DIR]                   (the README's scene pictures)
 
+A bad knob (``nan``, ``inf`` included) exits with status 2 and a folder that cannot be
+written (``--out``, ``$DPPT_CACHE``: full, read-only, not a directory) with status 1, each with
+one line and before any work where it can be known then.
+
 The paper profile with default knobs writes the committed ``results/<stage>/``; anything else
 writes to ``runs/<stage>/<hash>/`` (or ``--out``). Both are under the repository in a checkout
 and under the current working directory for an installed ``dppt`` (``dppt.io.workspace_root``).
@@ -32,6 +36,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from dppt.hardware import DEVICES, PRECISIONS, set_requested
+from dppt.io import StorageError
 from dppt.protocols import PROFILE_NAMES, knob_types, protocol_class
 
 #: experiment commands: (stage, help, fixed knobs)
@@ -259,7 +264,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         except ValueError as err:
             print(f"dppt: error: {err}", file=sys.stderr)
             return 2
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except StorageError as err:  # a folder that cannot be written: one line, no traceback
+        print(f"dppt: error: {err}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":
