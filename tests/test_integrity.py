@@ -390,6 +390,37 @@ def test_trials_record_their_models_digest_and_rerun_when_it_changes(clean, copy
     assert again.sweep.ran == clean["trials"] and again.sweep.cached == 0
 
 
+@needs_reaching
+def test_the_readme_writer_refuses_an_altered_table(copy):
+    from dppt.reproduce import OutputError
+    from dppt.reproduce.readme import block
+
+    _, out = copy
+    assert "| reference: initial policy |" in block("table1", {"reaching": out})
+    flip_byte(out / "references.csv", len((out / "references.csv").read_bytes()) - 3)
+    with pytest.raises(OutputError, match=rf"{out / 'references.csv'} was altered"):
+        block("table1", {"reaching": out})
+
+
+@needs_reaching
+def test_a_notebook_on_a_cut_table_fails_naming_it(clean, copy, tmp_path):
+    """The reaching notebook run by hand with papermill on results whose Table I was cut at a
+    row boundary stops with the file's name; it draws no partial table."""
+    papermill = pytest.importorskip("papermill")
+    from dppt.reproduce.report import kernel_name
+
+    _, out = copy
+    csv = out / "table1.csv"
+    csv.write_bytes(b"".join(csv.read_bytes().splitlines(keepends=True)[:2]))
+    with pytest.raises(papermill.PapermillExecutionError,
+                       match=rf"OutputError: {csv} was altered or is incomplete"):
+        papermill.execute_notebook(REPO_ROOT / "notebooks" / "reaching.ipynb",
+                                   tmp_path / "out.ipynb", kernel_name=kernel_name(),
+                                   parameters={"profile": "tiny", "results_dir": str(out),
+                                               **SMALL},
+                                   cwd=str(tmp_path), progress_bar=False)
+
+
 # ------------------------------------------------------------------------ killed writes
 WRITER = """
 import sys, time

@@ -243,7 +243,21 @@ def test_git_filter_commits_the_clean_form(tmp_path):
 
 # ------------------------------------------------------------------ parameters fail fast
 BAD = [({"max_klx": 0.05}, r"unknown parameter\(s\) \['max_klx'\].*allowed \[.*'max_kl'"),
-       ({"max_kl": "big"}, r"max_kl must be .*'big'")]
+       ({"max_kl": "big"}, r"max_kl must be .*'big'"),
+       ({"max_kl": float("inf")}, r"max_kl must be a finite number > 0, got inf")]
+
+
+@pytest.mark.parametrize("value", [float("inf"), float("-inf"), float("nan")])
+@pytest.mark.parametrize(("name", "knob"), [("reaching", "init_std"),
+                                            ("regimes", "max_kls")])
+def test_non_finite_parameters_are_one_line_errors_before_a_kernel(name, knob, value):
+    from dppt.reproduce.report import check_parameters
+
+    with pytest.raises(ValueError) as err:
+        check_parameters(name, {"profile": "tiny", knob: [value] if knob == "max_kls"
+                                else value})
+    assert str(err.value) == (f"notebook {name}.ipynb: {knob} must be a finite number > 0, "
+                              f"got {value!r}")
 
 
 @pytest.mark.parametrize("values, message", BAD)

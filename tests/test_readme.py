@@ -22,6 +22,25 @@ def test_readme_tables_are_the_committed_results():
     assert render(text) == text, "README tables differ from results/: run dppt reproduce"
 
 
+def rewrite(path, text: str) -> None:
+    """Write a new result into a stage folder as a stage would: with its digest and shape in
+    the provenance (when it lists them), so the README check reads it."""
+    import json
+
+    import pandas as pd
+
+    from dppt.io import file_digest
+
+    path.write_text(text)
+    provenance_path = path.parent / "provenance.json"
+    provenance = json.loads(provenance_path.read_text())
+    if path.name in provenance.get("outputs", {}):
+        table = pd.read_csv(path)
+        provenance["outputs"][path.name].update(sha256=file_digest(path), rows=len(table),
+                                                columns=list(table.columns))
+        provenance_path.write_text(json.dumps(provenance, indent=2) + "\n")
+
+
 def test_a_changed_result_makes_the_readme_stale(tmp_path):
     import shutil
 
@@ -29,7 +48,7 @@ def test_a_changed_result_makes_the_readme_stale(tmp_path):
     for stage, folder in results.items():
         shutil.copytree(REPO_ROOT / "results" / stage, folder)
     table = (results["robot_tasks"] / "table2.csv").read_text().replace("0.4", "0.9", 1)
-    (results["robot_tasks"] / "table2.csv").write_text(table)
+    rewrite(results["robot_tasks"] / "table2.csv", table)
     text = (REPO_ROOT / "README.md").read_text()
     assert render(text, results) != text
 
@@ -44,7 +63,7 @@ def test_a_partial_run_reads_the_other_stages_from_the_checkout(tmp_path):
     text = (REPO_ROOT / "README.md").read_text()
     assert render(text, {"perception": folder}) == render(text)
     summary = folder / "summary.csv"
-    summary.write_text(summary.read_text().replace("paper", "papers", 1))
+    rewrite(summary, summary.read_text().replace("paper", "papers", 1))
     changed = render(text, {"perception": folder})
     assert changed != text and "papers" in changed
     assert changed.count("papers") == 1

@@ -9,7 +9,9 @@ The README marks each generated table with a pair of comments::
 :func:`update_readme` rewrites every marked block from the stage outputs (``dppt reproduce``
 does it after a reference run), and ``tests/test_readme.py`` checks that the committed README
 equals what the committed results give, so the README and ``results/`` cannot disagree. The
-tables are the same views as the notebooks' and the index's (``dppt.reproduce.tables``).
+tables are the same views as the notebooks' and the index's (``dppt.reproduce.tables``). The
+CSVs are checked against the digests and shapes their stage's provenance lists, as
+:func:`dppt.reproduce.runner.read_stage` does: an altered or cut table is an error naming it.
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ import pandas as pd
 
 from dppt.io import REPO_ROOT, atomic_write, in_checkout, workspace_root
 from dppt.reproduce.claims import read_claims, results_root
+from dppt.reproduce.runner import check_outputs
+from dppt.reproduce.runs import read_json
 from dppt.reproduce.tables import (
     behavior_summary,
     diagnosis_summary,
@@ -91,7 +95,9 @@ def block(name: str, stage_dirs: Mapping[str, Path]) -> str:
         results = results_root(stage_dirs) or Path(stage_dirs[stage]).parent
         frame = view(read_claims(results, stage_dirs))
     else:
-        frame = view(*[pd.read_csv(Path(stage_dirs[stage]) / f) for f in files])
+        folder = Path(stage_dirs[stage])
+        check_outputs(folder, read_json(folder / "provenance.json") or {})  # as read_stage
+        frame = view(*[pd.read_csv(folder / f) for f in files])
     frame = frame[[str(i) not in TIMING_ROWS for i in frame.index]]
     return markdown(frame)
 
