@@ -225,7 +225,10 @@ def _locked_temp(path: Path) -> tuple[int, str]:
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
         if fcntl is None:
             return fd, tmp
-        fcntl.flock(fd, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except OSError:  # a file system without locks: the file stays unlocked
+            return fd, tmp
         try:  # a cleaner may have deleted it between mkstemp and flock: then take another
             if os.stat(tmp).st_ino == os.fstat(fd).st_ino:
                 return fd, tmp
@@ -279,7 +282,7 @@ def remove_stale_temporaries(folder: str | Path) -> list[Path]:
             continue
         try:
             fd = os.open(tmp, os.O_RDONLY)
-        except (FileNotFoundError, IsADirectoryError, PermissionError):
+        except OSError:  # gone already, or not readable
             continue
         try:
             if fcntl is not None:
@@ -288,7 +291,7 @@ def remove_stale_temporaries(folder: str | Path) -> list[Path]:
                 continue
             tmp.unlink(missing_ok=True)
             removed.append(tmp)
-        except BlockingIOError:
+        except OSError:  # BlockingIOError: held by a live writer; or no locks, or not ours
             pass
         finally:
             os.close(fd)
@@ -307,7 +310,10 @@ class CorruptArtefact(ValueError):
 
     def __init__(self, path: str | Path, reason: str) -> None:
         super().__init__(f"{path}: {reason}")
-        self.path = Path(path)
+        self.path, self.reason = Path(path), reason
+
+    def __reduce__(self) -> tuple[type, tuple[Path, str]]:  # raised in a worker, re-raised here
+        return type(self), (self.path, self.reason)
 
 
 def verification_enabled() -> bool:
@@ -355,7 +361,11 @@ def write_artefact(path: str | Path, data: bytes | Callable[[Path], None]) -> st
     if isinstance(data, bytes | bytearray | memoryview):
         digest = bytes_digest(bytes(data))
         atomic_write(digest_path(path), lambda p: p.write_text(f"{digest}  {path.name}\n"))
-        atomic_write(path, lambda p: p.write_bytes(data))
+        try:
+            atomic_write(path, lambda p: p.write_bytes(data))
+        except BaseException:  # no digest without its file (an old file is then rebuilt)
+            digest_path(path).unlink(missing_ok=True)
+            raise
         return digest
     holder: dict[str, str] = {}
 
