@@ -77,15 +77,16 @@ def test_blind_throws_respect_limits_and_fill_the_region(tasks, rng):
 
 def test_dataset_cache_reused_and_rebuilt(cache):
     a = build_dataset("grasp", 30, seed=1, progress=False)
-    files = sorted((cache / "behavior").iterdir())
+    files = sorted((cache / "behavior").glob("*.npz"))
     assert len(files) == 1 and a.seconds > 0
+    assert (cache / "behavior" / f"{files[0].name}.sha256").exists()  # with its digest
     stamp = files[0].stat().st_mtime_ns
     b = build_dataset("grasp", 30, seed=1, progress=False)  # same config: loaded
     assert files[0].stat().st_mtime_ns == stamp
     np.testing.assert_array_equal(a.trajectories, b.trajectories)
     other = dataclasses.replace(GraspBlindConfig(), lift=(0.10, 0.12))
     c = build_dataset("grasp", 30, seed=1, config=other, progress=False)  # another: rebuilt
-    assert c.key != a.key and len(list((cache / "behavior").iterdir())) == 2
+    assert c.key != a.key and len(list((cache / "behavior").glob("*.npz"))) == 2
     assert not np.array_equal(a.trajectories, c.trajectories)
 
 

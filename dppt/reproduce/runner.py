@@ -79,8 +79,9 @@ def check_outputs(out: Path, provenance: Mapping[str, Any]) -> None:
     """Check every file the provenance's ``outputs`` lists: present, its SHA-256 as recorded
     and, for a table, its rows and columns. Raises :class:`OutputError` naming the first bad
     file. Outputs written before digests were recorded (no ``outputs``) are not checked."""
+    out = Path(out)
     for name, entry in (provenance.get("outputs") or {}).items():
-        path = Path(out) / name
+        path = out / name
         if not path.is_file():
             raise OutputError(f"{path} is missing (listed in {out / 'provenance.json'})")
         if "sha256" in entry and file_digest(path) != entry["sha256"]:
