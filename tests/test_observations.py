@@ -136,10 +136,24 @@ def test_a_truncated_entry_is_reported_with_its_path_and_rebuilt(cache):
         np.testing.assert_array_equal(observer().states(batch), want)  # rebuilt
 
 
+def test_an_altered_entry_is_reported_with_its_path_and_rebuilt(cache):
+    batch = obs.Batch("grasp", "robot", "whole_region", "none", (21, 22))
+    want = observer().states(batch)
+    path = obs.entry_path(batch, obs.perception_key("paper", "tiny"))
+    data = bytearray(path.read_bytes())
+    data[-8:] = bytes(8)  # the last state's last value, same size
+    path.write_bytes(bytes(data))
+    reader = observer()
+    with pytest.warns(RuntimeWarning, match=rf"corrupt or truncated cache file {path}"):
+        got = reader.states(batch)
+    assert reader.renders == 2
+    np.testing.assert_array_equal(got, want)
+
+
 def test_usage_reports_the_store_on_disk(cache):
     used = obs.usage()
-    files = list((cache / "observations").glob("*.npy"))
-    assert used["entries"] == len(files) > 0
+    files = list((cache / "observations").iterdir())
+    assert used["entries"] == sum(f.suffix == ".npy" for f in files) > 0
     assert used["bytes"] == sum(f.stat().st_size for f in files)
 
 

@@ -10,7 +10,8 @@ the scene's seed and the camera. So (docs/design.md §8, *Render once*):
   numbers, which pair the comparisons between them);
 - the states of a :class:`Batch` of scenes are stored once per ``f_p`` model under
   ``<cache>/observations/`` (:class:`Observer`), keyed by the batch, the render code's
-  fingerprint and the perception model's cache key; a truncated entry is reported and rebuilt;
+  fingerprint and the perception model's cache key, each with its digest; a truncated or
+  altered entry is reported and rebuilt;
 - :func:`fill` renders each missing batch once and encodes it with every perception model that
   needs it (the robot stages call it before their trials);
 - tasks, with their renderer and rollout pool, live for the process (:func:`shared_task`).
@@ -19,6 +20,7 @@ the scene's seed and the camera. So (docs/design.md §8, *Render once*):
 from __future__ import annotations
 
 import functools
+import io
 import os
 import zlib
 from collections import OrderedDict
@@ -32,7 +34,15 @@ import torch
 
 from dppt.fingerprint import code_fingerprint
 from dppt.hardware import resolve
-from dppt.io import CORRUPT_FILE_ERRORS, atomic_write, cache_dir, config_hash, discard_corrupt
+from dppt.io import (
+    CORRUPT_FILE_ERRORS,
+    CorruptArtefact,
+    cache_dir,
+    config_hash,
+    discard_corrupt,
+    read_verified,
+    write_artefact,
+)
 from dppt.network import perceive
 from dppt.perception import benchmark
 from dppt.perception.model import load_perception, model_key, perception_model
@@ -186,24 +196,29 @@ def entry_path(batch: Batch, model: str) -> Path:
 
 
 def load_entry(path: Path) -> np.ndarray | None:
-    """A stored entry, or None (absent; or truncated/corrupt: reported, deleted)."""
+    """A stored entry, or None (absent; or truncated, altered or unreadable: reported with its
+    path and deleted, so the caller rebuilds it). Its digest is checked (``dppt.io``)."""
     try:
-        return np.load(path, allow_pickle=False)
+        return np.load(io.BytesIO(read_verified(path)), allow_pickle=False)
     except FileNotFoundError:
         return None
-    except CORRUPT_FILE_ERRORS as err:
+    except (CorruptArtefact, *CORRUPT_FILE_ERRORS) as err:
         discard_corrupt(path, err)
         return None
 
 
 def save_entry(path: Path, states: np.ndarray) -> None:
-    atomic_write(path, lambda p: np.save(p, np.asarray(states, np.float64)))
+    """Store an entry with its digest (``dppt.io.write_artefact``)."""
+    buffer = io.BytesIO()
+    np.save(buffer, np.asarray(states, np.float64))
+    write_artefact(path, buffer.getvalue())
 
 
 def usage() -> dict[str, int]:
-    """The store's size on disk: ``entries`` and ``bytes``."""
-    files = list(store_dir().glob("*.npy"))
-    return {"entries": len(files), "bytes": sum(f.stat().st_size for f in files)}
+    """The store's size on disk: ``entries`` and ``bytes`` (entries and their digests)."""
+    files = [f for f in store_dir().glob("*") if f.is_file()]
+    return {"entries": sum(f.suffix == ".npy" for f in files),
+            "bytes": sum(f.stat().st_size for f in files)}
 
 
 class Observer:
