@@ -164,6 +164,13 @@ def user_cache_dir() -> Path:
     return base / "dppt"
 
 
+def cache_location() -> Path:
+    """Where the cache is (:func:`cache_dir`), without creating it."""
+    if os.environ.get("DPPT_CACHE"):
+        return Path(os.environ["DPPT_CACHE"])
+    return REPO_ROOT / ".cache" if in_checkout() else user_cache_dir()
+
+
 def cache_dir() -> Path:
     """Where checkpoints, datasets and finished trials are cached (created if missing).
 
@@ -172,10 +179,7 @@ def cache_dir() -> Path:
     shared environment still works and nothing is written inside the installed package.
     Raises :class:`StorageError` naming it when it cannot be created.
     """
-    if os.environ.get("DPPT_CACHE"):
-        path = Path(os.environ["DPPT_CACHE"])
-    else:
-        path = REPO_ROOT / ".cache" if in_checkout() else user_cache_dir()
+    path = cache_location()
     try:
         path.mkdir(parents=True, exist_ok=True)
     except FileExistsError as err:

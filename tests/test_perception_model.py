@@ -15,6 +15,7 @@ import pytest
 import torch
 
 from dppt.checkpoint import CheckpointError
+from dppt.io import write_artefact
 from dppt.perception import (
     PerceptionTrainConfig,
     SpatialAutoencoder,
@@ -194,7 +195,10 @@ def test_checkpoint_round_trip_and_validation(tmp_path):
         load_spatial_autoencoder(stem, SMALL, data_hash="other")
     state = torch.load(stem.with_suffix(".pt"))
     state["decoder.0.weight"] = torch.zeros(5, 5)
-    torch.save(state, stem.with_suffix(".pt"))
+    torch.save(state, stem.with_suffix(".pt"))  # another file, its digest not updated: corrupt
+    with pytest.raises(CheckpointError, match=r"cannot read checkpoint file .*sae\.pt.*sha256"):
+        load_spatial_autoencoder(stem)
+    write_artefact(stem.with_suffix(".pt"), lambda p: torch.save(state, p))  # with its digest
     with pytest.raises(CheckpointError, match="shapes differ.*decoder.0.weight"):
         load_spatial_autoencoder(stem)
 

@@ -24,8 +24,7 @@ import pandas as pd
 
 from dppt.io import REPO_ROOT, atomic_write, in_checkout, workspace_root
 from dppt.reproduce.claims import read_claims, results_root
-from dppt.reproduce.runner import check_outputs
-from dppt.reproduce.runs import read_json
+from dppt.reproduce.runs import check_outputs, read_json
 from dppt.reproduce.tables import (
     behavior_summary,
     diagnosis_summary,

@@ -49,9 +49,9 @@ from tqdm.auto import tqdm
 
 from dppt.io import (
     cache_dir,
+    cache_location,
     config_hash,
     ensure_writable,
-    file_digest,
     git_commit,
     in_checkout,
     machine,
@@ -61,41 +61,20 @@ from dppt.io import (
     write_json,
 )
 from dppt.protocols import PROFILES, is_reference, make_protocol, protocol_dict
-from dppt.reproduce.runs import default_out, read_json, relative, runs_dir
+from dppt.reproduce.runs import (
+    OutputError,
+    check_outputs,
+    default_out,
+    read_json,
+    relative,
+    runs_dir,
+)
 from dppt.reproduce.stages import STAGES, Stage, StageOutput, get_stage, sweep_key
 from dppt.reproduce.sweep import run_trials, validate_execution
 
 
 class StageUnavailable(ValueError):
     """A stage whose code is not installed in this environment."""
-
-
-class OutputError(ValueError):
-    """A stage output that is missing, truncated or altered (its digest, rows or columns differ
-    from what its provenance lists); the message names the file."""
-
-
-def check_outputs(out: Path, provenance: Mapping[str, Any]) -> None:
-    """Check every file the provenance's ``outputs`` lists: present, its SHA-256 as recorded
-    and, for a table, its rows and columns. Raises :class:`OutputError` naming the first bad
-    file. Outputs written before digests were recorded (no ``outputs``) are not checked."""
-    out = Path(out)
-    for name, entry in (provenance.get("outputs") or {}).items():
-        path = out / name
-        if not path.is_file():
-            raise OutputError(f"{path} is missing (listed in {out / 'provenance.json'})")
-        if "sha256" in entry and file_digest(path) != entry["sha256"]:
-            raise OutputError(f"{path} was altered or is incomplete: its sha256 differs from "
-                              f"the one {out / 'provenance.json'} records")
-        if "rows" in entry:
-            try:
-                table = pd.read_csv(path)
-            except (ValueError, pd.errors.ParserError) as err:
-                raise OutputError(f"{path} cannot be read as a table: {err}") from err
-            shape = (len(table), [str(c) for c in table.columns])
-            if shape != (entry["rows"], entry.get("columns")):
-                raise OutputError(f"{path} has {shape[0]} rows and columns {shape[1]}, "
-                                  f"expected {entry['rows']} rows and {entry.get('columns')}")
 
 
 def _up_to_date(stage: Stage, output: StageOutput, out: Path) -> dict[str, Any] | None:
@@ -116,14 +95,29 @@ def _up_to_date(stage: Stage, output: StageOutput, out: Path) -> dict[str, Any] 
     return written
 
 
-def prepare_folders(*outs: Path) -> None:
+def prepare_folders(*outs: Path) -> list[Path]:
     """Create the output folders and the cache and check each can be written (a probe file),
     before any work: :class:`dppt.io.StorageError` naming the folder otherwise. Also removes
-    the temp files that killed writes left in the output folders."""
-    for out in outs:
+    the temp files that killed writes left in the output folders. Returns the folders it
+    created, deepest first."""
+    folders = [Path(out) for out in outs]
+    created = [p for f in (*folders, cache_location()) for p in (f, *f.parents)
+               if not p.exists()]
+    for out in folders:
         ensure_writable(out, "the output folder")
         remove_stale_temporaries(out)
     ensure_writable(cache_dir(), "the cache, $DPPT_CACHE")
+    return sorted(set(created), key=lambda p: len(p.parts), reverse=True)
+
+
+def remove_empty(folders: Sequence[Path]) -> None:
+    """Remove those of ``folders`` (deepest first, as :func:`prepare_folders` lists them) that
+    are empty: what a refused request created."""
+    for folder in folders:
+        try:
+            folder.rmdir()
+        except OSError:
+            pass
 
 
 def _stage(name: str) -> Stage:
@@ -157,8 +151,12 @@ def run_stage(name: str, profile: str = "paper", out: str | Path | None = None, 
     protocol = make_protocol(name, profile, **knobs)
     validate_execution(jobs, backend)
     out = Path(out) if out is not None else default_out(name, protocol)
-    prepare_folders(out)
-    trials = stage.plan(protocol)
+    created = prepare_folders(out)  # in seconds, before the imports and the plan
+    try:
+        trials = stage.plan(protocol)
+    except BaseException:  # a protocol the plan refuses: leave no folder behind
+        remove_empty(created)
+        raise
     jobs = 1 if stage.serial and backend == "loky" else jobs
     set_progress(progress and jobs == 1 and backend == "loky")
     try:
@@ -339,7 +337,12 @@ def reproduce(profile: str = "paper", only: Sequence[str] | None = None, jobs: i
     ``stage_knobs`` maps a stage to its protocol's knobs (passed to its notebook too). Returns
     the run record written to ``<reports>/provenance.json``.
     """
-    request = validate(profile, only, jobs, backend, stage_knobs, reports, out)
+    created = prepare_folders(*([Path(out)] if out is not None else []))  # before the imports
+    try:
+        request = validate(profile, only, jobs, backend, stage_knobs, reports, out)
+    except BaseException:  # a refused request: leave no folder behind
+        remove_empty(created)
+        raise
     prepare_folders(*request.outs.values(), *([request.reports_dir] if reports else []))
     for name, reason in request.skipped.items():
         warnings.warn(f"skipping stage {name!r}: {reason}", RuntimeWarning, stacklevel=2)

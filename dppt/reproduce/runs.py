@@ -8,17 +8,21 @@ lists them (``dppt runs`` and the index).
 
 These folders are relative to the *workspace* (:func:`dppt.io.workspace_root`): the repository
 in a checkout, the current working directory for an installed ``dppt``.
+
+:func:`check_outputs` checks a stage's outputs against the digests and shapes its provenance
+lists (what :func:`dppt.reproduce.runner.read_stage` and the README writer read).
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
-from dppt.io import workspace_root
+from dppt.io import file_digest, workspace_root
 from dppt.protocols import is_reference, protocol_hash
 
 
@@ -40,6 +44,34 @@ def read_json(path: Path) -> dict[str, Any] | None:
         return json.loads(path.read_text())
     except (FileNotFoundError, UnicodeDecodeError, json.JSONDecodeError):
         return None
+
+
+class OutputError(ValueError):
+    """A stage output that is missing, truncated or altered (its digest, rows or columns differ
+    from what its provenance lists); the message names the file."""
+
+
+def check_outputs(out: Path, provenance: Mapping[str, Any]) -> None:
+    """Check every file the provenance's ``outputs`` lists: present, its SHA-256 as recorded
+    and, for a table, its rows and columns. Raises :class:`OutputError` naming the first bad
+    file. Outputs written before digests were recorded (no ``outputs``) are not checked."""
+    out = Path(out)
+    for name, entry in (provenance.get("outputs") or {}).items():
+        path = out / name
+        if not path.is_file():
+            raise OutputError(f"{path} is missing (listed in {out / 'provenance.json'})")
+        if "sha256" in entry and file_digest(path) != entry["sha256"]:
+            raise OutputError(f"{path} was altered or is incomplete: its sha256 differs from "
+                              f"the one {out / 'provenance.json'} records")
+        if "rows" in entry:
+            try:
+                table = pd.read_csv(path)
+            except (ValueError, pd.errors.ParserError) as err:
+                raise OutputError(f"{path} cannot be read as a table: {err}") from err
+            shape = (len(table), [str(c) for c in table.columns])
+            if shape != (entry["rows"], entry.get("columns")):
+                raise OutputError(f"{path} has {shape[0]} rows and columns {shape[1]}, "
+                                  f"expected {entry['rows']} rows and {entry.get('columns')}")
 
 
 def relative(path: Path) -> str:
@@ -67,4 +99,5 @@ def list_runs(root: Path | None = None) -> pd.DataFrame:
     return frame.sort_values("finished", ascending=False, kind="stable").reset_index(drop=True)
 
 
-__all__ = ["default_out", "list_runs", "read_json", "relative", "runs_dir"]
+__all__ = ["OutputError", "check_outputs", "default_out", "list_runs", "read_json", "relative",
+           "runs_dir"]
