@@ -44,6 +44,12 @@ def env(cache: Path, **extra: str) -> dict[str, str]:
     return {**os.environ, "DPPT_CACHE": str(cache), "MUJOCO_GL": "egl", **extra}
 
 
+#: a refusal comes before any work: alone it takes about 3 s (interpreter and imports), on a
+#: loaded 2-core machine up to 6 s; the tiny stage's work alone takes about 27 s. The bound
+#: tells the two apart without timing the refusal itself.
+BEFORE_WORK_S = 15
+
+
 def dppt(*args: str, cache: Path, timeout: float = 60) -> tuple[subprocess.CompletedProcess,
                                                                  float]:
     """Run the command line in a subprocess; its result and wall seconds."""
@@ -109,7 +115,7 @@ def test_cli_refuses_non_finite_knobs_in_one_line(flag, value, tmp_path):
     done, seconds = dppt("reaching", "--profile", "tiny", f"{flag}={value}", "--out",
                          str(tmp_path / "out"), cache=tmp_path / "cache")
     name = flag.lstrip("-").replace("-", "_")
-    assert done.returncode == 2 and seconds < 5
+    assert done.returncode == 2 and seconds < BEFORE_WORK_S
     assert done.stderr == f"dppt: error: {name} must be a finite number > 0, got {value}\n"
     assert not (tmp_path / "out").exists() and not (tmp_path / "cache").exists()
 
@@ -128,7 +134,7 @@ def test_unwritable_out_or_cache_fails_fast_in_one_line(which, tmp_path):
                     ["reproduce", "--profile", "tiny", "--only", "reaching", "--no-reports",
                      "--out", str(out)]):
         done, seconds = dppt(*command, cache=cache)
-        assert done.returncode == 1 and seconds < 5, done.stderr
+        assert done.returncode == 1 and seconds < BEFORE_WORK_S, done.stderr
         lines = done.stderr.splitlines()
         assert len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
         assert lines[0].startswith(f"dppt: error: cannot write in {blocker}/")
@@ -171,7 +177,7 @@ def test_a_full_disk_is_one_line_naming_the_folder(tmpfs, tmp_path):
     fill(tmpfs)
     done, seconds = dppt("reaching", "--profile", "tiny", "--out", str(tmp_path / "out"),
                          cache=cache)
-    assert done.returncode == 1 and seconds < 5
+    assert done.returncode == 1 and seconds < BEFORE_WORK_S
     assert done.stderr == (f"dppt: error: cannot write in {cache} (the cache, $DPPT_CACHE): "
                            "no space left on device (ENOSPC)\n")
     # a write that fills the disk mid-way: a StorageError naming the folder, no temp file left
@@ -200,7 +206,7 @@ def test_a_read_only_cache_is_one_line(tmp_path):
                              cache=mount / "cache")
     finally:
         subprocess.run(["umount", str(mount)], check=False)
-    assert done.returncode == 1 and seconds < 5
+    assert done.returncode == 1 and seconds < BEFORE_WORK_S
     assert done.stderr == (f"dppt: error: cannot write in {mount / 'cache'} (the cache, "
                            "$DPPT_CACHE): read-only file system (EROFS)\n")
 
