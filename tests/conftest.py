@@ -31,6 +31,20 @@ def tasks():
         task.close()
 
 
+@pytest.fixture(scope="module")
+def robot_cache(tmp_path_factory):
+    """A fresh ``DPPT_CACHE`` for a test module of robot runs (the frozen ``f_p`` cached per
+    process is dropped before and after)."""
+    from dppt.experiments.observations import frozen_perception
+
+    path = tmp_path_factory.mktemp("cache")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DPPT_CACHE", str(path))
+        frozen_perception.cache_clear()
+        yield path
+        frozen_perception.cache_clear()
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)

@@ -8,6 +8,7 @@ one trial: three trials in all).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import errno
 import importlib.util
@@ -143,19 +144,26 @@ def test_unwritable_out_or_cache_fails_fast_in_one_line(which, tmp_path):
     assert not (tmp_path / "cache" / "trials").exists()
 
 
-@pytest.fixture
-def tmpfs(tmp_path):
-    """Mount a 64 KiB tmpfs (root only); skip where it cannot be mounted."""
-    mount = tmp_path / "tmpfs"
+@contextlib.contextmanager
+def mounted_tmpfs(mount: Path, options: str):
+    """A 64 KiB tmpfs at ``mount`` with mount ``options`` (root only); skip where it cannot be
+    mounted."""
     mount.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mount)],
-                          capture_output=True, text=True)
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"{options},size=64k", "tmpfs",
+                           str(mount)], capture_output=True, text=True)
     if done.returncode:
         pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
     try:
         yield mount
     finally:
         subprocess.run(["umount", str(mount)], check=False)
+
+
+@pytest.fixture
+def tmpfs(tmp_path):
+    """A writable 64 KiB tmpfs."""
+    with mounted_tmpfs(tmp_path / "tmpfs", "rw") as mount:
+        yield mount
 
 
 def fill(folder: Path) -> None:
@@ -195,17 +203,9 @@ def test_a_full_disk_is_one_line_naming_the_folder(tmpfs, tmp_path):
 
 
 def test_a_read_only_cache_is_one_line(tmp_path):
-    mount = tmp_path / "ro"
-    mount.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(mount)],
-                          capture_output=True, text=True)
-    if done.returncode:
-        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
-    try:
+    with mounted_tmpfs(tmp_path / "ro", "ro") as mount:
         done, seconds = dppt("reaching", "--profile", "tiny", "--out", str(tmp_path / "out"),
                              cache=mount / "cache")
-    finally:
-        subprocess.run(["umount", str(mount)], check=False)
     assert done.returncode == 1 and seconds < BEFORE_WORK_S
     assert done.stderr == (f"dppt: error: cannot write in {mount / 'cache'} (the cache, "
                            "$DPPT_CACHE): read-only file system (EROFS)\n")

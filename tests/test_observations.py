@@ -20,13 +20,8 @@ from dppt.threads import torch_threads
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    path = tmp_path_factory.mktemp("cache")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("DPPT_CACHE", str(path))
-        rt.frozen_perception.cache_clear()
-        yield path
-        rt.frozen_perception.cache_clear()
+def cache(robot_cache):
+    return robot_cache
 
 
 def fresh_states(batch: obs.Batch, variant: str = "paper") -> np.ndarray:

@@ -25,13 +25,8 @@ TABLE2 = {"parts": ["table2"], "tasks": ["throw"], "trained_in": ["robot"],
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    path = tmp_path_factory.mktemp("cache")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("DPPT_CACHE", str(path))
-        rt.frozen_perception.cache_clear()
-        yield path
-        rt.frozen_perception.cache_clear()
+def cache(robot_cache):
+    return robot_cache
 
 
 @pytest.fixture(scope="module")
