@@ -1,33 +1,44 @@
-"""Statistics shared by every experiment: percentile-bootstrap intervals of a mean.
+"""Statistics shared by every experiment: Student-t intervals of a mean (docs/design.md §11).
 
-The paper reports single runs without intervals; the reproduction runs several trials or seeds
-per cell and reports the mean over them with a percentile-bootstrap 95 % interval (resampling
-the per-trial or per-seed means, 10 000 resamples, seeded by the cell's name so a table is
-identical run to run).
+The paper reports single runs without intervals. The reproduction runs several trials or seeds
+per cell and reports the mean over them with a 95 % Student-t interval: ``mean ± t(n-1) · s/√n``
+over the per-trial or per-seed means (``s`` with ``ddof=1``). A difference between two cells
+paired by seed (common random numbers) is the same interval over the per-seed differences.
+Two intervals from independent runs are compared by :func:`difference_half_width`.
 """
 
 from __future__ import annotations
 
-import zlib
 from collections.abc import Sequence
 
 import numpy as np
+from scipy import stats as _stats
 
-N_BOOTSTRAP = 10_000
+LEVEL = 0.95
 
 
-def bootstrap_ci(values: Sequence[float] | np.ndarray, rng: np.random.Generator,
-                 n_boot: int = N_BOOTSTRAP, level: float = 0.95) -> tuple[float, float]:
-    """Percentile bootstrap interval of the mean of ``values`` (one per trial or seed)."""
+def t_interval(values: Sequence[float] | np.ndarray, level: float = LEVEL
+               ) -> tuple[float, float]:
+    """The Student-t interval of the mean of ``values`` (one per trial or seed).
+
+    ``(nan, nan)`` for fewer than two values; ``(mean, mean)`` when they are all equal.
+    """
     values = np.asarray(values, dtype=np.float64)
-    means = values[rng.integers(0, len(values), (n_boot, len(values)))].mean(axis=1)
-    alpha = (1.0 - level) / 2
-    return float(np.quantile(means, alpha)), float(np.quantile(means, 1 - alpha))
+    if len(values) < 2:
+        return float("nan"), float("nan")
+    mean = float(values.mean())
+    half = float(_stats.t.ppf(0.5 + level / 2, len(values) - 1)
+                 * values.std(ddof=1) / np.sqrt(len(values)))
+    return mean - half, mean + half
 
 
-def cell_rng(seed: int, names: Sequence[str]) -> np.random.Generator:
-    """The bootstrap generator of one table cell: seeded by the run's seed and the cell's names."""
-    return np.random.default_rng([int(seed), zlib.crc32("/".join(names).encode())])
+def difference_half_width(half_a: float | np.ndarray, half_b: float | np.ndarray
+                          ) -> float | np.ndarray:
+    """The half-width of the interval of a difference of two independent estimates.
+
+    The two 95 % half-widths combined in quadrature, ``sqrt(a² + b²)``.
+    """
+    return np.hypot(half_a, half_b)
 
 
-__all__ = ["N_BOOTSTRAP", "bootstrap_ci", "cell_rng"]
+__all__ = ["LEVEL", "difference_half_width", "t_interval"]

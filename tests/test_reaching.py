@@ -24,7 +24,7 @@ from dppt.policy import GaussianMLPPolicy
 from dppt.protocols import make_protocol, protocol_hash
 from dppt.reproduce import run_stage
 from dppt.sim.tasks import Reach
-from dppt.stats import bootstrap_ci, cell_rng
+from dppt.stats import difference_half_width, t_interval
 
 #: the tiny profile's reaching sizes: 2 trials x 2 iterations x 4 episodes, 4 targets
 RUN = {"algorithms": ["trpo", "cem"], "variants": ["faithful", "no_behavior"]}
@@ -212,18 +212,19 @@ def test_plan_passes_the_protocol_knobs_to_the_trials():
     assert {(c.n_iterations, c.n_episodes, c.n_targets) for c in configs} == {(2, 4, 4)}
 
 
-def test_bootstrap_interval():
+def test_t_interval():
+    assert t_interval(np.full(3, 0.2)) == pytest.approx((0.2, 0.2))
+    assert np.isnan(t_interval([0.3])).all()
+    # mean ± t(0.975, 3) · s/√4 with s = 1.291 for (0, 1, 2, 3): 1.5 ± 2.054
+    assert t_interval([0.0, 1.0, 2.0, 3.0]) == pytest.approx((1.5 - 2.0543, 1.5 + 2.0543),
+                                                           abs=1e-3)
+    # at n = 3 it covers a normal mean about 95 % of the time (a percentile bootstrap of three
+    # means covers about 75 %, of ten about 90 %)
     rng = np.random.default_rng(0)
-    assert bootstrap_ci(np.full(3, 0.2), rng) == pytest.approx((0.2, 0.2))
-    low, high = bootstrap_ci(np.array([0.0, 1.0, 2.0, 3.0]), rng)
-    assert 0.0 <= low < 1.5 < high <= 3.0
-    # a table cell's interval is seeded by its names: the same cell, the same interval
-    values = np.array([0.1, 0.5, 0.2])
-    cell = ("trpo", "faithful", "continuous")
-    assert (bootstrap_ci(values, cell_rng(0, cell), 500)
-            == bootstrap_ci(values, cell_rng(0, cell), 500))
-    other = ("cem", *cell[1:])
-    assert cell_rng(0, cell).integers(1 << 30) != cell_rng(0, other).integers(1 << 30)
+    draws = rng.normal(0.0, 1.0, (4000, 3))
+    covered = np.mean([low <= 0.0 <= high for low, high in map(t_interval, draws)])
+    assert 0.93 < covered < 0.97
+    assert difference_half_width(0.3, 0.4) == pytest.approx(0.5)
 
 
 def test_bad_arguments_raise_before_any_work(tmp_path, capsys):

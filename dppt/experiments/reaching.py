@@ -32,8 +32,8 @@ Choices the paper leaves open (docs/design.md §8 asks to write them down):
   panel); the deterministic policy is scored with both rewards (``eval_reward``). The paper's
   "continuous"/"discrete" columns are read as the rows with ``eval_reward == reward_type``; the
   ``paper`` column is filled there (faithful variant only).
-- **Intervals**: percentile bootstrap over trials (10 000 resamples, seeded by the row's key) of
-  the mean over trials of each trial's mean over targets (:func:`bootstrap_ci`).
+- **Intervals**: the Student-t 95 % interval over trials of the mean over trials of each
+  trial's mean over targets (:func:`dppt.stats.t_interval`, docs/design.md §11).
 
 Variants (``variant`` column):
 
@@ -91,7 +91,7 @@ from dppt.sim import arm
 from dppt.sim.tasks import make_task
 from dppt.sim.tasks.base import TABLE_Z, Outcome, Scene, Task
 from dppt.sim.tasks.reach import REWARD_TYPES, Reach, discretise
-from dppt.stats import bootstrap_ci, cell_rng
+from dppt.stats import t_interval
 from dppt.threads import torch_threads
 
 ALGORITHMS = REACHING_ALGORITHMS
@@ -491,13 +491,13 @@ def ordered(frame: pd.DataFrame, columns: Sequence[str]) -> pd.DataFrame:
     return frame.sort_values(keys, key=sort_key, kind="stable").reset_index(drop=True)
 
 
-def table1(evaluation: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
-    """Table I: mean over trials with a bootstrap 95 % interval, beside the paper's value."""
+def table1(evaluation: pd.DataFrame) -> pd.DataFrame:
+    """Table I: mean over trials with a t 95 % interval, beside the paper's value."""
     keys = ["algorithm", "variant", "reward_type", "targets", "eval_reward"]
     rows = []
     for group, frame in evaluation.groupby(keys, sort=False):
         values = frame.sort_values("trial")["mean_reward"].to_numpy()
-        low, high = bootstrap_ci(values, cell_rng(seed, group))
+        low, high = t_interval(values)
         row = dict(zip(keys, group, strict=True))
         algorithm, variant, reward_type, targets, eval_reward = group
         paper = (paper_value(algorithm, targets, reward_type)
@@ -547,8 +547,7 @@ COLOURS = {"trpo": "tab:blue", "vpg": "tab:green", "reps": "tab:orange", "cem": 
            "trpo_replay": "tab:purple", "more": "tab:brown"}
 
 
-def fig5(curves: pd.DataFrame, path: str | Path, variants: Sequence[str] = VARIANTS,
-         seed: int = 0) -> Path:
+def fig5(curves: pd.DataFrame, path: str | Path, variants: Sequence[str] = VARIANTS) -> Path:
     """Fig. 5: mean reward of the stochastic episodes per iteration, mean ± 95 % band."""
     import matplotlib
 
@@ -563,14 +562,13 @@ def fig5(curves: pd.DataFrame, path: str | Path, variants: Sequence[str] = VARIA
                 ["algorithm", "variant"], sort=False):
             pivot = frame.pivot(index="iteration", columns="trial", values="mean_reward")
             mean = pivot.mean(axis=1)
-            rng = np.random.default_rng(seed)
-            band = np.array([bootstrap_ci(row, rng, 2000) for row in pivot.to_numpy()])
+            band = np.array([t_interval(row) for row in pivot.to_numpy()])
             x = pivot.index.to_numpy() + 1
             label = algorithm.upper() + ("" if variant == "faithful" else f" ({variant})")
             ax.plot(x, mean, STYLES[variant], color=COLOURS[algorithm], label=label)
             ax.fill_between(x, band[:, 0], band[:, 1], color=COLOURS[algorithm], alpha=0.12)
         n_trials, n_episodes = panel.trial.nunique(), panel.episodes.min()
-        ax.set(title=f"{reward_type} reward ({n_trials} trials, mean ± bootstrap 95 %)",
+        ax.set(title=f"{reward_type} reward ({n_trials} trials, mean ± t 95 %)",
                xlabel=f"iteration ({n_episodes} episodes each)", ylabel="average reward")
         ax.xaxis.get_major_locator().set_params(integer=True)
         ax.grid(alpha=0.3)
@@ -601,7 +599,6 @@ def write_outputs(out: str | Path, result: dict[str, Any], provenance: bool = Tr
     (each atomically). The stage runner writes the provenance itself, with the files' digests
     (:func:`dppt.reproduce.stages.write_provenance`)."""
     out = Path(out)
-    seed = result["provenance"]["seed"]
     paths = [write_csv(out / "curves.csv", result["curves"]),
              write_csv(out / "evaluation.csv", result["evaluation"]),
              write_csv(out / "table1.csv", result["table1"]),
@@ -611,9 +608,9 @@ def write_outputs(out: str | Path, result: dict[str, Any], provenance: bool = Tr
     paths.append(atomic_write(out / "table1.md", lambda p: p.write_text(text)))
     variants = set(result["curves"].variant)
     if "faithful" in variants:  # the paper's figure
-        paths.append(fig5(result["curves"], out / "fig5.png", ("faithful",), seed))
+        paths.append(fig5(result["curves"], out / "fig5.png", ("faithful",)))
     if variants != {"faithful"}:
-        paths.append(fig5(result["curves"], out / "fig5_extended.png", VARIANTS, seed))
+        paths.append(fig5(result["curves"], out / "fig5_extended.png", VARIANTS))
     if provenance:
         paths.append(write_json(out / "provenance.json", result["provenance"]))
     return paths

@@ -14,7 +14,7 @@ Protocol, one *run* per (task, seed, perception variant, training world)::
     unknown distractors (placed physically in the scene), and (beyond the paper) with the
     held-out benchmark's objects (dppt.perception.benchmark) on the same object positions
 
-Beyond the paper: ≥ 3 seeds (the paper ran one) with bootstrap intervals, the ``robust``
+Beyond the paper: ≥ 10 seeds (the paper ran one) with t intervals, the ``robust``
 perception variant, and a *sim-to-robot* row: the policy trained in ``sim`` (nominal dynamics,
 clean camera) and evaluated unchanged in ``robot`` (``trained_in = sim``), against the policy
 trained on the robot (``trained_in = robot``): what the policy layer absorbs.
@@ -62,7 +62,7 @@ from dppt.protocols import ROBOT_TASKS, RobotTasksProtocol
 from dppt.sim.tasks import DISTRACTOR_FAMILIES
 from dppt.sim.tasks import TASKS as TASK_CLASSES
 from dppt.sim.tasks.base import Scene, Task
-from dppt.stats import bootstrap_ci, cell_rng
+from dppt.stats import t_interval
 from dppt.threads import torch_threads
 
 TASKS = ROBOT_TASKS
@@ -286,17 +286,13 @@ def efficiency_plan(protocol: RobotTasksProtocol) -> list[RunConfig]:
             for search in p.policy_searches for task in p.tasks for seed in range(p.seeds)]
 
 
-def table2(evaluation: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
-    """Table II: mean reward over attempts and seeds, std, bootstrap CI over seeds, paper value."""
+def table2(evaluation: pd.DataFrame) -> pd.DataFrame:
+    """Table II: mean reward over attempts and seeds, std, t interval over seeds, paper value."""
     keys = ["regime", "task", "distractors", "perception_variant", "trained_in", "policy_search"]
     rows = []
     for group, frame in evaluation.groupby(keys, sort=False):
         per_seed = frame.groupby("seed")["reward"].mean().to_numpy()
-        # faithful rows keep the bootstrap streams they had before regimes and plus rows existed
-        stream = group[:-1] if group[-1] == "trpo" else group
-        stream = stream[1:] if group[0] == "whole_region" else stream
-        low, high = (bootstrap_ci(per_seed, cell_rng(seed, stream)) if len(per_seed) > 1
-                     else (np.nan, np.nan))
+        low, high = t_interval(per_seed)
         _, task, distractors, variant, world, search = group
         paper = (PAPER_TABLE2[task][DISTRACTOR_FAMILIES.index(distractors)]
                  if variant == "paper" and world == "robot" and search == "trpo"

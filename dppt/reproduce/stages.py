@@ -410,7 +410,7 @@ class ReachingStage(Stage):
             pd.concat([r.evaluation for r in results], ignore_index=True),
             [*keys, "targets", "eval_reward"])
         first, ref_config = configs[0], sweep.trials[-1].config
-        table = reaching.table1(evaluation, first.seed)
+        table = reaching.table1(evaluation)
         missing = "sb3_contrib" in protocol.variants and reaching.peers_missing()
         seconds: dict[str, float] = {}
         for config, s in zip(configs, sweep.seconds, strict=False):
