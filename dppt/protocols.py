@@ -150,7 +150,7 @@ class RobotTasksProtocol:
     policy_searches: tuple[str, ...] = knob(POLICY_SEARCHES, "policy searches of Table II "
                                             "(trpo: the paper's; the others: beyond it)",
                                             POLICY_SEARCHES)
-    seeds: int = knob(3, "runs per configuration (paper: 1)")
+    seeds: int = knob(10, "runs per configuration (paper: 1)")
     n_iterations: int = knob(15, "TRPO iterations (paper: 15)")
     n_attempts: int = knob(12, "attempts per iteration (paper: 12)")
     n_eval: int = knob(12, "deterministic attempts per distractor condition (paper: 12)")
@@ -186,10 +186,10 @@ class RegimesProtocol:
     budget_factors: tuple[int, ...] = knob((1, 2, 4), "budgets, in multiples of the paper's "
                                            "15 iterations (x 12 attempts: 180, 360, 720)")
     max_kls: tuple[float, ...] = knob((0.01, 0.05), "TRPO step sizes (rllab: 0.01)")
-    seeds: int = knob(3, "robot runs per cell")
+    seeds: int = knob(10, "robot runs per cell")
     n_eval: int = knob(36, "deterministic attempts per robot cell and budget (fresh scenes)")
     training_targets: tuple[int, ...] = knob((1, 5, 25), "reaching: distinct training targets")
-    reaching_trials: int = knob(5, "reaching trials per cell")
+    reaching_trials: int = knob(10, "reaching trials per cell")
 
 
 PROTOCOLS: dict[str, type] = {"behavior": BehaviorProtocol, "perception": PerceptionProtocol,

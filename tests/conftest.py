@@ -3,6 +3,8 @@
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# the tests run the tiny profile in float32, a precision every CPU computes alike
+os.environ.setdefault("DPPT_PRECISION", "float32")
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

@@ -28,11 +28,13 @@ def write(results: Path, stage: str, name: str, rows: list[dict]) -> None:
     pd.DataFrame(rows).to_csv(results / stage / name, index=False)
 
 
-def curves(results: Path, area: dict[str, dict[str, float]]) -> None:
-    """``reaching/curves.csv`` whose faithful curves are flat at ``area[reward][algorithm]``
-    (a corrected REPS above everything, which the rule must ignore)."""
+def curves(results: Path, area: dict[str, dict[str, float]], noise: float = 0.0) -> None:
+    """``reaching/curves.csv`` whose faithful curves are flat at ``area[reward][algorithm]``,
+    TRPO's ``± noise`` per trial (a corrected REPS above everything, which the rule must
+    ignore)."""
     rows = [{"algorithm": algo, "variant": "faithful", "reward_type": reward, "trial": trial,
-             "iteration": it, "mean_reward": value}
+             "iteration": it,
+             "mean_reward": value + (noise * (1 - 2 * trial) if algo == "trpo" else 0.0)}
             for reward, scores in area.items() for algo, value in scores.items()
             for trial, it in itertools.product(range(2), range(3))]
     rows += [{"algorithm": "reps", "variant": "corrected", "reward_type": r, "trial": 0,
@@ -42,7 +44,18 @@ def curves(results: Path, area: dict[str, dict[str, float]]) -> None:
 
 def table1(results: Path, training: float = 0.41, novel: float = 0.37,
            flat: float | None = -1.05, half: float = 0.02) -> None:
-    """``reaching/table1.csv``: faithful TRPO (continuous) and the no_behavior variant."""
+    """``reaching/table1.csv`` (faithful TRPO, continuous, and the no_behavior variant) and its
+    ``evaluation.csv``: three trials per row at ``value ± half``, the two variants' trial
+    offsets opposite (their paired difference spreads by ``2 half`` per trial)."""
+    trials = [{"algorithm": "trpo", "variant": variant, "reward_type": "continuous",
+               "trial": trial, "targets": targets, "eval_reward": "continuous",
+               "mean_reward": value + sign * offset}
+              for variant, sign in (("faithful", 1), ("no_behavior", -1))
+              for targets, value in (("training", training if variant == "faithful" else flat),
+                                     ("novel", novel if variant == "faithful" else flat))
+              if value is not None
+              for trial, offset in enumerate((-half, 0.0, half))]
+    write(results, "reaching", "evaluation.csv", trials)
     rows = []
     for variant, scores in (("faithful", {"training": training, "novel": novel}),
                             ("no_behavior", {"training": flat, "novel": flat})):
@@ -60,9 +73,21 @@ def table1(results: Path, training: float = 0.41, novel: float = 0.37,
 
 
 def table2(results: Path, scores: dict[tuple, float], half: float = 0.05,
-           regime_column: bool = True) -> None:
+           regime_column: bool = True, noise: float = 0.0) -> None:
     """``robot_tasks/table2.csv`` from ``{(regime, task, distractors, trained_in): mean}``
-    (paper perception), plus robust-perception rows the rules must ignore."""
+    (paper perception), plus robust-perception rows the rules must ignore, and its
+    ``evaluation.csv``: three seeds per cell, the cells without distractors trained on the
+    robot exactly at the mean, the others ``± noise`` per seed (the paired differences spread
+    by ``noise``)."""
+    attempts = [{"regime": regime, "task": task, "seed": seed, "perception_variant": variant,
+                 "trained_in": world, "policy_search": "trpo", "attempts": 180,
+                 "distractors": distractors, "attempt": 0,
+                 "reward": (value if variant == "paper" else 5.0)
+                 + (0.0 if (distractors, world) == ("none", "robot") else noise * d),
+                 "success": True}
+                for (regime, task, distractors, world), value in scores.items()
+                for variant in ("paper", "robust") for seed, d in enumerate((1.0, -1.0, 0.0))]
+    write(results, "robot_tasks", "evaluation.csv", attempts)
     rows = []
     for (regime, task, distractors, world), value in scores.items():
         row = {"regime": regime, "task": task, "distractors": distractors,
@@ -108,18 +133,18 @@ def diagnosis(results: Path, ceiling: dict[str, float], sim_chosen: float = 9.0)
 
 def robot_grid(results: Path, cells: dict[tuple, dict[str, float]]) -> None:
     """``regimes/robot.csv`` from ``{(placement, attempts, max_kl): {task: seed mean}}``
-    (two seeds per cell, ±0.1 around the mean)."""
+    (three seeds per cell, the mean and ±0.02 around it: a t half-width of 0.05)."""
     rows = [{"task": task, "placement": placement, "attempts": attempts, "max_kl": kl,
-             "seed": seed, "mean_reward": value + (0.1 if seed else -0.1), "success_rate": 0.5}
+             "seed": seed, "mean_reward": value + d, "success_rate": 0.5}
             for (placement, attempts, kl), scores in cells.items()
-            for task, value in scores.items() for seed in (0, 1)]
+            for task, value in scores.items() for seed, d in enumerate((-0.02, 0.0, 0.02))]
     write(results, "regimes", "robot.csv", rows)
 
 
 def reaching_grid(results: Path, cells: dict[tuple, float]) -> None:
     rows = [{"n_targets": n, "max_kl": kl, "trial": trial, "novel_continuous": value + d,
              "training_continuous": value}
-            for (n, kl), value in cells.items() for trial, d in enumerate((-0.01, 0.01))]
+            for (n, kl), value in cells.items() for trial, d in enumerate((-0.01, 0.0, 0.01))]
     write(results, "regimes", "reaching.csv", rows)
 
 
@@ -179,9 +204,11 @@ def test_results_root():
     ({"continuous": {"trpo": 0.0, "reps": 0.1}, "discrete": {"trpo": 0.0, "vpg": 0.1}},
      "not reproduced"),
     ({"continuous": {"trpo": 0.3}}, "not measured"),
+    ({"continuous": {"trpo": 0.12, "reps": 0.1}, "discrete": {"trpo": 0.12, "vpg": 0.1}},
+     "inconclusive"),  # TRPO ahead by 0.02 ± 0.05 per trial: two trials decide nothing
 ])
 def test_trpo_fastest(tmp_path, area, expected):
-    curves(tmp_path, area)
+    curves(tmp_path, area, noise=0.05 if expected == "inconclusive" else 0.0)
     row = verdict(tmp_path, 0)
     assert row.verdict == expected
     if expected == "in some regimes":
@@ -189,11 +216,11 @@ def test_trpo_fastest(tmp_path, area, expected):
 
 
 def test_table1_values(tmp_path):
-    table1(tmp_path, training=0.55, novel=0.52)  # within 0.05 of 0.57 and of 0.55
+    table1(tmp_path, training=0.55, novel=0.53)  # intervals above 0.57 - 0.05 and 0.55 - 0.05
     assert verdict(tmp_path, 1).verdict == "reproduced"
-    table1(tmp_path, training=0.50, novel=0.47, half=0.1)  # paper values inside the CIs
-    assert verdict(tmp_path, 1).verdict == "reproduced"
-    table1(tmp_path, training=0.57, novel=0.40)  # one target set only: not enough
+    table1(tmp_path, training=0.50, novel=0.47, half=0.1)  # intervals across the thresholds
+    assert verdict(tmp_path, 1).verdict == "inconclusive"
+    table1(tmp_path, training=0.57, novel=0.40)  # one target set fails: the claim fails
     row = verdict(tmp_path, 1)
     assert row.verdict == "not reproduced"
     assert "regime map not measured" in row.regime
@@ -230,6 +257,11 @@ def test_robot_tasks_learn(tmp_path):
     row = verdict(tmp_path, 2)
     assert row.verdict == "not reproduced"
     assert "only with more attempts: placement ±3 cm, KL 0.05, 360 attempts" in row.regime
+    robot_grid(tmp_path, {("fixed", 180, 0.05): {"grasp": 1.03, "throw": 1.6}})  # [0.98, 1.08]
+    assert verdict(tmp_path, 2).verdict == "not reproduced"
+    table2(tmp_path, conditions({"grasp": 1.05, "throw": 1.6}), half=0.1)  # grasp [0.95, 1.15]
+    row = verdict(tmp_path, 2)
+    assert row.verdict == "inconclusive" and row.regime.startswith("inconclusive (whole region: grasping 1.05 [0.95, 1.15]")
 
 
 def test_known_distractors(tmp_path):
@@ -239,13 +271,17 @@ def test_known_distractors(tmp_path):
     table2(tmp_path, conditions(none, known={"grasp": 0.9, "throw": 1.6})
            | conditions(none, known={"grasp": 0.5, "throw": 0.5}, regime="paper"))
     assert verdict(tmp_path, 3).verdict == "in some regimes"
-    assert verdict(tmp_path, 3).regime.startswith("whole region (")
+    assert verdict(tmp_path, 3).regime.startswith("whole region grasping, whole region throwing")
     table2(tmp_path, conditions(none, known={"grasp": 0.5, "throw": 1.5}))
     assert verdict(tmp_path, 3).verdict == "in some regimes"  # throwing only
     table2(tmp_path, conditions(none, known={"grasp": 0.5, "throw": 1.0}))
     assert verdict(tmp_path, 3).verdict == "not reproduced"
-    table2(tmp_path, conditions(none, known={"grasp": 0.5, "throw": 1.0}), half=0.3)
-    assert verdict(tmp_path, 3).verdict == "reproduced", "overlapping intervals agree"
+    # -0.1 and +0.1 with a paired interval of ± 0.25: neither inside ±0.15 nor outside it
+    table2(tmp_path, conditions(none, known={"grasp": 0.9, "throw": 1.6}), noise=0.1)
+    row = verdict(tmp_path, 3)
+    assert row.verdict == "inconclusive" and "-0.10 [-0.35, 0.15]" in row.regime
+    # a mean inside the margin is not enough: the interval must lie inside it
+    assert "+0.10 [-0.15, 0.35]" in row.regime
 
 
 def test_unknown_distractors(tmp_path):
@@ -289,7 +325,9 @@ def test_sim_transfer(tmp_path):
 def test_behaviour_layer(tmp_path):
     table1(tmp_path, novel=0.37, flat=-1.0)
     assert verdict(tmp_path, 6).verdict == "reproduced"
-    table1(tmp_path, novel=0.37, flat=0.36)
+    table1(tmp_path, novel=0.37, flat=0.36)  # +0.01 ± 0.10 over three paired trials
+    assert verdict(tmp_path, 6).verdict == "inconclusive"
+    table1(tmp_path, novel=0.37, flat=0.6)
     assert verdict(tmp_path, 6).verdict == "not reproduced"
     table1(tmp_path, novel=0.37, flat=None)
     assert verdict(tmp_path, 6).verdict == "not measured"

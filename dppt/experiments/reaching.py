@@ -535,7 +535,7 @@ def table1_markdown(table: pd.DataFrame, refs: pd.DataFrame | None = None) -> st
             lines.append(f"| (reference) | {reference} | " + " | ".join(cells) + " |")
     n = sorted(main.n_trials.unique().tolist())
     return ("Table I: deterministic policy (mean action) after training, mean reward over "
-            f"targets, mean over {n} trials [bootstrap 95 % interval]; each policy scored with "
+            f"targets, mean over {n} trials [t 95 % interval]; each policy scored with "
             "the reward it was trained with. References: initial_policy = g_b(0) on every "
             "target (the untrained mean); decoder_ceiling = best of the prior samples per "
             "target (behaviour coverage).\n\n" + "\n".join(lines) + "\n")

@@ -4,15 +4,17 @@
 ``regimes/``) and returns one row per claim, in the paper's order, with the columns
 
 * ``claim``: the claim, in a few words;
-* ``verdict``: ``reproduced``, ``in some regimes``, ``not reproduced``, or ``not measured`` when
-  the files it needs are missing (a tiny or partial run);
-* ``regime``: where it holds (``all measured``, a named regime, ``none measured``), with the
-  numbers the verdict rests on;
+* ``verdict``: ``reproduced``, ``in some regimes``, ``inconclusive``, ``not reproduced``, or
+  ``not measured`` when the files it needs are missing (a tiny or partial run);
+* ``regime``: where it holds (``all measured``, a named regime, ``none measured``, or the parts
+  whose interval decides nothing), with the numbers and 95 % intervals the verdict rests on;
 * ``evidence``: the files (and rows, as ``#L<line>`` anchors) that show it, ``; ``-separated,
   relative to the folder above ``results`` (the repository root for the reference run).
 
-Each verdict is a rule on the measured numbers, documented in the function that applies it
-(``claim_*`` below) and in docs/design.md §8; nothing is typed in by hand. :func:`write_claims`
+Each verdict is a rule on the measured intervals (docs/design.md §11), documented in the
+function that applies it (``claim_*`` below); nothing is typed in by hand. A part of a claim
+*holds* when its 95 % t interval supports the paper's statement, *fails* when it excludes it,
+and is *inconclusive* otherwise; :func:`_verdict` combines the parts. :func:`write_claims`
 writes the table to ``<results>/claims.csv``, which the index and the README show.
 """
 
@@ -28,8 +30,9 @@ import pandas as pd
 from dppt.io import write_csv
 from dppt.protocols import REWARD_TYPES, ROBOT_TASKS
 from dppt.reproduce.runs import read_json
+from dppt.stats import t_interval
 
-VERDICTS = ("reproduced", "in some regimes", "not reproduced", "not measured")
+VERDICTS = ("reproduced", "in some regimes", "inconclusive", "not reproduced", "not measured")
 COLUMNS = ("claim", "verdict", "regime", "evidence")
 #: the paper's Table I values for faithful TRPO, continuous reward (used where the table has none)
 PAPER_TABLE1 = {"training": 0.57, "novel": 0.55}
@@ -88,34 +91,74 @@ def _signed(value: float) -> str:
     return f"{value:+.2f}"
 
 
-def _grade(holds: int, total: int, complete: bool = True) -> str:
-    """``reproduced`` if every one of ``total`` parts holds (and nothing is missing), ``in some
-    regimes`` if some do, ``not reproduced`` if none does."""
-    if holds and holds == total and complete:
-        return "reproduced"
-    return "in some regimes" if holds else "not reproduced"
+def _ci(low: float, high: float) -> str:
+    return f"[{_n(low)}, {_n(high)}]"
 
 
-def _where(verdict: str, partial: str) -> str:
-    """Where a verdict holds: ``all measured``, ``none measured``, or ``partial`` between."""
-    return {"reproduced": "all measured", "not reproduced": "none measured"}.get(verdict, partial)
+# ------------------------------------------------------------------ intervals and verdicts
+def _above(low: float, high: float, threshold: float) -> str:
+    """``holds`` if the interval lies above ``threshold``, ``fails`` if below, else
+    ``inconclusive``."""
+    return "holds" if low > threshold else "fails" if high < threshold else "inconclusive"
 
 
-def _regime_verdict(src: Sources, passing: list[str], regimes: list[str], good: int
-                    ) -> tuple[str, str]:
-    """Verdict and where for a per-regime rule: ``passing`` of ``regimes`` hold for every task;
-    ``good`` (task, regime) pairs hold at all (some task in some regime: ``in some regimes``)."""
-    verdict = _grade(len(passing), len(regimes)) if passing or not good else "in some regimes"
-    return verdict, _where(verdict, ", ".join(_regime_name(src, r) for r in passing)
-                           or "some tasks")
+def _within(low: float, high: float, margin: float) -> str:
+    """Equivalence: ``holds`` if the interval lies inside ``[-margin, margin]``, ``fails`` if
+    entirely outside it, else ``inconclusive``."""
+    if -margin <= low and high <= margin:
+        return "holds"
+    return "fails" if high < -margin or low > margin else "inconclusive"
+
+
+def _interval_or_point(values: pd.Series) -> tuple[float, float]:
+    """The t interval of ``values``, or ``(v, v)`` for a single value (no spread measured)."""
+    return (float(values.iloc[0]),) * 2 if len(values) == 1 else t_interval(values)
+
+
+def _verdict(states: Iterable[str], complete: bool = True) -> str:
+    """The verdict of a claim's parts: ``reproduced`` if every part holds (and nothing is
+    missing), ``in some regimes`` if some part holds, ``not reproduced`` if every part fails,
+    ``inconclusive`` otherwise, ``not measured`` without parts."""
+    states = list(states)
+    if not states:
+        return "not measured"
+    if all(s == "holds" for s in states):
+        return "reproduced" if complete else "in some regimes"
+    if "holds" in states:
+        return "in some regimes"
+    return "not reproduced" if all(s == "fails" for s in states) else "inconclusive"
+
+
+def _where(verdict: str, parts: list[tuple[str, str]]) -> str:
+    """Where a verdict holds: ``all measured``, ``none measured``, or the parts that hold
+    (and, for ``inconclusive``, the parts whose interval decides nothing)."""
+    if verdict in ("reproduced", "not reproduced"):
+        return {"reproduced": "all measured", "not reproduced": "none measured"}[verdict]
+    state = "holds" if verdict == "in some regimes" else "inconclusive"
+    named = ", ".join(name for name, s in parts if s == state)
+    return named if verdict == "in some regimes" else f"inconclusive: {named}"
+
+
+def _difference(frame: pd.DataFrame, a: Mapping[str, str], b: Mapping[str, str],
+                value: str, unit: str) -> tuple[float, float, float] | None:
+    """Mean and t interval of ``b - a`` paired by ``unit`` (seed or trial: common random
+    numbers), over the units both have; ``value`` averaged per unit. None without two."""
+    means = []
+    for where in (a, b):
+        hit = frame
+        for column, v in where.items():
+            hit = hit[hit[column] == v]
+        means.append(hit.groupby(unit)[value].mean())
+    diff = (means[1] - means[0]).dropna()
+    if len(diff) < 2:
+        return None
+    return (float(diff.mean()), *t_interval(diff.to_numpy()))
 
 
 # ------------------------------------------------------------------------------ table II rows
-def _table2(src: Sources) -> pd.DataFrame | None:
-    """``robot_tasks/table2.csv``'s faithful-TRPO rows (the paper's method; the plus policy
-    searches are beyond the claims) with a ``regime`` column (``whole_region`` where it has
-    none)."""
-    table = src.read("robot_tasks", "table2.csv")
+def _faithful(table: pd.DataFrame | None) -> pd.DataFrame | None:
+    """The faithful-TRPO rows of a Table II frame (the paper's method; the plus policy searches
+    are beyond the claims) with a ``regime`` column (``whole_region`` where it has none)."""
     if table is None:
         return None
     if "policy_search" in table:
@@ -123,6 +166,11 @@ def _table2(src: Sources) -> pd.DataFrame | None:
     if "regime" not in table:
         table = table.assign(regime="whole_region")
     return table
+
+
+def _table2(src: Sources) -> pd.DataFrame | None:
+    """``robot_tasks/table2.csv``'s faithful-TRPO rows."""
+    return _faithful(src.read("robot_tasks", "table2.csv"))
 
 
 def _regimes_of(table: pd.DataFrame) -> list[str]:
@@ -157,8 +205,8 @@ def _cell(frame: pd.DataFrame, **where: str) -> pd.Series | None:
     return None if hit.empty else hit.iloc[0]
 
 
-def _scores(cells: Mapping[str, float]) -> str:
-    return ", ".join(f"{TASK_LABELS.get(t, t)} {_n(v)}" for t, v in cells.items())
+def _label(src: Sources, regime: str, task: str) -> str:
+    return f"{_regime_name(src, regime)} {TASK_LABELS.get(task, task)}"
 
 
 # ------------------------------------------------------------------------------------ claims
@@ -166,10 +214,11 @@ def claim_trpo_fastest(src: Sources) -> dict[str, str]:
     """Sec. IV-B, the reaching learning curves (paper Fig. 6, our ``fig5.png``): TRPO learns
     fastest of TRPO, REPS, CEM and VPG.
 
-    Rule, on ``reaching/curves.csv``, faithful variant: per reward type, each algorithm's area
-    under its curve is the mean of ``mean_reward`` over iterations and trials. ``reproduced`` if
-    TRPO's is the highest for both reward types, ``in some regimes`` if for one, ``not
-    reproduced`` if for none; ``not measured`` without the file, TRPO or a second algorithm.
+    Rule, on ``reaching/curves.csv``, faithful variant: per reward type, an algorithm's area is
+    its mean ``mean_reward`` over iterations, per trial. The part holds if the t interval of
+    TRPO's area minus the best other algorithm's, paired by trial, lies above 0, fails if below,
+    else is inconclusive (:func:`_verdict` combines the parts); ``not measured`` without the
+    file, TRPO or a second algorithm.
     """
     claim = "TRPO learns fastest of the four algorithms"
     curves = src.read("reaching", "curves.csv")
@@ -177,25 +226,27 @@ def claim_trpo_fastest(src: Sources) -> dict[str, str]:
         return _row(claim, "not measured", "none measured (no reaching/curves.csv)", [])
     faithful = curves[curves.variant == "faithful"]
     area = faithful.groupby(["reward_type", "algorithm"]).mean_reward.mean()
-    wins, notes = [], []
+    parts, notes = [], []
     for reward in REWARD_TYPES:
         if reward not in area.index.get_level_values(0):
             continue
         scores = area[reward].sort_values(ascending=False)
         if "trpo" not in scores or len(scores) < 2:
             continue
-        others = scores.drop("trpo")
-        if scores.index[0] == "trpo":
-            wins.append(reward)
-        notes.append(f"{reward}: TRPO {_n(scores['trpo'])}, best other "
-                     f"{others.index[0].upper()} {_n(others.iloc[0])}")
-    if not notes:
+        best = scores.drop("trpo").index[0]
+        panel = faithful[faithful.reward_type == reward]
+        diff = _difference(panel, {"algorithm": best}, {"algorithm": "trpo"},
+                           "mean_reward", "trial")
+        if diff is None:
+            continue
+        parts.append((f"reward {reward}", _above(diff[1], diff[2], 0.0)))
+        notes.append(f"{reward}: TRPO minus {best.upper()} {_signed(diff[0])} {_ci(*diff[1:])}")
+    if not parts:
         return _row(claim, "not measured", "none measured (no TRPO and second algorithm)",
                     [src.evidence("reaching", "curves.csv")])
-    verdict = _grade(len(wins), len(REWARD_TYPES))
-    where = _where(verdict, "reward " + " and ".join(wins))
-    return _row(claim, verdict, f"{where} (faithful variant, mean reward over the curve; "
-                f"{'; '.join(notes)})",
+    verdict = _verdict(s for _, s in parts)
+    return _row(claim, verdict, f"{_where(verdict, parts)} (faithful variant, mean reward over "
+                f"the curve; {'; '.join(notes)})",
                 [src.evidence("reaching", "curves.csv"), src.evidence("reaching", "fig5.png")])
 
 
@@ -204,10 +255,11 @@ def claim_table1_trpo(src: Sources) -> dict[str, str]:
     and 0.55 on novel targets.
 
     Rule, on ``reaching/table1.csv`` (faithful TRPO, trained and scored with the continuous
-    reward): ``reproduced`` if, for both target sets, the paper's value lies within our bootstrap
-    interval or within 0.05 of our mean. Else ``in some regimes`` if ``regimes/reaching.csv`` has
-    a (number of training targets, KL step) cell whose mean ``novel_continuous`` over trials is
-    at least the paper's novel value (the best such cell is named), else ``not reproduced``.
+    reward): a target set holds if its t interval lies above the paper's value minus 0.05,
+    fails if below it, else is inconclusive. Both hold: ``reproduced``. Otherwise
+    ``in some regimes`` if a (training targets, KL step) cell of ``regimes/reaching.csv`` holds
+    on novel targets (the best is named), else ``not reproduced`` if a target set fails,
+    ``inconclusive`` if none does.
     """
     claim = "Table I: TRPO reaches 0.57 / 0.55 (training / novel, continuous)"
     table = src.read("reaching", "table1.csv")
@@ -216,38 +268,44 @@ def claim_table1_trpo(src: Sources) -> dict[str, str]:
         & (table.reward_type == "continuous") & (table.eval_reward == "continuous")]
     if rows is None or rows.empty:
         return _row(claim, "not measured", "none measured (no faithful TRPO in Table I)", [])
-    matched, notes = 0, []
+    parts, notes = [], []
     for targets in ("training", "novel"):
         hit = _cell(rows, targets=targets)
         if hit is None:
             continue
         paper = PAPER_TABLE1[targets] if pd.isna(hit.paper) else float(hit.paper)
-        matched += bool(hit.ci_low <= paper <= hit.ci_high
-                        or abs(hit.mean_reward - paper) <= TABLE1_TOLERANCE)
-        notes.append(f"{targets} {_n(hit.mean_reward)} [{_n(hit.ci_low)}, {_n(hit.ci_high)}] "
+        parts.append((targets, _above(hit.ci_low, hit.ci_high, paper - TABLE1_TOLERANCE)))
+        notes.append(f"{targets} {_n(hit.mean_reward)} {_ci(hit.ci_low, hit.ci_high)} "
                      f"vs {_n(paper)}")
     evidence = [src.evidence("reaching", "table1.csv", rows.index)]
     ours = "paper protocol: " + ", ".join(notes)
-    if matched == 2:
-        return _row(claim, "reproduced", f"all measured ({ours})", evidence)
+    states = [s for _, s in parts]  # both values are the claim: one failing fails it
+    verdict = ("reproduced" if states == ["holds"] * 2 else "not reproduced"
+               if "fails" in states else "inconclusive")
+    if verdict == "reproduced":
+        return _row(claim, verdict, f"all measured ({ours})", evidence)
     grid = src.read("regimes", "reaching.csv")
     if grid is None or grid.empty:
-        return _row(claim, "not reproduced", f"none measured ({ours}; regime map not measured)",
-                    evidence)
-    novel_paper = PAPER_TABLE1["novel"]
-    cells = grid.groupby(["n_targets", "max_kl"]).novel_continuous.agg(["mean", "count"])
-    good = cells[cells["mean"] >= novel_paper].sort_values("mean", ascending=False)
+        return _row(claim, verdict, f"{_where(verdict, parts)} ({ours}; regime map not "
+                    "measured)", evidence)
+    threshold = PAPER_TABLE1["novel"] - TABLE1_TOLERANCE
+    cells = {key: (frame.novel_continuous.mean(), *t_interval(frame.novel_continuous))
+             for key, frame in grid.groupby(["n_targets", "max_kl"])}
+    good = sorted((v[0], k) for k, v in cells.items() if _above(v[1], v[2], threshold)
+                  == "holds")
     evidence.append(src.evidence("regimes", "reaching.csv"))
-    if good.empty:
-        best = cells["mean"].idxmax()
-        return _row(claim, "not reproduced",
-                    f"none measured ({ours}; best regime cell: {best[0]} training targets, KL "
-                    f"{best[1]:g}, novel {_n(cells.loc[best, 'mean'])})", evidence)
-    (n_targets, max_kl), cell = good.index[0], good.iloc[0]
+    if not good:
+        (n_targets, max_kl) = max(cells, key=lambda k: cells[k][0])
+        mean, low, high = cells[(n_targets, max_kl)]
+        return _row(claim, verdict, f"{_where(verdict, parts)} ({ours}; best regime cell: "
+                    f"{n_targets} training targets, KL {max_kl:g}, novel {_n(mean)} "
+                    f"{_ci(low, high)})", evidence)
+    n_targets, max_kl = good[-1][1]
+    mean, low, high = cells[(n_targets, max_kl)]
     return _row(claim, "in some regimes",
-                f"{n_targets} training targets, KL {max_kl:g}: novel {_n(cell['mean'])} "
-                f"({int(cell['count'])} trials; {len(good)} of {len(cells)} cells ≥ "
-                f"{_n(novel_paper)}; {ours})", evidence)
+                f"{n_targets} training targets, KL {max_kl:g}: novel {_n(mean)} "
+                f"{_ci(low, high)} ({len(good)} of {len(cells)} cells above {_n(threshold)}; "
+                f"{ours})", evidence)
 
 
 def claim_robot_learns(src: Sources) -> dict[str, str]:
@@ -255,11 +313,11 @@ def claim_robot_learns(src: Sources) -> dict[str, str]:
     without distractors, the paper's 1.13 grasping and 1.58 throwing).
 
     Rule, on ``robot_tasks/table2.csv`` (paper perception, trained on the robot, no
-    distractors): ``reproduced`` if both tasks score above 1.0 in the whole-region regime; ``in
-    some regimes`` if both do in the paper's placement regime, or if ``regimes/robot.csv`` has,
-    at its smallest budget, a (placement, KL step) cell where both tasks' mean over seeds is
-    above 1.0 (the widest such placement is named); else ``not reproduced`` (larger budgets
-    where both tasks pass are named in the regime).
+    distractors): a task holds in a regime if its t interval over seeds lies above 1.0, fails
+    if below. ``reproduced`` if both tasks hold in the whole region; ``in some regimes`` if both
+    hold in the paper's placement, or in a (placement, KL step) cell of ``regimes/robot.csv`` at
+    its smallest budget (the widest such placement is named); else ``not reproduced`` if both
+    whole-region parts fail, ``inconclusive`` otherwise.
     """
     claim = ("The robot tasks learn within 180 attempts: Table II > 1.0 without distractors "
              "for both tasks")
@@ -268,16 +326,19 @@ def claim_robot_learns(src: Sources) -> dict[str, str]:
     rows = rows[rows.distractors == "none"] if rows is not None else None
     if (rows is None or rows.empty) and (grid is None or grid.empty):
         return _row(claim, "not measured", "none measured (no Table II, no regime map)", [])
-    evidence, notes, passing = [], [], []
+    evidence, notes, states = [], [], {}
     if rows is not None and not rows.empty:
         evidence.append(src.evidence("robot_tasks", "table2.csv", rows.index))
         for regime in _regimes_of(rows):
-            here = rows[rows.regime == regime].set_index("task").mean_reward
-            cells = {t: here[t] for t in ROBOT_TASKS if t in here}
-            notes.append(f"{_regime_name(src, regime)}: {_scores(cells)}")
-            if len(cells) == len(ROBOT_TASKS) and all(v > SUCCESS_REWARD for v in cells.values()):
-                passing.append(regime)
+            here = rows[rows.regime == regime].set_index("task")
+            cells = [t for t in ROBOT_TASKS if t in here.index]
+            states[regime] = [_above(here.ci_low[t], here.ci_high[t], SUCCESS_REWARD)
+                              for t in cells] + ["missing"] * (len(ROBOT_TASKS) - len(cells))
+            notes.append(f"{_regime_name(src, regime)}: " + ", ".join(
+                f"{TASK_LABELS.get(t, t)} {_n(here.mean_reward[t])} "
+                f"{_ci(here.ci_low[t], here.ci_high[t])}" for t in cells))
     attempts = _attempts(src)
+    passing = [r for r, s in states.items() if all(x == "holds" for x in s)]
     if "whole_region" in passing:
         return _row(claim, "reproduced", f"all measured (whole region{attempts}; "
                     f"{'; '.join(notes)})", evidence)
@@ -287,16 +348,20 @@ def claim_robot_learns(src: Sources) -> dict[str, str]:
     found, larger = None, []
     if grid is not None and not grid.empty:
         evidence.append(src.evidence("regimes", "robot.csv"))
-        means = grid.groupby(["attempts", "placement", "max_kl", "task"]).mean_reward.mean()
         smallest = min(grid.attempts)
         width = {p: i for i, p in enumerate(PLACEMENT_NAMES)}
-        for (budget, placement, max_kl), cell in means.groupby(level=[0, 1, 2]):
-            scores = cell.droplevel([0, 1, 2])
-            if not all(t in scores and scores[t] > SUCCESS_REWARD for t in ROBOT_TASKS):
+        for (budget, placement, max_kl), cell in grid.groupby(["attempts", "placement",
+                                                                "max_kl"]):
+            per_task = {t: (f.mean_reward.mean(), *t_interval(f.mean_reward))
+                        for t, f in cell.groupby("task")}
+            if not all(t in per_task and _above(*per_task[t][1:], SUCCESS_REWARD) == "holds"
+                       for t in ROBOT_TASKS):
                 continue
             key = (width.get(placement, -1), -max_kl)
             label = (f"placement {PLACEMENT_NAMES.get(placement, placement)}, KL {max_kl:g}, "
-                     f"{budget} attempts ({_scores(scores.to_dict())})")
+                     f"{budget} attempts (" + ", ".join(
+                         f"{TASK_LABELS.get(t, t)} {_n(v[0])} {_ci(*v[1:])}"
+                         for t, v in per_task.items()) + ")")
             if budget == smallest:
                 found = max(found, (key, label)) if found else (key, label)
             else:
@@ -307,80 +372,83 @@ def claim_robot_learns(src: Sources) -> dict[str, str]:
     if larger:  # the smallest larger budget, then the widest placement, then the smaller KL
         _, _, label = min(larger, key=lambda x: (x[0], -x[1][0], -x[1][1]))
         notes.append(f"only with more attempts: {label}")
+    whole = states.get("whole_region", [])
+    verdict = ("not reproduced" if whole and all(s == "fails" for s in whole)
+               else "inconclusive")
     budget = f" at{attempts[1:]}" if attempts else ""
-    return _row(claim, "not reproduced", f"none measured{budget}"
-                + (f" ({'; '.join(notes)})" if notes else ""), evidence)
+    where = f"none measured{budget}" if verdict == "not reproduced" else \
+        f"inconclusive{budget}"
+    return _row(claim, verdict, where + (f" ({'; '.join(notes)})" if notes else ""), evidence)
 
 
-def _paired(src: Sources, compare: str, trained_in: str = "robot",
-            against: str = "none") -> list[tuple[str, str, pd.Series, pd.Series]]:
-    """(regime, task, reference row, compared row) for every regime and task of Table II
-    (paper perception) that has both ``against`` and ``compare`` (distractor conditions of the
-    robot-trained policy, or ``compare="sim"``: the sim-trained policy without distractors)."""
-    table = _table2(src)
-    if table is None:
+def _pairs(src: Sources, compare: str, trained_in: str = "robot", against: str = "none"
+           ) -> list[tuple[str, str, pd.Series, tuple[float, float, float]]]:
+    """(regime, task, reference row, paired difference) for every regime and task of Table II
+    (paper perception) that has ``against`` and ``compare``: distractor conditions of the
+    robot-trained policy, or ``compare="sim"`` (the sim-trained policy without distractors).
+    The difference is ``compare - against``, its mean and t interval over seeds, paired by seed
+    on ``robot_tasks/evaluation.csv``."""
+    table, evaluation = _table2(src), _faithful(src.read("robot_tasks", "evaluation.csv"))
+    if table is None or evaluation is None:
         return []
-    pairs = []
     robot = _paper_robot(table)
-    other = _paper_robot(table, "sim") if compare == "sim" else robot
+    evaluation = evaluation[evaluation.perception_variant == "paper"]
+    pairs = []
     for regime in _regimes_of(table):
         for task in ROBOT_TASKS:
             ref = _cell(robot, regime=regime, task=task, distractors=against)
-            hit = _cell(other, regime=regime, task=task,
-                        distractors=against if compare == "sim" else compare)
-            if ref is not None and hit is not None:
-                pairs.append((regime, task, ref, hit))
+            base = {"regime": regime, "task": task, "trained_in": "robot",
+                    "distractors": against}
+            other = ({**base, "trained_in": "sim"} if compare == "sim"
+                     else {**base, "distractors": compare})
+            diff = _difference(evaluation, base, other, "reward", "seed")
+            if ref is not None and diff is not None:
+                pairs.append((regime, task, ref, diff))
     return pairs
 
 
-def _by_regime(src: Sources, pairs: list, holds: Callable, describe: Callable
-               ) -> tuple[list[str], list[str], int]:
-    """Regimes where the rule holds for every task, notes per regime, and the count of
-    (regime, task) pairs that hold."""
-    regimes = list(dict.fromkeys(p[0] for p in pairs))
-    passing, notes, good = [], [], 0
-    for regime in regimes:
-        mine = [p for p in pairs if p[0] == regime]
-        ok = [holds(p) for p in mine]
-        good += sum(ok)
-        if len(mine) == len(ROBOT_TASKS) and all(ok):
-            passing.append(regime)
-        notes.append(f"{_regime_name(src, regime)}: " + ", ".join(
-            f"{TASK_LABELS.get(p[1], p[1])} {describe(p)}" for p in mine))
-    return passing, notes, good
+def _complete(pairs: list) -> bool:
+    """Whether every regime of ``pairs`` has every task (a claim about both tasks)."""
+    return all(sum(p[0] == r for p in pairs) == len(ROBOT_TASKS) for r in {p[0] for p in pairs})
 
 
 def _pair_evidence(src: Sources, pairs: list) -> list[str]:
-    rows = [r.name for p in pairs for r in (p[2], p[3])]
-    return [src.evidence("robot_tasks", "table2.csv", rows)] if rows else []
+    rows = [p[2].name for p in pairs]
+    return ([src.evidence("robot_tasks", "table2.csv", rows),
+             src.evidence("robot_tasks", "evaluation.csv")] if rows else [])
+
+
+def _pair_notes(src: Sources, pairs: list, describe: Callable) -> str:
+    by_regime: dict[str, list[str]] = {}
+    for p in pairs:
+        by_regime.setdefault(_regime_name(src, p[0]), []).append(
+            f"{TASK_LABELS.get(p[1], p[1])} {describe(p)}")
+    return "; ".join(f"{r}: {', '.join(v)}" for r, v in by_regime.items())
+
+
+def _diff_text(p: tuple) -> str:
+    return f"{_signed(p[3][0])} {_ci(*p[3][1:])}"
 
 
 def claim_known_distractors(src: Sources) -> dict[str, str]:
     """Sec. IV-C, Table II: known distractors cost nothing (paper: 1.11 against 1.13 grasping,
     1.58 against 1.58 throwing).
 
-    Rule, on ``robot_tasks/table2.csv`` (paper perception, trained on the robot), per task and
-    placement regime where the task learned (``none > 0.5``; two failing policies agree
-    trivially): known and no distractors agree if ``|known - none| <= 0.15`` or their
-    bootstrap intervals overlap. ``reproduced`` if they agree for both tasks in every regime
-    present, ``in some regimes`` if in some regime or for some task, else ``not reproduced``.
+    Rule, per task and placement regime where the task learned (mean without distractors above
+    0.5: two failing policies agree trivially): the t interval of known minus none, paired by
+    seed, holds inside the equivalence margin ±0.15 (``KNOWN_TOLERANCE``), fails entirely
+    outside it, else is inconclusive; :func:`_verdict` combines the parts (``in some regimes``
+    at most when a regime has only one task that learned).
     """
     claim = "Known distractors cost nothing"
-    pairs = [p for p in _paired(src, "known") if p[2].mean_reward > UNKNOWN_MIN_NONE]
+    pairs = [p for p in _pairs(src, "known") if p[2].mean_reward > UNKNOWN_MIN_NONE]
     if not pairs:  # two policies that both fail agree trivially: that measures nothing
         return _row(claim, "not measured", "none measured (no Table II with known distractors "
                     f"for a task above {UNKNOWN_MIN_NONE} without distractors)", [])
-
-    def holds(p: tuple) -> bool:
-        _, _, none, known = p
-        return bool(abs(known.mean_reward - none.mean_reward) <= KNOWN_TOLERANCE
-                    or (known.ci_low <= none.ci_high and none.ci_low <= known.ci_high))
-
-    passing, notes, good = _by_regime(
-        src, pairs, holds, lambda p: _signed(p[3].mean_reward - p[2].mean_reward))
-    verdict, where = _regime_verdict(src, passing, list(dict.fromkeys(p[0] for p in pairs)),
-                                     good)
-    return _row(claim, verdict, f"{where} (known minus none: {'; '.join(notes)})",
+    parts = [(_label(src, p[0], p[1]), _within(*p[3][1:], KNOWN_TOLERANCE)) for p in pairs]
+    verdict = _verdict((s for _, s in parts), complete=_complete(pairs))
+    return _row(claim, verdict, f"{_where(verdict, parts)} (known minus none, margin "
+                f"±{KNOWN_TOLERANCE:g}: {_pair_notes(src, pairs, _diff_text)})",
                 _pair_evidence(src, pairs))
 
 
@@ -388,77 +456,77 @@ def claim_unknown_distractors(src: Sources) -> dict[str, str]:
     """Sec. IV-C, Table II: unknown distractors cost drastically (paper: -47 % throwing, 1.58 to
     0.83; -46 % grasping, 1.13 to 0.61).
 
-    Rule, on ``robot_tasks/table2.csv`` (paper perception, trained on the robot): the relative
-    drop ``(none - unknown) / none`` is measured only for a task and regime where the task
-    learned (``none > 0.5``). A regime supports the claim if both tasks are measured there and
-    both drop by at least 25 %. ``reproduced`` if every regime with a measured task supports
-    it, ``in some regimes`` if some regime does or some measured task drops by 25 %, ``not
-    reproduced`` if no measured task does, ``not measured`` if no task learned anywhere.
+    Rule, per task and placement regime where the task learned (mean without distractors above
+    0.5): the t interval of none minus unknown, paired by seed, holds above 25 % of the mean
+    without distractors, fails below it, else is inconclusive; :func:`_verdict` combines the
+    parts (``in some regimes`` at most when a regime has only one task that learned); ``not
+    measured`` if no task learned anywhere.
     """
     claim = "Unknown distractors cost drastically (paper: −47 % throwing, −46 % grasping)"
-    pairs = _paired(src, "unknown")
+    pairs = _pairs(src, "unknown")
     learned = [p for p in pairs if p[2].mean_reward > UNKNOWN_MIN_NONE]
     if not learned:
-        scores = "; ".join(_by_regime(src, pairs, lambda p: False,
-                                      lambda p: _n(p[2].mean_reward))[1])
+        scores = _pair_notes(src, pairs, lambda p: _n(p[2].mean_reward))
         return _row(claim, "not measured",
                     f"none measured (no task above {UNKNOWN_MIN_NONE} without distractors"
                     + (f": {scores})" if scores else ")"), _pair_evidence(src, pairs))
 
-    def drop(p: tuple) -> float:
-        return (p[2].mean_reward - p[3].mean_reward) / p[2].mean_reward
+    def drop(p: tuple) -> str:
+        none = p[2].mean_reward
+        return f"{p[3][0] / none:+.0%} [{p[3][1] / none:+.0%}, {p[3][2] / none:+.0%}]"
 
-    passing, notes, good = _by_regime(
-        src, learned, lambda p: drop(p) >= UNKNOWN_MIN_DROP, lambda p: f"{-drop(p):+.0%}")
-    verdict, where = _regime_verdict(src, passing, list(dict.fromkeys(p[0] for p in learned)),
-                                     good)
-    return _row(claim, verdict, f"{where} (unknown vs none, where none > {UNKNOWN_MIN_NONE}: "
-                f"{'; '.join(notes)})", _pair_evidence(src, learned))
+    parts = [(_label(src, p[0], p[1]),
+              _above(-p[3][2], -p[3][1], UNKNOWN_MIN_DROP * p[2].mean_reward))
+             for p in learned]
+    verdict = _verdict((s for _, s in parts), complete=_complete(learned))
+    return _row(claim, verdict, f"{_where(verdict, parts)} (unknown vs none, where none > "
+                f"{UNKNOWN_MIN_NONE}: {_pair_notes(src, learned, drop)})",
+                _pair_evidence(src, learned))
 
 
 def claim_sim_transfer(src: Sources) -> dict[str, str]:
     """Sec. III-B: behaviour trained in simulation transfers to the robot.
 
     Two parts. (a) The decoder, trained on simulated trajectories, acts well on the robot: in
-    ``robot_tasks/diagnosis.csv`` the behaviour ceiling chosen by robot executions ("best of N
-    prior samples, chosen by robot executions"), mean over its rows, is at least 1.0, per task.
-    (b) A policy trained in ``sim`` and run on the robot does about as well as one trained on the
-    robot: in ``robot_tasks/table2.csv`` (paper perception, no distractors) ``|sim - robot| <=
-    0.2``, per task and placement regime where the robot-trained policy learned (``none >
-    0.5``; two failing policies agree trivially). ``reproduced`` if (a) holds for both tasks and (b)
-    for both tasks in every regime with sim-trained rows, ``in some regimes`` if some of these
-    hold (or one part is not measured and the other holds), ``not reproduced`` if none does,
-    ``not measured`` without either part.
+    ``robot_tasks/diagnosis.csv`` the behaviour ceiling chosen by robot executions, its t
+    interval over seeds (the value itself where one seed measured it), lies above 1.0, per
+    task. (b) A policy trained in ``sim`` and run on
+    the robot does about as well as one trained on the robot: the t interval of sim minus robot
+    (paper perception, no distractors, paired by seed) lies inside the equivalence margin ±0.2
+    (``TRANSFER_TOLERANCE``), per task and regime where the robot-trained policy learned (above
+    0.5). :func:`_verdict` combines the parts (``in some regimes`` at most when a part is not
+    measured); ``not measured`` without either part.
     """
     claim = "Behaviour trained in simulation transfers to the robot"
     diagnosis = src.read("robot_tasks", "diagnosis.csv")
     ceiling = None if diagnosis is None else diagnosis[
         (diagnosis.layer == "behaviour")
         & diagnosis.detail.str.contains("chosen by robot executions", regex=False)]
-    pairs = [p for p in _paired(src, "sim") if p[2].mean_reward > UNKNOWN_MIN_NONE]
+    pairs = [p for p in _pairs(src, "sim") if p[2].mean_reward > UNKNOWN_MIN_NONE]
     if (ceiling is None or ceiling.empty) and not pairs:
         return _row(claim, "not measured", "none measured (no behaviour ceiling, no sim-trained "
                     "policy)", [])
-    parts, good, notes, evidence = 0, 0, [], []
+    parts, notes, evidence = [], [], []
     if ceiling is not None and not ceiling.empty:
-        means = ceiling.groupby("task").mean_reward.mean()
-        cells = {t: means[t] for t in ROBOT_TASKS if t in means}
-        parts += len(ROBOT_TASKS)
-        good += sum(v >= SUCCESS_REWARD for v in cells.values())
-        notes.append(f"decoder on the robot: {_scores(cells)}")
+        cells = {t: (f.mean_reward.mean(), *_interval_or_point(f.mean_reward))
+                 for t, f in ceiling.groupby("task")}
+        parts += [(f"decoder {TASK_LABELS.get(t, t)}",
+                   _above(*cells[t][1:], SUCCESS_REWARD) if t in cells else "fails")
+                  for t in ROBOT_TASKS]
+        notes.append("decoder on the robot: " + ", ".join(
+            f"{TASK_LABELS.get(t, t)} {_n(v[0])} {_ci(*v[1:])}" for t, v in cells.items()))
         evidence.append(src.evidence("robot_tasks", "diagnosis.csv", ceiling.index))
     complete = ceiling is not None and not ceiling.empty and bool(pairs)
     if pairs:
-        regimes = list(dict.fromkeys(p[0] for p in pairs))
-        parts += len(regimes) * len(ROBOT_TASKS)
-        good += sum(abs(p[3].mean_reward - p[2].mean_reward) <= TRANSFER_TOLERANCE
-                    for p in pairs)
-        _, policy, _ = _by_regime(src, pairs, lambda p: True,
-                                     lambda p: _signed(p[3].mean_reward - p[2].mean_reward))
-        notes.append("sim-trained minus robot-trained policy: " + "; ".join(policy))
+        parts += [(f"policy {_label(src, p[0], p[1])}",
+                   _within(*p[3][1:], TRANSFER_TOLERANCE)) for p in pairs]
+        notes.append(f"sim-trained minus robot-trained policy, margin ±{TRANSFER_TOLERANCE:g}: "
+                     + _pair_notes(src, pairs, _diff_text))
         evidence += _pair_evidence(src, pairs)
-    verdict = _grade(good, parts, complete)
-    where = _where(verdict, f"{good} of {parts} parts")
+    verdict = _verdict((s for _, s in parts), complete)
+    held = sum(s == "holds" for _, s in parts)
+    where = ({"reproduced": "all measured", "not reproduced": "none measured"}.get(verdict)
+             or f"{held} of {len(parts)} parts hold")
     return _row(claim, verdict, f"{where} ({'; '.join(notes)})", evidence)
 
 
@@ -466,32 +534,47 @@ def claim_behaviour_layer(src: Sources) -> dict[str, str]:
     """Sec. III-B and IV-B: the behaviour layer is what makes learning data-efficient (the paper
     argues it, never shows it).
 
-    Rule, on ``reaching/table1.csv``, novel targets, continuous reward: faithful TRPO over the
-    decoder's 5-D latent space against the ``no_behavior`` variant (the same TRPO over the 140-D
-    trajectory space, same budget). ``reproduced`` if TRPO's bootstrap interval lies entirely
-    above no_behavior's (``ci_low > ci_high``), else ``not reproduced``; ``not measured``
-    without both rows.
+    Rule, on ``reaching/evaluation.csv``, novel targets, continuous reward: faithful TRPO over
+    the decoder's 5-D latent space against the ``no_behavior`` variant (the same TRPO over the
+    140-D trajectory space, same budget). ``reproduced`` if the t interval of their difference,
+    paired by trial, lies above 0, ``not reproduced`` if below, else ``inconclusive``; ``not
+    measured`` without both.
     """
     claim = "The behaviour layer is what makes learning data-efficient"
-    table = src.read("reaching", "table1.csv")
-    if table is None:
-        return _row(claim, "not measured", "none measured (no reaching/table1.csv)", [])
-    rows = table[(table.algorithm == "trpo") & (table.targets == "novel")
-                 & (table.reward_type == "continuous") & (table.eval_reward == "continuous")]
-    ours, flat = _cell(rows, variant="faithful"), _cell(rows, variant="no_behavior")
-    if ours is None or flat is None:
+    evaluation = src.read("reaching", "evaluation.csv")
+    if evaluation is None:
+        return _row(claim, "not measured", "none measured (no reaching/evaluation.csv)", [])
+    rows = evaluation[(evaluation.algorithm == "trpo") & (evaluation.targets == "novel")
+                      & (evaluation.reward_type == "continuous")
+                      & (evaluation.eval_reward == "continuous")]
+    diff = _difference(rows, {"variant": "no_behavior"}, {"variant": "faithful"},
+                       "mean_reward", "trial")
+    if diff is None:
         return _row(claim, "not measured", "none measured (no faithful and no_behavior TRPO "
-                    "rows)", [src.evidence("reaching", "table1.csv", rows.index)])
-    verdict = "reproduced" if ours.ci_low > flat.ci_high else "not reproduced"
-    where = "all measured" if verdict == "reproduced" else "none measured"
+                    "rows)", [src.evidence("reaching", "evaluation.csv")])
+    verdict = _verdict([_above(diff[1], diff[2], 0.0)])
+    means = rows.groupby("variant").mean_reward.mean()
     protocol = src.config("reaching")
     budget = (f", {protocol['n_iterations']} x {protocol['n_episodes']} episodes"
               if {"n_iterations", "n_episodes"} <= set(protocol) else "")
+    where = {"reproduced": "all measured", "not reproduced": "none measured"}.get(
+        verdict, "inconclusive")
     return _row(claim, verdict,
                 f"{where} (novel targets, continuous reward{budget}: TRPO with g_b "
-                f"{_n(ours.mean_reward)} [{_n(ours.ci_low)}, {_n(ours.ci_high)}], 140-D TRPO "
-                f"{_n(flat.mean_reward)} [{_n(flat.ci_low)}, {_n(flat.ci_high)}])",
-                [src.evidence("reaching", "table1.csv", [ours.name, flat.name])])
+                f"{_n(means['faithful'])}, 140-D TRPO {_n(means['no_behavior'])}, difference "
+                f"{_signed(diff[0])} {_ci(*diff[1:])})",
+                [src.evidence("reaching", "table1.csv", _table1_rows(src)),
+                 src.evidence("reaching", "evaluation.csv")])
+
+
+def _table1_rows(src: Sources) -> list[int]:
+    """The Table I rows of faithful and no_behavior TRPO, novel targets, continuous reward."""
+    table = src.read("reaching", "table1.csv")
+    if table is None:
+        return []
+    return list(table[(table.algorithm == "trpo") & (table.targets == "novel")
+                      & (table.reward_type == "continuous") & (table.eval_reward == "continuous")
+                      & table.variant.isin(["faithful", "no_behavior"])].index)
 
 
 #: the claims, in the paper's order

@@ -34,7 +34,7 @@ def table1_beside_paper(table1: pd.DataFrame, references: pd.DataFrame | None = 
                         ) -> pd.DataFrame:
     """Table I: rows algorithm (variant), columns (targets, reward) x (ours, paper).
 
-    "ours" is the mean over trials of the deterministic policy's mean reward, with its bootstrap
+    "ours" is the mean over trials of the deterministic policy's mean reward, with its t
     95 % interval, each policy scored with the reward it was trained with (the paper's reading).
     ``references`` (``results/reaching/references.csv``) adds its reference rows (the untrained
     policy, the decoder's ceiling), mean over trials, to read the policies against.
@@ -71,7 +71,7 @@ def table2_beside_paper(table2: pd.DataFrame) -> pd.DataFrame:
     (object within ±3 cm); within a regime faithful TRPO's rows, then the plus searches'.
 
     "ours" is the mean reward of the deterministic policy over attempts and seeds, with the
-    bootstrap 95 % interval over seeds when there are several seeds (± std of the attempts when
+    t 95 % interval over seeds when there are several seeds (± std of the attempts when
     there is one).
     """
     columns = pd.MultiIndex.from_tuples(
