@@ -145,3 +145,18 @@ def test_regime_stage_writes_the_documented_tables(tmp_path):
     first = table[(table.placement == cell.placement) & (table.max_kl == cell.max_kl)
                   & (table.attempts == budgets[0])]
     assert short.evaluation.reward.mean() == pytest.approx(first.mean_reward.iloc[0], abs=1e-12)
+
+
+def test_map_cells_and_reading_rest_on_t_intervals():
+    rows = [{"task": "grasp", "placement": p, "attempts": 180, "max_kl": 0.01, "seed": s,
+             "mean_reward": m + d, "success_rate": 0.5}
+            for p, m in (("fixed", 1.8), ("pm3cm", 1.1), ("whole_region", 0.4))
+            for s, d in enumerate((-0.1, 0.0, 0.1))]
+    cells = regimes.cells(pd.DataFrame(rows)).set_index("placement")
+    half = 4.3027 * 0.1 / np.sqrt(3)  # t(0.975, 2) · s / √3
+    assert cells.loc["fixed", "ci_low"] == pytest.approx(1.8 - half, abs=1e-3)
+    assert (cells.seeds == 3).all()
+    text = regimes.reading(pd.DataFrame(rows), None)
+    # against the paper's 1.13: fixed lies above, ±3 cm across, the whole region below
+    assert "by their interval: 1 above, 1 across, 1 below" in text
+    assert f"fixed 1.80 [{1.8 - half:.2f}, {1.8 + half:.2f}]" in text

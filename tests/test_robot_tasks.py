@@ -244,3 +244,8 @@ def test_attempts_to_paper_is_the_first_budget_whose_seed_mean_reaches_the_score
     assert grasp.at_180 == pytest.approx(1.05) and grasp.best_mean_reward == pytest.approx(1.4)
     assert np.isnan(throw.attempts_to_paper) and throw.seeds_reaching == 0
     assert throw.max_attempts == 120
+    # t 95 % over the two seeds: 1.05 ± 12.706 · 0.2121 / √2 at 180, 1.4 ± 12.706 · 0.1 at 240
+    assert grasp.at_180_ci_low == pytest.approx(1.05 - 12.706 * 0.15, abs=1e-3)
+    assert (grasp.final, grasp.final_ci_high) == pytest.approx((1.4, 1.4 + 12.706 * 0.1),
+                                                               abs=1e-3)
+    assert np.isnan(throw.final_ci_low)  # one seed: no interval

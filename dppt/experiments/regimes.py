@@ -24,7 +24,6 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -35,6 +34,7 @@ from dppt.experiments.robot_tasks import PAPER_TABLE2, RunConfig, RunResult
 from dppt.io import atomic_write
 from dppt.protocols import RegimesProtocol, make_protocol
 from dppt.sim.tasks import TASKS as TASK_CLASSES
+from dppt.stats import t_interval
 
 ROBOT_COLUMNS = ["task", "placement", "attempts", "max_kl", "seed", "mean_reward",
                  "success_rate"]
@@ -112,29 +112,52 @@ def reaching_table(results: list[reaching.TrialResult]) -> pd.DataFrame:
 
 
 def cells(robot: pd.DataFrame) -> pd.DataFrame:
-    """Seed means per (task, placement, attempts, max_kl)."""
-    keys = ["task", "placement", "attempts", "max_kl"]
-    return robot.groupby(keys, sort=False).agg(
-        mean_reward=("mean_reward", "mean"), success_rate=("success_rate", "mean"),
-        seeds=("seed", "nunique")).reset_index()
+    """Seed means per (task, placement, attempts, max_kl), with the t 95 % interval over seeds
+    (``ci_low``, ``ci_high``; docs/design.md §11)."""
+    return _cells(robot, ["task", "placement", "attempts", "max_kl"], "mean_reward", "seed")
+
+
+def reaching_cells(reach: pd.DataFrame) -> pd.DataFrame:
+    """Trial means of the novel-target continuous reward per (n_targets, max_kl), with the t
+    95 % interval over trials (``mean_reward``, ``ci_low``, ``ci_high``, ``trials``)."""
+    return _cells(reach, ["n_targets", "max_kl"], "novel_continuous", "trial")
+
+
+def _cells(frame: pd.DataFrame, keys: list[str], value: str, unit: str) -> pd.DataFrame:
+    rows = []
+    for key, group in frame.groupby(keys, sort=False):
+        low, high = t_interval(group[value].to_numpy())
+        rows.append({**dict(zip(keys, key, strict=True)), "mean_reward": group[value].mean(),
+                     "ci_low": low, "ci_high": high, f"{unit}s": group[unit].nunique()}
+                    | ({"success_rate": group.success_rate.mean()}
+                       if "success_rate" in group else {}))
+    return pd.DataFrame(rows)
+
+
+def _side(cell: pd.Series, paper: float) -> str:
+    """Where a cell's interval lies against the paper's value: above, below or across it."""
+    return ("above" if cell.ci_low > paper else "below" if cell.ci_high < paper
+            else "across")
 
 
 # --------------------------------------------------------------------------------- figures
-def _heatmap(ax, values: np.ndarray, rows: list[str], columns: list[str], paper: float,
-             title: str, vmin: float, vmax: float):
-    """One annotated heatmap panel; cells at or above the paper's value are outlined."""
+def _heatmap(ax, values: np.ndarray, lows: np.ndarray, highs: np.ndarray, rows: list[str],
+             columns: list[str], paper: float, title: str, vmin: float, vmax: float):
+    """One annotated heatmap panel (mean and t half-width per cell), outlined in red (and in
+    bold) where the cell's interval lies above the paper's value."""
     from matplotlib.patches import Rectangle
 
     image = ax.imshow(values, cmap="viridis", vmin=vmin, vmax=vmax, aspect="auto")
     for i in range(values.shape[0]):
         for j in range(values.shape[1]):
-            v = values[i, j]
+            v, low, high = values[i, j], lows[i, j], highs[i, j]
             if np.isnan(v):
                 continue
-            ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=8,
+            half = "" if np.isnan(low) else f"\n±{(high - low) / 2:.2f}"
+            ax.text(j, i, f"{v:.2f}{half}", ha="center", va="center", fontsize=7,
                     color="black" if v > vmin + 0.6 * (vmax - vmin) else "white",
-                    fontweight="bold" if v >= paper else "normal")
-            if v >= paper:
+                    fontweight="bold" if low > paper else "normal")
+            if low > paper:
                 ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, edgecolor="red",
                                        lw=2))
     ax.set_xticks(range(len(columns)), columns, fontsize=8)
@@ -144,8 +167,9 @@ def _heatmap(ax, values: np.ndarray, rows: list[str], columns: list[str], paper:
 
 
 def robot_heatmap(robot: pd.DataFrame, path: Path) -> Path:
-    """Mean reward (seed mean) per placement x budget, one panel per task and step size; red
-    outline: at or above the paper's Table II value (marked on the colour bar)."""
+    """Mean reward (seed mean ± t half-width) per placement x budget, one panel per task and
+    step size; red outline: the interval lies above the paper's Table II value (marked on the
+    colour bar)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -161,9 +185,10 @@ def robot_heatmap(robot: pd.DataFrame, path: Path) -> Path:
     for i, task in enumerate(tasks):
         for j, kl in enumerate(kls):
             frame = table[(table.task == task) & (table.max_kl == kl)]
-            grid = frame.pivot(index="placement", columns="attempts", values="mean_reward")
-            grid = grid.reindex(index=placements, columns=budgets)
-            image = _heatmap(axes[i, j], grid.to_numpy(dtype=float),
+            grids = [frame.pivot(index="placement", columns="attempts", values=v)
+                     .reindex(index=placements, columns=budgets).to_numpy(dtype=float)
+                     for v in ("mean_reward", "ci_low", "ci_high")]
+            image = _heatmap(axes[i, j], *grids,
                              [PLACEMENT_LABELS[p] for p in placements], [str(b) for b in budgets],
                              PAPER_ROBOT[task], f"{TASK_LABELS[task]}, KL {kl:g}", -1.0, 2.0)
             axes[i, j].set_xlabel("attempts", fontsize=8)
@@ -172,24 +197,28 @@ def robot_heatmap(robot: pd.DataFrame, path: Path) -> Path:
         bar = fig.colorbar(image, ax=axes[i].tolist(), fraction=0.04)
         bar.ax.axhline(PAPER_ROBOT[task], color="red", lw=2)
         bar.set_label(f"mean reward (paper: {PAPER_ROBOT[task]:.2f})", fontsize=8)
-    fig.suptitle("Regime map: full network, robot world, no distractors (deterministic policy)",
-                 fontsize=9)
+    seeds = int(table.seeds.min())
+    fig.suptitle("Regime map: full network, robot world, no distractors (deterministic policy; "
+                 f"mean ± t 95 % over {seeds} seeds)", fontsize=9)
     atomic_write(path, lambda p: fig.savefig(p, dpi=100, format="png"))
     plt.close(fig)
     return path
 
 
 def reaching_heatmap(table: pd.DataFrame, path: Path) -> Path:
-    """Table I's TRPO, novel targets, continuous: trial mean per distinct training targets x
-    step size; red outline: at or above the paper's 0.55."""
+    """Table I's TRPO, novel targets, continuous: trial mean ± t half-width per distinct
+    training targets x step size; red outline: the interval lies above the paper's 0.55."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    grid = table.groupby(["n_targets", "max_kl"])["novel_continuous"].mean().unstack()
-    fig, ax = plt.subplots(figsize=(4.2, 2.8))
-    image = _heatmap(ax, grid.to_numpy(dtype=float), [str(k) for k in grid.index],
+    cell = reaching_cells(table)
+    grid, lows, highs = (cell.pivot(index="n_targets", columns="max_kl", values=v)
+                         for v in ("mean_reward", "ci_low", "ci_high"))
+    fig, ax = plt.subplots(figsize=(4.2, 3.0))
+    image = _heatmap(ax, grid.to_numpy(dtype=float), lows.to_numpy(dtype=float),
+                     highs.to_numpy(dtype=float), [str(k) for k in grid.index],
                      [f"KL {kl:g}" for kl in grid.columns], PAPER_REACHING,
                      "Reaching (Table I TRPO), novel targets, continuous", -0.5, 1.0)
     ax.set_ylabel("distinct training targets", fontsize=8)
@@ -203,44 +232,48 @@ def reaching_heatmap(table: pd.DataFrame, path: Path) -> Path:
 
 
 # --------------------------------------------------------------------------------- reading
-def _cell(table: pd.DataFrame, **where: Any) -> float:
-    mask = np.ones(len(table), bool)
-    for name, value in where.items():
-        mask &= table[name].to_numpy() == value
-    values = table.loc[mask, "mean_reward"]
-    return float(values.mean()) if len(values) else float("nan")
+def _ci(cell: pd.Series) -> str:
+    if np.isnan(cell.ci_low):
+        return f"{cell.mean_reward:.2f}"
+    return f"{cell.mean_reward:.2f} [{cell.ci_low:.2f}, {cell.ci_high:.2f}]"
 
 
 def reading(robot: pd.DataFrame | None, reach: pd.DataFrame | None) -> str:
-    """A short reading of the maps, generated from the numbers (markdown)."""
+    """A short reading of the maps, generated from the numbers and their t 95 % intervals
+    (markdown): a cell is read against the paper's value only where its interval lies above or
+    below it."""
     lines = ["# Reading of the regime map", ""]
     if robot is not None and len(robot):
         table = cells(robot)
         smallest, largest = table.attempts.min(), table.attempts.max()
         faithful = min(table.max_kl)
+        lines.append(f"Mean [t 95 % interval] over {int(table.seeds.min())} seeds per cell.")
+        lines.append("")
         for task in dict.fromkeys(table.task):
             t = table[table.task == task]
             paper = PAPER_ROBOT[task]
-            best = t[t.attempts == smallest].sort_values("mean_reward").iloc[-1]
-            reached = t[(t.attempts == smallest) & (t.mean_reward >= paper)]
+            first = t[t.attempts == smallest]
+            sides = pd.Series([_side(c, paper) for _, c in first.iterrows()]).value_counts()
             spread = ", ".join(
-                f"{PLACEMENT_LABELS[p]} "
-                f"{_cell(t, placement=p, attempts=smallest, max_kl=faithful):.2f}"
-                for p in PLACEMENT_LABELS if p in set(t.placement))
+                f"{PLACEMENT_LABELS[c.placement]} {_ci(c)}"
+                for c in (first[(first.placement == p) & (first.max_kl == faithful)].iloc[0]
+                          for p in PLACEMENT_LABELS if p in set(first.placement)))
+            widest = t[(t.placement == "whole_region") & (t.attempts == largest)]
             lines.append(
                 f"- **{TASK_LABELS[task]}** (paper {paper:.2f}), {smallest} attempts, KL "
-                f"{faithful:g}: {spread}. Best cell at {smallest} attempts: "
-                f"{PLACEMENT_LABELS[best.placement]}, KL {best.max_kl:g}, "
-                f"{best.mean_reward:.2f}; {len(reached)} of {len(t[t.attempts == smallest])} "
-                f"cells at {smallest} attempts reach the paper's value. With {largest} attempts "
-                f"the whole region gives "
-                + ", ".join(f"{_cell(t, placement='whole_region', attempts=largest, max_kl=k):.2f}"
-                            f" (KL {k:g})" for k in sorted(set(t.max_kl))) + ".")
+                f"{faithful:g}: {spread}. The {len(first)} cells at {smallest} attempts against "
+                f"the paper's value, by their interval: {sides.get('above', 0)} above, "
+                f"{sides.get('across', 0)} across, {sides.get('below', 0)} below. "
+                f"With {largest} attempts the whole region gives "
+                + ", ".join(f"{_ci(c)} (KL {c.max_kl:g})"
+                            for _, c in widest.sort_values("max_kl").iterrows()) + ".")
     if reach is not None and len(reach):
-        grid = reach.groupby(["n_targets", "max_kl"])["novel_continuous"].mean()
-        parts = ", ".join(f"{k} targets / KL {kl:g}: {v:.2f}" for (k, kl), v in grid.items())
+        grid = reaching_cells(reach)
+        parts = ", ".join(f"{int(c.n_targets)} targets / KL {c.max_kl:g}: {_ci(c)}"
+                          for _, c in grid.sort_values(["n_targets", "max_kl"]).iterrows())
         lines.append(f"- **reaching** (Table I TRPO, novel targets, continuous; paper "
-                     f"{PAPER_REACHING:.2f}): {parts}.")
+                     f"{PAPER_REACHING:.2f}; mean [t 95 %] over {int(grid.trials.min())} "
+                     f"trials): {parts}.")
     return "\n".join(lines) + "\n"
 
 
@@ -258,5 +291,6 @@ def write_outputs(out: Path, tables: dict[str, pd.DataFrame]) -> list[Path]:
     return paths
 
 
-__all__ = ["REACHING_COLUMNS", "ROBOT_COLUMNS", "cells", "reaching_table", "reaching_trials",
-           "reading", "robot_curves", "robot_runs", "robot_table", "write_outputs"]
+__all__ = ["REACHING_COLUMNS", "ROBOT_COLUMNS", "cells", "reaching_cells", "reaching_table",
+           "reaching_trials", "reading", "robot_curves", "robot_runs", "robot_table",
+           "write_outputs"]

@@ -318,11 +318,15 @@ def attempts_to_paper(curve: pd.DataFrame) -> pd.DataFrame:
     Per (task, policy search): the first evaluated budget at which the mean over seeds reaches
     ``PAPER_TABLE2[task][0]`` (1.13 grasping, 1.58 throwing), and per seed the first budget at
     which that seed does; NaN where it is not reached within the runs' budget (``max_attempts``).
+    The scores at 180 attempts and at the largest budget come with their t 95 % interval over
+    seeds (``*_ci_low``, ``*_ci_high``).
     """
     rows = []
     for (task, search), frame in curve.groupby(["task", "policy_search"], sort=False):
         target = PAPER_TABLE2[task][0]
         mean = frame.groupby("attempts")["mean_reward"].mean()
+        at = {name: t_interval(frame[frame.attempts == budget].mean_reward.to_numpy())
+              for name, budget in (("at_180", 180), ("final", mean.index.max()))}
         reached = mean.index[mean.to_numpy() >= target]
         per_seed = [frame[(frame.seed == s) & (frame.mean_reward >= target)].attempts.min()
                     for s in sorted(frame.seed.unique())]
@@ -332,7 +336,9 @@ def attempts_to_paper(curve: pd.DataFrame) -> pd.DataFrame:
                      "n_seeds": len(per_seed),
                      "median_seed_attempts": float(np.median(per_seed)) if per_seed else np.nan,
                      "best_mean_reward": mean.max(), "at_180": mean.get(180, np.nan),
-                     "max_attempts": mean.index.max()})
+                     "at_180_ci_low": at["at_180"][0], "at_180_ci_high": at["at_180"][1],
+                     "final": mean.iloc[-1], "final_ci_low": at["final"][0],
+                     "final_ci_high": at["final"][1], "max_attempts": mean.index.max()})
     return pd.DataFrame(rows)
 
 

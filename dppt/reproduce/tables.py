@@ -117,11 +117,13 @@ def efficiency_summary(summary: pd.DataFrame) -> pd.DataFrame:
         reached = (f"{int(r.attempts_to_paper)}" if pd.notna(r.attempts_to_paper)
                    else f"> {int(r.max_attempts)}")
         rows.append([_number(r.paper), reached, f"{r.seeds_reaching} of {r.n_seeds}",
-                     _number(r.at_180), _number(r.best_mean_reward)])
+                     _interval(r.at_180, r.at_180_ci_low, r.at_180_ci_high),
+                     _interval(r.final, r.final_ci_low, r.final_ci_high)])
         index.append(f"{TASK_NAMES.get(r.task, r.task)}, {r.policy_search}")
     return pd.DataFrame(rows, index=pd.Index(index, name="task, policy search"),
                         columns=["paper's score", "attempts to reach it (mean of seeds)",
-                                 "seeds reaching it", "score at 180 attempts", "best score"])
+                                 "seeds reaching it", "score at 180 attempts [t 95 %]",
+                                 "score at the largest budget [t 95 %]"])
 
 
 def diagnosis_summary(diagnosis: pd.DataFrame) -> pd.DataFrame:
@@ -177,20 +179,31 @@ def _fmt(value: Any) -> str:
     return str(value)
 
 
-def regimes_robot_summary(robot: pd.DataFrame) -> pd.DataFrame:
-    """The robot regime map (``results/regimes/robot.csv``): seed-mean reward of the
-    deterministic policy per task and placement (rows) and step size x attempts (columns)."""
-    from dppt.experiments.regimes import PAPER_ROBOT, PLACEMENT_LABELS
+def _pm(cell: Any) -> str:
+    """``mean ± half-width`` of a cell with a t interval (the mean alone without one)."""
+    if cell is None:
+        return ""
+    if math.isnan(cell.ci_low):
+        return _number(cell.mean_reward)
+    return f"{cell.mean_reward:.2f} ± {(cell.ci_high - cell.ci_low) / 2:.2f}"
 
-    means = robot.groupby(["task", "placement", "max_kl", "attempts"])["mean_reward"].mean()
+
+def regimes_robot_summary(robot: pd.DataFrame) -> pd.DataFrame:
+    """The robot regime map (``results/regimes/robot.csv``): seed-mean reward ± t 95 %
+    half-width of the deterministic policy per task and placement (rows) and step size x
+    attempts (columns)."""
+    from dppt.experiments.regimes import PAPER_ROBOT, PLACEMENT_LABELS, cells
+
+    table = cells(robot).set_index(["task", "placement", "max_kl", "attempts"])
     kls, budgets = sorted(set(robot.max_kl)), sorted(set(robot.attempts))
     columns = pd.MultiIndex.from_tuples([(f"KL {k:g}", f"{b} attempts") for k in kls
                                          for b in budgets])
     rows, index = [], []
     for task in (t for t in TASK_NAMES if t in set(robot.task)):
         for placement in (p for p in PLACEMENT_LABELS if p in set(robot.placement)):
-            rows.append([_number(means.get((task, placement, k, b))) for k in kls
-                         for b in budgets])
+            rows.append([_pm(table.loc[(task, placement, k, b)]
+                             if (task, placement, k, b) in table.index else None)
+                         for k in kls for b in budgets])
             index.append((f"{TASK_NAMES[task]} (paper {PAPER_ROBOT[task]:.2f})",
                           PLACEMENT_LABELS[placement]))
     return pd.DataFrame(rows, index=pd.MultiIndex.from_tuples(index, names=["task",
@@ -200,16 +213,17 @@ def regimes_robot_summary(robot: pd.DataFrame) -> pd.DataFrame:
 
 def regimes_reaching_summary(reach: pd.DataFrame) -> pd.DataFrame:
     """The reaching regime map (``results/regimes/reaching.csv``): Table I's TRPO, trial-mean
-    continuous reward on novel and training targets per distinct training targets x step size."""
-    from dppt.experiments.regimes import PAPER_REACHING
+    continuous reward on novel targets (± t 95 % half-width) and on training targets per
+    distinct training targets x step size."""
+    from dppt.experiments.regimes import PAPER_REACHING, reaching_cells
 
     kls = sorted(set(reach.max_kl))
-    means = reach.groupby(["n_targets", "max_kl"])[["novel_continuous",
-                                                    "training_continuous"]].mean()
+    novel = reaching_cells(reach).set_index(["n_targets", "max_kl"])
+    training = reach.groupby(["n_targets", "max_kl"])["training_continuous"].mean()
     columns = pd.MultiIndex.from_tuples([(f"KL {k:g}", t) for k in kls
                                          for t in ("novel", "training")])
-    rows = [[_number(means.loc[(n, k), f"{t}_continuous"]) for k in kls
-             for t in ("novel", "training")] for n in sorted(set(reach.n_targets))]
+    rows = [[v for k in kls for v in (_pm(novel.loc[(n, k)]), _number(training.loc[(n, k)]))]
+            for n in sorted(set(reach.n_targets))]
     return pd.DataFrame(rows, index=pd.Index([str(n) for n in sorted(set(reach.n_targets))],
                                              name=f"training targets (paper novel: "
                                                   f"{PAPER_REACHING:.2f})"),
