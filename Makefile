@@ -1,5 +1,6 @@
 # make test       -- bootstrap .venv on first use, then run the test suite
-# make reproduce  -- bootstrap .venv on first use, then regenerate every result and report
+# make reproduce  -- bootstrap .venv on first use, then regenerate every result and report and
+#                   verify them against the committed ones (dppt verify)
 # make clean-notebooks -- strip outputs from notebooks/*.ipynb (the nbstripout git filter that
 #                         the bootstrap registers does the same on git add)
 # The bootstrap installs the optional extras too: the sb3-contrib peer rows of Table I (peers)
@@ -41,8 +42,11 @@ test: $(BIN)/dppt
 	$(BIN)/ruff check dppt tests
 	$(BIN)/python -m pytest
 
+# then compares the rewritten results/ with those committed at HEAD (dppt verify: writes
+# results/verification.json; make fails where they disagree, not where only the machine differs)
 reproduce: $(BIN)/dppt
 	$(BIN)/dppt reproduce --profile paper --jobs $(JOBS)
+	$(BIN)/dppt verify
 
 bench: $(BIN)/dppt
 	$(BIN)/dppt bench --out results/bench.json

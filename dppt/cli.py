@@ -12,6 +12,7 @@ argparse rejects an unknown flag or a value of the wrong type before any work.
     dppt robot-diagnostics [--profile P] ...        (which layer limits Table II)
     dppt reproduce        [--profile P] [--only STAGE ...] [--jobs N]        (everything)
     dppt runs                                        (the ablation runs on this machine)
+    dppt verify [DIR] [--reference DIR|git:REV]      (a reproduction against the reference)
     dppt bench [--quick] [--out FILE]                (speed and sim-to-robot gap)
     dppt render-scenes [--out DIR]                   (the README's scene pictures)
 
@@ -177,6 +178,19 @@ def _runs(args: argparse.Namespace) -> int:
     return 0
 
 
+def _verify(args: argparse.Namespace) -> int:
+    from dppt.reproduce.verify import exit_status, format_report, run
+
+    try:
+        record, written = run(args.dir, args.reference, args.out, args.min_agreement)
+    except ValueError as err:  # nothing to compare, or a bad threshold: before any file
+        print(f"dppt verify: error: {err}", file=sys.stderr)
+        return 2
+    print(format_report(record))
+    print(f"wrote {written}")
+    return exit_status(record)
+
+
 def _bench(args: argparse.Namespace) -> int:
     from dppt.bench import run_bench
     from dppt.io import write_json
@@ -246,6 +260,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("runs", help="list the runs under runs/ (ablations, other profiles)") \
         .set_defaults(func=_runs)
+    ver = sub.add_parser("verify", help="compare a reproduction with the committed reference, "
+                                        "cell by cell (exit status 1 where they disagree)")
+    ver.add_argument("dir", nargs="?", default=None, metavar="DIR",
+                     help="the reproduction: a results folder, a clone or --out folder, a "
+                          "reproduction's reports folder or a stage folder (default: this "
+                          "checkout's results/, the working tree)")
+    ver.add_argument("--reference", default=None, metavar="DIR|git:REV",
+                     help="the reference (default git:HEAD: results/ as committed at HEAD; "
+                          "outside a checkout, ./results)")
+    ver.add_argument("--out", default=None, metavar="FILE",
+                     help="where to write the record (default: DIR's verification.json)")
+    ver.add_argument("--min-agreement", type=float, default=None, metavar="X",
+                     help="the share of an output's cells that must agree, in [0, 1] "
+                          "(default 0.9, dppt.reproduce.verify.MIN_AGREEMENT)")
+    ver.set_defaults(func=_verify)
     bench = sub.add_parser("bench", help="speed and sim-to-robot gap benchmarks")
     bench.add_argument("--quick", action="store_true", help="smaller batches")
     bench.add_argument("--out", help="write the figures to this JSON file")

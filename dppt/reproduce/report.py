@@ -317,6 +317,32 @@ def _claims_section(results: Path | None, page_dir: Path) -> str:
             f"<code>{html.escape(relative(path))}</code>.</p>")
 
 
+def _verification_section(path: Path, dirs: Mapping[str, Path]) -> str:
+    """``verification.json`` (``dppt verify``), when there is one: agreed / total per output,
+    and a warning when a stage finished after it was written (it then shows an earlier run)."""
+    record = read_json(path)
+    if not record or not isinstance(record.get("outputs"), dict):
+        return ""
+    rows = [{"output": name, "agreed": out.get("agreed"), "total": out.get("total"),
+             "note": out.get("skipped", "" if out.get("passes") else "below the threshold")}
+            for name, out in record["outputs"].items()]
+    finished = {s: (read_json(Path(d) / "provenance.json") or {}).get("finished")
+                for s, d in dirs.items()}
+    stale = [s for s, info in record.get("reproduction", {}).get("stages", {}).items()
+             if finished.get(s) not in (None, info.get("finished"))]
+    changed = ", ".join(c.get("claim", "") for c in record.get("verdicts_changed", []))
+    return ("<h2>Verification against the reference</h2>" +
+            pd.DataFrame(rows).to_html(index=False, border=0) +
+            f"<p class='meta'><b>{'agrees' if record.get('agrees') else 'disagrees'}</b> "
+            f"with {html.escape(str(record.get('reference', {}).get('source')))}; machine and "
+            f"precision (as recorded): {'same' if record.get('same_machine') else 'different'}"
+            "; verdicts changed: "
+            f"{html.escape(changed or 'none')} (<code>dppt verify</code>, docs/design.md §9, "
+            f"<code>{html.escape(relative(path))}</code>).</p>" +
+            (f"<p class='missing'>Written before {html.escape(', '.join(stale))} finished: it "
+             "verifies an earlier run; run <code>dppt verify</code> again.</p>" if stale else ""))
+
+
 def _inline(text: str) -> str:
     text = html.escape(text)
     text = re.sub(r"`([^`]+)`", r"<code>\1</code>", text)
@@ -402,12 +428,13 @@ def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
     holding the stage folders when they share one; none for ablations under ``runs/``).
 
     The page opens with the claims table (``<results>/claims.csv``, verdicts colour-coded,
-    evidence linked relative to the page) and the regime map (``regimes/*_heatmap.png``,
-    ``regimes/reading.md``, a link to ``regimes.html``); then both tables beside the paper's
-    values, every figure, links to the stage reports and provenance. Figures are linked
-    relative to the page (``../results/...``: they display when the page is opened from disk in
-    a checkout and keep the page small in git), or embedded as base64 with ``embed_images`` for
-    a page that stands alone. ``run`` is ``reproduce``'s record.
+    evidence linked relative to the page), ``dppt verify``'s agreed / total per output when
+    ``<results>/verification.json`` (else ``reports_dir/verification.json``) exists, the
+    regime map (``regimes/*_heatmap.png``, ``regimes/reading.md``, a link to ``regimes.html``);
+    then both tables beside the paper's values, every figure, links to the stage reports and
+    provenance. Figures are linked relative to the page (``../results/...``: they display when
+    the page is opened from disk in a checkout and keep the page small in git), or embedded as
+    base64 with ``embed_images`` for a page that stands alone. ``run`` is ``reproduce``'s record.
     """
     run = dict(run or {})
     skipped = run.get("skipped", {})
@@ -441,6 +468,7 @@ def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
     parts.append("<nav>Reports: " + (" ".join(links) or "none yet") + "</nav>")
     parts += [
         _claims_section(results, reports_dir),
+        _verification_section((results or reports_dir) / "verification.json", dirs),
         _regimes_section(regimes_dir, reports_dir, embed_images, skipped),
         "<h2>Table I: simulated reaching, deterministic policies</h2>",
         _table(dirs["reaching"] / "table1.csv", _with_references(dirs["reaching"]),

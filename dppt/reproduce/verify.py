@@ -1,0 +1,764 @@
+"""``dppt verify``: does a reproduction agree with the committed reference, cell by cell?
+
+The *reproduction* (:func:`locate`; default the working tree's ``results/``) is compared with
+the *reference* (:func:`reference_side`; default ``results/`` as committed at git ``HEAD``, read
+with ``git show``, so the ``results/`` that ``make reproduce`` rewrote in place is compared with
+what was committed). Outputs (:data:`OUTPUTS`): Table I, Table II, the regime map (per cell, the
+mean over seeds or trials with its :func:`dppt.stats.t_interval`), the data-efficiency summary,
+the perception and behaviour metrics, and the claims' verdicts.
+
+A cell agrees when ``|reproduction − reference|`` is at most the 95 % half-width of the
+difference of two independent estimates: the cells' half-widths ``(ci_high − ci_low) / 2`` in
+quadrature (:func:`allowed_difference`); a metric without an interval agrees within
+:func:`tolerance`. NaN on both sides agrees; a cell on one side only is *missing* and disagrees.
+Tables are read with plain pandas and each file's SHA-256 is checked against its stage's
+provenance ``outputs``. The reproduction disagrees (:func:`exit_status` 1) when an output has
+fewer than :data:`MIN_AGREEMENT` of its cells agreeing, a verdict changed or an output was
+altered; another machine or precision (:data:`MACHINE_FIELDS`) is said, never a failure.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import subprocess
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from dppt.io import REPO_ROOT, bytes_digest, in_checkout, workspace_root, write_json
+from dppt.stats import difference_half_width, t_interval
+
+# ------------------------------------------------------------------------------ tolerances
+MIN_AGREEMENT = 0.9  #: an output fails below this share of agreeing cells (95 % expected)
+#: reward cells with no interval on either side (single seeds): the claims' "reaches the value"
+REWARD_TOLERANCE = 0.05
+#: errors in cm (perception read-out, behaviour): bf16 against float32 training moved the
+#: perception median by 20 % (0.41 against 0.49 cm, docs/design.md §6)
+CM_RELATIVE = 0.25
+CM_ABSOLUTE = 0.2  #: floor in cm for near-zero errors: 2 mm, far under the 3 cm failure bar
+#: shares and fractions: two 95 % binomial half-widths of a share near 0.1 over the 200
+#: held-out perception images, in quadrature (sqrt(2) · 1.96 · sqrt(0.1 · 0.9 / 200))
+FRACTION_TOLERANCE = 0.06
+LOSS_RELATIVE = 0.25  #: reconstruction losses: as the errors in cm
+LOSS_ABSOLUTE = 2e-4  #: two units of the fourth decimal the perception summary rounds to
+UNITS_TOLERANCE = 1  #: active VAE units: one unit near the 0.01 variance bar may fall either side
+#: attempts to the paper's score: one evaluation interval (5 iterations × 12 attempts), the
+#: resolution at which the efficiency curve locates a crossing
+ATTEMPTS_TOLERANCE = 60
+SEEDS_TOLERANCE = 1  #: seeds reaching the score: one seed near the bar may cross either way
+#: a relative floor on every allowed difference: the CSV tables hold about six significant
+#: digits, so two runs that differ by less may print different last digits
+ROUNDING = 1e-5
+WORST = 5  #: worst cells kept per output
+#: columns of the perception and behaviour summaries that are settings or timings, not results
+NOT_COMPARED = frozenset({"n_train_images", "precision", "dataset_seconds", "train_seconds",
+                          "n_trajectories", "epochs"})
+#: provenance fields that name the machine and the precision a stage ran on
+MACHINE_FIELDS = (("machine", "cpu_model"), ("machine", "cpu_capability"),
+                  ("machine", "bf16_native"), ("hardware", "device"),
+                  ("hardware", "precision"))
+#: the stages in the order of ``dppt.reproduce.stages.STAGES`` (which imports torch; tested)
+STAGE_NAMES = ("behavior", "perception", "reaching", "robot_tasks", "regimes")
+VERIFICATION = "verification.json"
+
+Key = tuple[tuple[str, Any], ...]
+Values = dict[Key, tuple[float, float]]  #: cell key (with its metric) -> (value, half-width)
+
+
+def tolerance(metric: str, reference: float) -> float:
+    """The allowed |difference| of a cell without an interval on either side, by metric name.
+
+    Errors in cm (``*_cm*``) and reconstruction losses: relative to the reference with an
+    absolute floor; shares and fractions: absolute; ``active_units``, attempts and seeds: one
+    unit, one evaluation interval, one seed; anything else (rewards): :data:`REWARD_TOLERANCE`.
+    """
+    size = abs(reference) if math.isfinite(reference) else 0.0
+    if metric.startswith("recon_loss"):
+        return max(LOSS_ABSOLUTE, LOSS_RELATIVE * size)
+    if "_cm" in metric:
+        return max(CM_ABSOLUTE, CM_RELATIVE * size)
+    if "fraction" in metric or metric.startswith("share_") or metric == "success_rate":
+        return FRACTION_TOLERANCE
+    if metric == "active_units":
+        return UNITS_TOLERANCE
+    if metric == "seeds_reaching":
+        return SEEDS_TOLERANCE
+    if "attempts" in metric:
+        return ATTEMPTS_TOLERANCE
+    return REWARD_TOLERANCE
+
+
+# ----------------------------------------------------------------------------------- sides
+@dataclass
+class Side:
+    """One side of a comparison: a folder per stage, or ``results/`` at a git revision.
+
+    ``stage_dirs`` maps a stage to its folder (folder sides); ``rev`` is the commit read with
+    ``git show <rev>:results/<stage>/<name>`` (git sides); ``results`` holds ``claims.csv`` (None:
+    none, e.g. ablations under ``runs/``); ``home`` is where ``verification.json`` goes by
+    default; ``reports`` the reports folder whose index shows it. ``altered`` collects the files
+    whose SHA-256 differs from their stage's provenance.
+    """
+
+    label: str
+    stage_dirs: dict[str, Path] = field(default_factory=dict)
+    results: Path | None = None
+    rev: str | None = None
+    home: Path | None = None
+    reports: Path | None = None
+    altered: list[str] = field(default_factory=list)
+    _bytes: dict[tuple[str | None, str], bytes | None] = field(default_factory=dict,
+                                                               repr=False)
+
+    def read(self, stage: str | None, name: str) -> bytes | None:
+        """The bytes of ``<stage>/<name>`` (``stage`` None: ``<results>/<name>``), or None."""
+        if (stage, name) not in self._bytes:
+            self._bytes[stage, name] = self._read(stage, name)
+        return self._bytes[stage, name]
+
+    def _read(self, stage: str | None, name: str) -> bytes | None:
+        if self.rev is not None:
+            spec = f"{self.rev}:results/{stage + '/' if stage else ''}{name}"
+            done = subprocess.run(["git", "show", spec], cwd=REPO_ROOT, capture_output=True)
+            return done.stdout if done.returncode == 0 else None
+        folder = self.stage_dirs.get(stage) if stage else self.results
+        path = None if folder is None else Path(folder) / name
+        return path.read_bytes() if path is not None and path.is_file() else None
+
+    def provenance(self, stage: str) -> dict[str, Any] | None:
+        """The stage's ``provenance.json`` (None: the stage is not on this side)."""
+        return _json(self.read(stage, "provenance.json"))
+
+    def stages(self) -> list[str]:
+        return [s for s in STAGE_NAMES if self.provenance(s) is not None]
+
+    def table(self, stage: str, name: str) -> pd.DataFrame | None:
+        """A CSV table, its digest checked against the stage's provenance (see ``altered``)."""
+        data = self.read(stage, name)
+        if data is None:
+            return None
+        listed = ((self.provenance(stage) or {}).get("outputs") or {}).get(name, {})
+        if "sha256" in listed and bytes_digest(data) != listed["sha256"]:
+            self.altered.append(f"{self.label}: {stage}/{name} differs from the sha256 its "
+                                "provenance.json records")
+        try:
+            return pd.read_csv(io.BytesIO(data))
+        except (ValueError, pd.errors.ParserError) as err:  # empty or not a table
+            self.altered.append(f"{self.label}: {stage}/{name} cannot be read as a table: {err}")
+            return None
+
+
+def _json(data: bytes | None) -> dict[str, Any] | None:
+    try:
+        value = json.loads(data) if data is not None else None
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    return value if isinstance(value, dict) else None
+
+
+def _label(path: Path) -> str:
+    from dppt.reproduce.runs import relative
+
+    return relative(path) + "/"
+
+
+def _resolve_out(out: str, near: Path) -> Path:
+    """A stage folder a reproduction record names: relative to the workspace that wrote it,
+    which holds the record's folder ``near`` (else this one's)."""
+    if Path(out).is_absolute():
+        return Path(out)
+    for base in (*near.resolve().parents, workspace_root()):
+        if (base / out / "provenance.json").is_file():
+            return base / out
+    return workspace_root() / out
+
+
+def _reports_of(results: Path) -> Path | None:
+    """The reports folder whose index was built from the results folder ``results``."""
+    reports = results.parent / "reports"
+    record = _json((reports / "provenance.json").read_bytes()) if (
+        reports / "provenance.json").is_file() else None
+    outs = {n: s["out"] for n, s in ((record or {}).get("stages") or {}).items()
+            if isinstance(s, dict) and "out" in s}
+    if not outs or not (reports / "index.html").is_file():
+        return None
+    same = all(_resolve_out(out, reports).resolve() == (results / n).resolve()
+               for n, out in outs.items())
+    return reports if same else None
+
+
+def locate(path: str | Path | None = None) -> Side:
+    """The reproduction in ``path`` (default: the workspace's ``results/``) as a :class:`Side`.
+
+    ``path`` may be a results folder (``<stage>/provenance.json`` inside), a folder holding
+    ``results/`` (a clone, a ``dppt reproduce --out`` folder), a reproduction's reports folder
+    (its ``provenance.json`` record names each stage's folder) or one stage's folder. A
+    ValueError when it holds none of these.
+    """
+    from dppt.reproduce.claims import results_root
+
+    root = Path(path) if path is not None else workspace_root() / "results"
+    if not root.is_dir():
+        raise ValueError(f"{root} is not a folder")
+    record = _json((root / "provenance.json").read_bytes()) if (
+        root / "provenance.json").is_file() else None
+    if record and isinstance(record.get("stages"), dict):  # a reproduction's reports folder
+        dirs = {n: _resolve_out(s["out"], root) for n, s in record["stages"].items()
+                if isinstance(s, dict) and "out" in s}
+        results = results_root(dirs)
+        return Side(_label(root), dirs, results, home=results or root, reports=root)
+    if record and record.get("stage") in STAGE_NAMES:  # one stage's folder
+        return Side(_label(root), {record["stage"]: root}, None, home=root)
+    if not _stage_folders(root) and _stage_folders(root / "results"):
+        root = root / "results"
+    dirs = _stage_folders(root)
+    if not dirs:
+        raise ValueError(f"no results in {root}: no <stage>/provenance.json (stages "
+                         f"{', '.join(STAGE_NAMES)}) and no reproduction record")
+    return Side(_label(root), dirs, root, home=root, reports=_reports_of(root))
+
+
+def _stage_folders(root: Path) -> dict[str, Path]:
+    return {s: root / s for s in STAGE_NAMES if (root / s / "provenance.json").is_file()}
+
+
+def committed(rev: str = "HEAD") -> Side | None:
+    """``results/`` as committed at git revision ``rev`` of this checkout (None: not a checkout,
+    no git, or no ``results/`` at ``rev``)."""
+    if not in_checkout():
+        return None
+    try:
+        done = subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"],
+                              cwd=REPO_ROOT, capture_output=True, text=True)
+        sha = done.stdout.strip()
+        if done.returncode or subprocess.run(["git", "cat-file", "-e", f"{sha}:results"],
+                                             cwd=REPO_ROOT, capture_output=True).returncode:
+            return None
+    except OSError:
+        return None
+    return Side(f"git {rev}:results/ ({sha[:12]})", rev=sha)
+
+
+def reference_side(reference: str | Path | None = None) -> Side:
+    """The reference: ``git:<rev>`` (``results/`` committed at ``rev``), a folder
+    (:func:`locate`), or by default ``git:HEAD``, outside a checkout the working directory's
+    ``results/``. ValueError when there is none."""
+    text = None if reference is None else str(reference)
+    if text is None or text.startswith("git:"):
+        rev = "HEAD" if text is None else text[4:] or "HEAD"
+        side = committed(rev)
+        if side is not None:
+            return side
+        if text is not None:
+            raise ValueError(f"no results/ committed at git revision {rev!r} of {REPO_ROOT}")
+    return locate(reference)
+
+
+# ----------------------------------------------------------------------------------- cells
+@dataclass(frozen=True)
+class Cell:
+    """One compared number: its key (with ``metric``), both values, the allowed |difference|
+    (half-width of the difference, or a tolerance) and which side lacks it (``missing``)."""
+
+    key: Key
+    reference: float
+    reproduction: float
+    allowed: float
+    missing: str | None = None
+
+    @property
+    def diff(self) -> float:
+        """``|reproduction - reference|``: 0 for equal values or NaN on both sides, inf for a
+        missing cell or NaN on one side."""
+        a, b = self.reference, self.reproduction
+        if self.missing or math.isnan(a) != math.isnan(b):
+            return math.inf
+        return 0.0 if a == b or math.isnan(a) else abs(b - a)
+
+    @property
+    def ratio(self) -> float:
+        """``|diff| / allowed`` (0 for equal values, inf for a missing or one-sided NaN cell)."""
+        diff = self.diff
+        return 0.0 if diff == 0 else (diff / self.allowed if self.allowed > 0 else math.inf)
+
+    @property
+    def agrees(self) -> bool:
+        return self.diff <= self.allowed
+
+    def record(self) -> dict[str, Any]:
+        return {"cell": {k: v for k, v in self.key if k != "metric"},
+                "metric": dict(self.key)["metric"], "reference": _finite(self.reference),
+                "reproduction": _finite(self.reproduction), "diff": _finite(self.diff),
+                "allowed": _finite(self.allowed), "ratio": _finite(self.ratio),
+                "agrees": self.agrees, "missing": self.missing}
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if value is not None and math.isfinite(value) else None
+
+
+def _native(value: Any) -> Any:
+    """A key value as plain Python: integral floats as int (``180.0`` and ``180`` alike)."""
+    value = value.item() if isinstance(value, np.generic) else value
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+def allowed_difference(reference: tuple[float, float], reproduction: tuple[float, float],
+                       metric: str) -> float:
+    """The allowed |difference| of two ``(value, half-width)`` estimates of a cell.
+
+    Both half-widths known: combined in quadrature (two independent estimates,
+    :func:`dppt.stats.difference_half_width`); one known (the other side has one seed or
+    trial): that one for both sides; none: :func:`tolerance` of ``metric``. Never below the
+    rounding of the tables (:data:`ROUNDING`, relative to the reference, at least 1).
+    """
+    (value, half_a), (_, half_b) = reference, reproduction
+    halves = [h for h in (half_a, half_b) if math.isfinite(h)]
+    if len(halves) == 2:
+        allowed = float(difference_half_width(half_a, half_b))
+    elif halves:
+        allowed = float(difference_half_width(halves[0], halves[0]))
+    else:
+        allowed = tolerance(metric, value)
+    return max(allowed, ROUNDING * max(1.0, abs(value) if math.isfinite(value) else 0.0))
+
+
+def compare(reference: Values, reproduction: Values) -> list[Cell]:
+    """Every cell of either side, in the reference's order then the reproduction's extra ones."""
+    cells = []
+    for key in [*reference, *(k for k in reproduction if k not in reference)]:
+        metric = dict(key)["metric"]
+        if key not in reproduction or key not in reference:
+            missing = "reproduction" if key not in reproduction else "reference"
+            cells.append(Cell(key, reference.get(key, (math.nan,))[0],
+                              reproduction.get(key, (math.nan,))[0], 0.0, missing))
+        else:
+            cells.append(Cell(key, reference[key][0], reproduction[key][0],
+                              allowed_difference(reference[key], reproduction[key], metric)))
+    return cells
+
+
+# ------------------------------------------------------------------------ outputs as values
+def _with_interval(frame: pd.DataFrame | None, keys: list[str], metric: str = "mean_reward"
+                   ) -> Values | None:
+    """A table's ``metric`` per row, with its half-width ``(ci_high - ci_low) / 2`` (NaN in a
+    table without an interval)."""
+    if frame is None:
+        return None
+    halves = ((frame["ci_high"] - frame["ci_low"]) / 2 if {"ci_low", "ci_high"} <= set(frame)
+              else pd.Series(math.nan, index=frame.index))
+    return {(*((k, _native(row[k])) for k in keys), ("metric", metric)):
+            (float(row[metric]), float(half)) for (_, row), half in zip(frame.iterrows(), halves,
+                                                                      strict=True)}
+
+
+def _grouped(frame: pd.DataFrame, keys: list[str], metrics: list[str], prefix: Key = ()
+             ) -> Values:
+    """The mean over rows (seeds, trials) per ``keys`` of each metric, with its t half-width."""
+    values: Values = {}
+    for group, rows in frame.groupby(keys, sort=False):
+        group = group if isinstance(group, tuple) else (group,)
+        for metric in metrics:
+            low, high = t_interval(rows[metric].to_numpy())
+            values[(*prefix, *((k, _native(v)) for k, v in zip(keys, group, strict=True)),
+                    ("metric", metric))] = (float(rows[metric].mean()), (high - low) / 2)
+    return values
+
+
+def table1(side: Side) -> Values | None:
+    """Table I: ``mean_reward`` per (algorithm, variant, reward_type, targets, eval_reward)."""
+    return _with_interval(side.table("reaching", "table1.csv"),
+                          ["algorithm", "variant", "reward_type", "targets", "eval_reward"])
+
+
+def table2(side: Side) -> Values | None:
+    """Table II: ``mean_reward`` per (regime, task, distractors, perception_variant,
+    trained_in, policy_search) (the columns a table has of these)."""
+    frame = side.table("robot_tasks", "table2.csv")
+    keys = ["regime", "task", "distractors", "perception_variant", "trained_in",
+            "policy_search"]
+    return None if frame is None else _with_interval(frame, [k for k in keys if k in frame])
+
+
+def regimes(side: Side) -> Values | None:
+    """The regime map: robot ``mean_reward`` per (task, placement, attempts, max_kl) over seeds
+    and reaching rewards (every column but the keys and ``trial``) per (n_targets, max_kl)
+    over trials, each with its t interval (:func:`dppt.stats.t_interval`)."""
+    robot, reaching = side.table("regimes", "robot.csv"), side.table("regimes", "reaching.csv")
+    if robot is None and reaching is None:
+        return None
+    values: Values = {}
+    if robot is not None:
+        values |= _grouped(robot, ["task", "placement", "attempts", "max_kl"], ["mean_reward"],
+                           (("map", "robot"),))
+    if reaching is not None:
+        keys = ["n_targets", "max_kl"]
+        metrics = [c for c in reaching if c not in (*keys, "trial")]
+        values |= _grouped(reaching, keys, metrics, (("map", "reaching"),))
+    return values
+
+
+#: efficiency-summary columns that are settings, not results
+EFFICIENCY_SETTINGS = frozenset({"paper", "n_seeds", "max_attempts"})
+#: summary columns whose interval over seeds ``efficiency.csv`` gives, and at which budget
+BUDGETS: dict[str, Callable[[pd.Series], Any]] = {
+    "at_180": lambda mean: 180, "best_mean_reward": lambda mean: mean.idxmax(),
+    "final": lambda mean: mean.index.max()}
+
+
+def efficiency(side: Side) -> Values | None:
+    """The data-efficiency summary per (task, policy_search), each result column a cell: the
+    attempts to the paper's score and seeds reaching it (no interval: :func:`tolerance`), and
+    mean rewards (``at_180``, ``best_mean_reward``, ``final``) with their interval over seeds:
+    the summary's ``<column>_ci_low``/``_ci_high`` where it has them, else the t interval at
+    that budget over the seeds of ``efficiency.csv`` (when the stage has it)."""
+    summary = side.table("robot_tasks", "efficiency_summary.csv")
+    if summary is None:
+        return None
+    curve = side.table("robot_tasks", "efficiency.csv")
+    metrics = [c for c in summary if c not in ("task", "policy_search", *EFFICIENCY_SETTINGS)
+               and not c.endswith(("_ci_low", "_ci_high"))
+               and pd.api.types.is_numeric_dtype(summary[c])]
+    values: Values = {}
+    for _, row in summary.iterrows():
+        task, search = row["task"], row["policy_search"]
+        runs = None if curve is None else curve[(curve.task == task)
+                                                & (curve.policy_search == search)]
+        for metric in metrics:
+            if f"{metric}_ci_low" in summary and f"{metric}_ci_high" in summary:
+                half = (row[f"{metric}_ci_high"] - row[f"{metric}_ci_low"]) / 2
+            else:
+                half = _half_at(runs, BUDGETS.get(metric))
+            values[(("task", task), ("policy_search", search), ("metric", metric))] = (
+                float(row[metric]), float(half))
+    return values
+
+
+def _half_at(runs: pd.DataFrame | None, budget: Callable[[pd.Series], Any] | None) -> float:
+    """The t half-width over seeds of the mean reward at the budget ``budget`` picks from the
+    mean curve (NaN without runs, a budget or that budget among them)."""
+    if runs is None or budget is None or runs.empty:
+        return math.nan
+    at = budget(runs.groupby("attempts").mean_reward.mean())
+    low, high = t_interval(runs[runs.attempts == at].mean_reward.to_numpy())
+    return (high - low) / 2
+
+
+def _metrics(frame: pd.DataFrame | None, key: str) -> Values | None:
+    """Every numeric result column of a summary per ``key`` row, without an interval."""
+    if frame is None:
+        return None
+    columns = [c for c in frame if c != key and c not in NOT_COMPARED
+               and pd.api.types.is_numeric_dtype(frame[c])]
+    return {((key, _native(row[key])), ("metric", c)): (float(row[c]), math.nan)
+            for _, row in frame.iterrows() for c in columns}
+
+
+def perception(side: Side) -> Values | None:
+    """Perception: read-out errors (cm), shares over 3 cm, reconstruction loss per variant."""
+    return _metrics(side.table("perception", "summary.csv"), "variant")
+
+
+def behavior(side: Side) -> Values | None:
+    """Behaviour: reconstruction and coverage (cm), prior fractions, active units per VAE."""
+    return _metrics(side.table("behavior", "summary.csv"), "behavior")
+
+
+#: output name -> (the stage it comes from, where its cells are, how a side's are read)
+OUTPUTS: dict[str, tuple[str, str, Callable[[Side], Values | None]]] = {
+    "table1": ("reaching", "reaching/table1.csv", table1),
+    "table2": ("robot_tasks", "robot_tasks/table2.csv", table2),
+    "regimes": ("regimes", "regimes/robot.csv, regimes/reaching.csv", regimes),
+    "efficiency": ("robot_tasks", "robot_tasks/efficiency_summary.csv", efficiency),
+    "perception": ("perception", "perception/summary.csv", perception),
+    "behavior": ("behavior", "behavior/summary.csv", behavior),
+}
+CLAIM_STAGES = ("reaching", "robot_tasks", "regimes")  #: the stages the claims are read from
+
+
+def verdicts(side: Side) -> dict[str, str] | None:
+    """Each claim's verdict: ``<results>/claims.csv``, else computed from the stage folders
+    (:func:`dppt.reproduce.claims.claims`), None when neither is possible."""
+    data = side.read(None, "claims.csv")
+    if data is not None:
+        frame = pd.read_csv(io.BytesIO(data), dtype=str, keep_default_na=False)
+        if not {"claim", "verdict"} <= set(frame):
+            return None
+    elif side.rev is None and all(s in side.stage_dirs for s in CLAIM_STAGES):
+        from dppt.reproduce.claims import claims
+
+        anchor = side.results or Path(side.stage_dirs["reaching"]).parent
+        frame = claims(anchor, side.stage_dirs)
+    else:
+        return None
+    return dict(zip(frame["claim"], frame["verdict"], strict=True))
+
+
+# ---------------------------------------------------------------------------- the report
+def _summary(cells: list[Cell], source: str, min_agreement: float) -> dict[str, Any]:
+    agreed = sum(c.agrees for c in cells)
+    worst = sorted(cells, key=lambda c: (c.agrees, -c.ratio))[:WORST]
+    fraction = agreed / len(cells) if cells else 1.0
+    return {"source": source, "agreed": agreed, "total": len(cells),
+            "fraction": round(fraction, 4), "passes": fraction >= min_agreement,
+            "missing": sum(c.missing is not None for c in cells),
+            "worst": [c.record() for c in worst]}
+
+
+def _skipped(source: str, reason: str) -> dict[str, Any]:
+    return {"source": source, "agreed": 0, "total": 0, "fraction": None, "passes": True,
+            "missing": 0, "worst": [], "skipped": reason}
+
+
+def _describe(side: Side) -> dict[str, Any]:
+    """Where a side's results are and, per stage, the machine, hardware, commit, finish time."""
+    stages = {}
+    for stage in side.stages():
+        prov = side.provenance(stage) or {}
+        stages[stage] = {k: prov.get(k) for k in ("machine", "hardware", "git_commit",
+                                                  "finished", "profile")}
+    return {"source": side.label, "commit": side.rev, "stages": stages}
+
+
+def _machines(reference: Side, reproduction: Side) -> tuple[dict, dict]:
+    """Per stage on both sides, the :data:`MACHINE_FIELDS` that differ (``{stage: {field:
+    [reference, reproduction]}}``) and those either side does not record (``{stage: [field]}``:
+    results written before the field was)."""
+    differ: dict[str, dict[str, list]] = {}
+    unknown: dict[str, list[str]] = {}
+    for stage in [s for s in reference.stages() if s in reproduction.stages()]:
+        ref, rep = reference.provenance(stage) or {}, reproduction.provenance(stage) or {}
+        for section, name in MACHINE_FIELDS:
+            a, b = (ref.get(section) or {}).get(name), (rep.get(section) or {}).get(name)
+            if a is None or b is None:
+                unknown.setdefault(stage, []).append(name)
+            elif a != b:
+                differ.setdefault(stage, {})[name] = [a, b]
+    return differ, unknown
+
+
+def _protocols(reference: Side, reproduction: Side) -> dict[str, list[str]]:
+    """Per stage on both sides, the protocol fields (``config.json``) whose values differ."""
+    differ = {}
+    for stage in [s for s in reference.stages() if s in reproduction.stages()]:
+        a = (_json(reference.read(stage, "config.json")) or {}).get("protocol", {})
+        b = (_json(reproduction.read(stage, "config.json")) or {}).get("protocol", {})
+        keys = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+        if keys:
+            differ[stage] = keys
+    return differ
+
+
+def verify(reproduction: Side, reference: Side, min_agreement: float = MIN_AGREEMENT
+           ) -> dict[str, Any]:
+    """Compare ``reproduction`` with ``reference`` cell by cell: the ``verification.json`` record.
+
+    ``{"outputs": {name: {"agreed", "total", "fraction", "passes", "missing", "source",
+    "worst": [cell records, worst first], ("skipped": why)}}, "verdicts_changed": [{"claim",
+    "reference", "reproduction"}], "reference"/"reproduction": {"source", "commit", "stages":
+    {stage: {"machine", "hardware", "git_commit", "finished", "profile"}}}, "same_machine",
+    "machine_differences", "machine_unknown", "protocol_differs", "altered", "identical",
+    "itself", "agrees", ...}``. An output of a stage absent on either side is skipped (no cells,
+    it does not fail); ``agrees`` is False when an output's agreed share is below
+    ``min_agreement``, a verdict changed (or a claim is on one side only) or a file is altered.
+    """
+    if not 0 <= min_agreement <= 1:
+        raise ValueError(f"min_agreement must be in [0, 1], got {min_agreement!r}")
+    outputs: dict[str, Any] = {}
+    ref_stages, rep_stages = set(reference.stages()), set(reproduction.stages())
+    for name, (stage, source, read) in OUTPUTS.items():
+        if stage not in ref_stages or stage not in rep_stages:
+            side = "reference" if stage not in ref_stages else "reproduction"
+            outputs[name] = _skipped(source, f"stage {stage} is not in the {side}")
+            continue
+        ref_values, rep_values = read(reference), read(reproduction)
+        if ref_values is None and rep_values is None:
+            outputs[name] = _skipped(source, "on neither side")
+            continue
+        cells = compare(ref_values or {}, rep_values or {})
+        outputs[name] = _summary(cells, source, min_agreement)
+    ref_claims, rep_claims = verdicts(reference), verdicts(reproduction)
+    changed = []
+    if ref_claims is None or rep_claims is None:
+        outputs["claims"] = _skipped("claims.csv", "no claims table in the " + (
+            "reference" if ref_claims is None else "reproduction"))
+    else:
+        claims = list(dict.fromkeys([*ref_claims, *rep_claims]))
+        changed = [{"claim": c, "reference": ref_claims.get(c),
+                    "reproduction": rep_claims.get(c)} for c in claims
+                   if ref_claims.get(c) != rep_claims.get(c)]
+        total = len(claims)
+        outputs["claims"] = {"source": "claims.csv", "agreed": total - len(changed),
+                             "total": total, "fraction": round(1 - len(changed) / total, 4)
+                             if total else 1.0, "passes": not changed,
+                             "missing": sum(None in (c["reference"], c["reproduction"])
+                                            for c in changed), "worst": changed[:WORST]}
+    differ, unknown = _machines(reference, reproduction)
+    seen = {k for side in (reference, reproduction) for k, v in side._bytes.items()
+            if v is not None and k[1] != "provenance.json"}
+    identical = all(reference.read(*k) == reproduction.read(*k) for k in seen)
+    itself = (reference.rev is None and reproduction.rev is None
+              and reference.results == reproduction.results
+              and {k: Path(v).resolve() for k, v in reference.stage_dirs.items()}
+              == {k: Path(v).resolve() for k, v in reproduction.stage_dirs.items()})
+    altered = list(dict.fromkeys(reference.altered + reproduction.altered))
+    agree = (all(o["passes"] for o in outputs.values()) and not changed and not altered)
+    return {"outputs": outputs, "verdicts_changed": changed,
+            "reference": _describe(reference), "reproduction": _describe(reproduction),
+            "same_machine": not differ, "machine_differences": differ,
+            "machine_unknown": unknown, "protocol_differs": _protocols(reference, reproduction),
+            "altered": altered, "identical": identical, "itself": itself,
+            "min_agreement": min_agreement, "agrees": agree,
+            "rule": "|reproduction - reference| <= sqrt(h_ref^2 + h_rep^2), h = (ci_high - "
+                    "ci_low) / 2 (95 % intervals of two independent estimates); without "
+                    "intervals, the stated tolerances",
+            "tolerances": {"reward": REWARD_TOLERANCE, "cm_relative": CM_RELATIVE,
+                           "cm_absolute": CM_ABSOLUTE, "fraction": FRACTION_TOLERANCE,
+                           "loss_relative": LOSS_RELATIVE, "loss_absolute": LOSS_ABSOLUTE,
+                           "active_units": UNITS_TOLERANCE, "attempts": ATTEMPTS_TOLERANCE,
+                           "seeds": SEEDS_TOLERANCE},
+            "written": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+
+
+# ------------------------------------------------------------------------------ printing
+def _cell_line(name: str, cell: Mapping[str, Any]) -> str:
+    where = "/".join(str(v) for v in cell["cell"].values())
+    if cell["missing"]:
+        return f"  {name} {where} {cell['metric']}: missing in the {cell['missing']}"
+
+    def number(v: float | None) -> str:
+        return "nan" if v is None else f"{v:.4g}"
+
+    return (f"  {name} {where} {cell['metric']}: reference {number(cell['reference'])}, "
+            f"reproduction {number(cell['reproduction'])}, |diff| {number(cell['diff'])} > "
+            f"allowed {number(cell['allowed'])}")
+
+
+def machine_notes(record: Mapping[str, Any]) -> list[str]:
+    """What the report says about the machines: regenerated elsewhere, or cannot tell."""
+    notes = []
+    if record["machine_differences"]:
+        parts = [f"{stage}: " + ", ".join(f"{k} {a} -> {b}" for k, (a, b) in fields.items())
+                 for stage, fields in sorted(record["machine_differences"].items())]
+        notes.append("The results were regenerated on another machine or precision than the "
+                     "reference (" + "; ".join(parts) + "): cells are compared against their "
+                     "intervals, not for equality.")
+    by_fields: dict[tuple[str, ...], list[str]] = {}
+    for stage, fields in record["machine_unknown"].items():
+        by_fields.setdefault(tuple(fields), []).append(stage)
+    for fields, stages in by_fields.items():
+        notes.append(f"{', '.join(stages)}: the provenance of one side or both does not record "
+                     f"{', '.join(fields)} (written before it was): whether the machine differs "
+                     "in those cannot be told.")
+    return notes
+
+
+def format_report(record: Mapping[str, Any]) -> str:
+    """The printed report: one row per output (agreed / total, worst cell), the disagreeing
+    cells worst first, changed verdicts, notes on machines and protocols, the verdict."""
+    lines = [f"dppt verify: {record['reproduction']['source']} against "
+             f"{record['reference']['source']}"]
+    if record["itself"]:
+        lines.append("The reproduction is the reference itself: it agrees trivially.")
+    elif record["identical"]:
+        lines.append("The reproduction's tables are byte-identical to the reference's "
+                     "(nothing was regenerated, or it was regenerated exactly).")
+    rows = [("output", "agreed", "total", "share", "worst cell (|diff| / allowed)")]
+    for name, out in record["outputs"].items():
+        if "skipped" in out:
+            rows.append((name, "-", "-", "-", f"skipped: {out['skipped']}"))
+            continue
+        worst = out["worst"][0] if out["worst"] else None
+        text = ""
+        if worst and name == "claims":
+            text = f"{worst['claim'][:40]}: {worst['reference']} -> {worst['reproduction']}"
+        elif worst and worst["ratio"] == 0:
+            text = "every cell equal"
+        elif worst:
+            ratio = "missing" if worst["missing"] else (
+                "inf" if worst["ratio"] is None else f"{worst['ratio']:.2f}")
+            text = "/".join(str(v) for v in worst["cell"].values()) + \
+                f" {worst['metric']} ({ratio})"
+        rows.append((name, str(out["agreed"]), str(out["total"]),
+                     f"{100 * out['fraction']:.0f} %", text))
+    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    for row in rows:
+        lines.append("  ".join([row[0].ljust(widths[0]),
+                                *(row[i].rjust(widths[i]) for i in (1, 2, 3)), row[4]]))
+    bad = [(n, c) for n, o in record["outputs"].items() if n != "claims"
+           for c in o["worst"] if not c["agrees"]]
+    if bad:
+        lines.append("Disagreeing cells (the worst of each output):")
+        lines += [_cell_line(n, c) for n, c in bad]
+    lines += [f"Verdict changed: {c['claim']}: {c['reference']} -> {c['reproduction']}"
+              for c in record["verdicts_changed"]]
+    lines += [f"Altered: {a}" for a in record["altered"]]
+    lines += machine_notes(record)
+    for stage, keys in sorted(record["protocol_differs"].items()):
+        lines.append(f"{stage}: the reproduction ran another protocol ({', '.join(keys)}): "
+                     "its cells are not expected to agree.")
+    failing = [n for n, o in record["outputs"].items() if not o["passes"]]
+    lines.append("AGREES: every output has at least "
+                 f"{100 * record['min_agreement']:.0f} % of its cells within the allowed "
+                 "difference and no verdict changed." if record["agrees"] else
+                 "DISAGREES: " + "; ".join(
+                     [*(f"{n} below {100 * record['min_agreement']:.0f} %" for n in failing),
+                      *(["verdicts changed"] if record["verdicts_changed"] else []),
+                      *(["outputs altered"] if record["altered"] else [])]) + ".")
+    return "\n".join(lines)
+
+
+def write_verification(record: Mapping[str, Any], path: str | Path) -> Path:
+    """Write the record as strict JSON (no NaN) to ``path``, atomically."""
+    return write_json(path, dict(record), allow_nan=False)
+
+
+def refresh_index(side: Side) -> Path | None:
+    """Re-render the index of the reproduction's reports folder (so its verification section
+    is this one), when the reproduction has one; the page, or None."""
+    if side.reports is None or not (side.reports / "provenance.json").is_file():
+        return None
+    from dppt.reproduce.report import write_index
+    from dppt.reproduce.runs import read_json
+
+    run = read_json(side.reports / "provenance.json") or {}
+    return write_index(side.stage_dirs, side.reports, run, results=side.results)
+
+
+def run(path: str | Path | None = None, reference: str | Path | None = None,
+        out: str | Path | None = None, min_agreement: float | None = None
+        ) -> tuple[dict[str, Any], Path]:
+    """``dppt verify``: locate both sides, compare, write ``verification.json`` (default: into
+    the reproduction's results folder, or its reports or stage folder), refresh its index.
+
+    ``min_agreement`` None is :data:`MIN_AGREEMENT`. Returns the record (:func:`verify`) and
+    where it was written. ValueError (before any file is written) when either side holds no
+    results or ``min_agreement`` is not in [0, 1].
+    """
+    reproduction = locate(path)
+    record = verify(reproduction, reference_side(reference),
+                    MIN_AGREEMENT if min_agreement is None else min_agreement)
+    written = write_verification(record, Path(out) if out is not None
+                                 else Path(reproduction.home) / VERIFICATION)
+    if out is None:
+        refresh_index(reproduction)
+    return record, written
+
+
+def exit_status(record: Mapping[str, Any]) -> int:
+    """0 when the reproduction agrees, 1 when it does not (a machine difference alone is 0)."""
+    return 0 if record["agrees"] else 1
+
+
+__all__ = ["MIN_AGREEMENT", "OUTPUTS", "Cell", "Side", "allowed_difference", "compare", "committed",
+           "exit_status", "format_report", "locate", "reference_side", "refresh_index", "run",
+           "tolerance", "verify", "write_verification"]
