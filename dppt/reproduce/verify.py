@@ -679,8 +679,9 @@ def format_report(record: Mapping[str, Any]) -> str:
             continue
         worst = out["worst"][0] if out["worst"] else None
         text = ""
-        if worst and name == "claims":
-            text = f"{worst['claim'][:40]}: {worst['reference']} -> {worst['reproduction']}"
+        if name == "claims":
+            text = (f"{worst['claim'][:40]}: {worst['reference']} -> {worst['reproduction']}"
+                    if worst else "every verdict the same")
         elif worst and worst["ratio"] == 0:
             text = "every cell equal"
         elif worst:
