@@ -261,7 +261,8 @@ def test_robot_tasks_learn(tmp_path):
     assert verdict(tmp_path, 2).verdict == "not reproduced"
     table2(tmp_path, conditions({"grasp": 1.05, "throw": 1.6}), half=0.1)  # grasp [0.95, 1.15]
     row = verdict(tmp_path, 2)
-    assert row.verdict == "inconclusive" and row.regime.startswith("inconclusive (whole region: grasping 1.05 [0.95, 1.15]")
+    assert row.verdict == "inconclusive"
+    assert row.regime.startswith("inconclusive (whole region: grasping 1.05 [0.95, 1.15]")
 
 
 def test_known_distractors(tmp_path):

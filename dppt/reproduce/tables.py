@@ -117,8 +117,9 @@ def efficiency_summary(summary: pd.DataFrame) -> pd.DataFrame:
         reached = (f"{int(r.attempts_to_paper)}" if pd.notna(r.attempts_to_paper)
                    else f"> {int(r.max_attempts)}")
         rows.append([_number(r.paper), reached, f"{r.seeds_reaching} of {r.n_seeds}",
-                     _interval(r.at_180, r.at_180_ci_low, r.at_180_ci_high),
-                     _interval(r.final, r.final_ci_low, r.final_ci_high)])
+                     *(_interval(*(getattr(r, f"{name}{end}", math.nan)
+                                   for end in ("", "_ci_low", "_ci_high")))
+                       for name in ("at_180", "final"))])
         index.append(f"{TASK_NAMES.get(r.task, r.task)}, {r.policy_search}")
     return pd.DataFrame(rows, index=pd.Index(index, name="task, policy search"),
                         columns=["paper's score", "attempts to reach it (mean of seeds)",
