@@ -458,10 +458,38 @@ def git_commit() -> str:
         return "unknown"
 
 
+def cpu_model() -> str:
+    """The CPU's model name: ``/proc/cpuinfo``'s first ``model name`` (Linux, x86), else
+    :func:`platform.processor`, else the architecture (:func:`platform.machine`)."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as cpuinfo:
+            for line in cpuinfo:
+                key, sep, value = line.partition(":")
+                if sep and key.strip() == "model name" and value.strip():
+                    return value.strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def machine() -> dict[str, Any]:
-    """A short description of this machine for provenance records."""
+    """A short description of this machine for provenance records (imports torch).
+
+    ``platform``, ``python``, ``processor`` (the architecture), ``cpus`` (cores), and what
+    decides a network's float results on the CPU: ``cpu_model`` (:func:`cpu_model`),
+    ``cpu_capability`` (the ISA level torch's kernels use, e.g. ``AVX2`` or ``AVX512``, as
+    ``torch.backends.cpu.get_cpu_capability()`` reports it: ``$ATEN_CPU_CAPABILITY`` lowers it)
+    and ``bf16_native`` (whether the CPU computes bf16 natively,
+    :func:`dppt.hardware.bf16_supported`). ``dppt verify`` reads these three keys.
+    """
+    import torch
+
+    from dppt.hardware import bf16_supported
+
     return {"platform": platform.platform(), "python": platform.python_version(),
-            "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count()}
+            "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+            "cpu_model": cpu_model(), "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "bf16_native": bf16_supported("cpu")}
 
 
 def library_versions() -> dict[str, str]:

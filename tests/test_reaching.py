@@ -90,6 +90,9 @@ def test_protocol_writes_the_documented_columns(tiny_run):
     prov = json.loads((out / "provenance.json").read_text())
     assert {"git_commit", "profile", "seed", "trial_seeds", "duration_seconds", "machine",
             "behavior", "protocol", "protocol_hash"} <= set(prov)
+    # the hardware that decides the floats: CPU model, ISA level, native bf16 and precision
+    assert {"cpu_model", "cpu_capability", "bf16_native"} <= set(prov["machine"])
+    assert prov["hardware"]["precision"] in ("float32", "bf16")
     assert prov["profile"] == "tiny" and prov["sizes"]["trials"] == 2
     assert prov["behavior"]["checkpoint"].startswith("vae-grasp-")
     assert prov["protocol"]["algorithms"] == ["trpo", "cem"]
