@@ -19,6 +19,10 @@ A bad knob (``nan``, ``inf`` included) exits with status 2 and a folder that can
 written (``--out``, ``$DPPT_CACHE``: full, read-only, not a directory) with status 1, each with
 one line and before any work where it can be known then.
 
+A stage command and ``dppt reproduce`` recompute what the cache lacks (a fresh clone: every
+trial); ``--reuse-outputs`` reads a stage's outputs instead when its folder holds them for the
+protocol asked, whatever commit or hardware made them, and prints who made them.
+
 The paper profile with default knobs writes the committed ``results/<stage>/``; anything else
 writes to ``runs/<stage>/<hash>/`` (or ``--out``). Both are under the repository in a checkout
 and under the current working directory for an installed ``dppt`` (``dppt.io.workspace_root``).
@@ -54,6 +58,9 @@ STAGE_COMMANDS: dict[str, tuple[str, str, dict[str, Any]]] = {
 }
 STAGE_NAMES = ("behavior", "perception", "reaching", "robot_tasks", "regimes")
 BACKENDS = ("loky", "ray")
+REUSE_HELP = ("read a stage's outputs when its output folder holds them for this protocol, "
+              "whatever commit or hardware made them (the committed results included), "
+              "instead of recomputing what the cache lacks")
 
 
 def _positive(text: str) -> int:
@@ -124,11 +131,21 @@ def _print_stage(stage: str, output: Any) -> None:
 
 def _stage_command(stage: str, fixed: dict[str, Any]) -> Callable[[argparse.Namespace], int]:
     def run(args: argparse.Namespace) -> int:
-        from dppt.reproduce import run_stage
+        from dppt.protocols import make_protocol
+        from dppt.reproduce import default_out, existing_results, run_stage
 
+        knobs = {**_knobs(args, stage), **fixed}
         try:
+            if args.reuse_outputs:
+                protocol = make_protocol(stage, args.profile, **knobs)
+                found = existing_results(stage, protocol, args.out if args.out is not None
+                                         else default_out(stage, protocol))
+                if found is not None:
+                    print(found.banner + "\n")
+                    _print_stage(stage, found)
+                    return 0
             output = run_stage(stage, args.profile, args.out, args.jobs, args.backend,
-                               not args.no_progress, **_knobs(args, stage), **fixed)
+                               not args.no_progress, **knobs)
         except ValueError as err:  # invalid parameters: raised before any work
             print(f"dppt: error: {err}", file=sys.stderr)
             return 2
@@ -151,14 +168,19 @@ def _reproduce(args: argparse.Namespace) -> int:
     command += ["--only", *args.only] if args.only else []
     command += ["--out", args.out] if args.out else []
     command += ["--no-reports"] if args.no_reports else []
+    command += ["--reuse-outputs"] if args.reuse_outputs else []
     try:
         record = reproduce(args.profile, args.only, args.jobs, args.backend, args.out,
                            reports=not args.no_reports, ray_address=args.ray_address,
-                           command=shlex.join(command))
+                           command=shlex.join(command), reuse_outputs=args.reuse_outputs)
     except ValueError as err:  # invalid parameters: raised before any work
         print(f"dppt reproduce: error: {err}", file=sys.stderr)
         return 2
     for name, stage in record["stages"].items():
+        if "reused" in stage:
+            print(f"{name}: read {stage['out']} ({stage['trials']} trials of commit "
+                  f"{stage['reused'][:12]}, not recomputed: --reuse-outputs)")
+            continue
         print(f"{name}: {stage['trials']} trials ({stage['cached']} cached) in "
               f"{stage['seconds']:.0f} s -> {stage['out']}")
     for name, reason in record["skipped"].items():
@@ -227,6 +249,7 @@ def build_parser() -> argparse.ArgumentParser:
                                        "profile with default knobs, else runs/<stage>/<hash>, "
                                        "in the repository or, installed, the working directory)")
         cmd.add_argument("--no-progress", action="store_true", help="no progress bars")
+        cmd.add_argument("--reuse-outputs", action="store_true", help=REUSE_HELP)
         add_knobs(cmd, stage, fixed)
         cmd.set_defaults(func=_stage_command(stage, fixed))
 
@@ -242,6 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "for the paper profile, else runs/ there)")
     rep.add_argument("--no-reports", action="store_true",
                      help="run the stages only: no notebooks, HTML or index")
+    rep.add_argument("--reuse-outputs", action="store_true", help=REUSE_HELP)
     rep.set_defaults(func=_reproduce)
 
     sub.add_parser("runs", help="list the runs under runs/ (ablations, other profiles)") \

@@ -22,6 +22,7 @@ import pytest
 from dppt.io import REPO_ROOT
 from dppt.protocols import PROTOCOLS, knob_types
 from dppt.reproduce.report import COMMON_PARAMETERS, allowed_parameters, stage_of
+from dppt.reproduce.runner import READING_PARAMETERS
 from dppt.reproduce.stages import STAGES
 
 nbformat = pytest.importorskip("nbformat")
@@ -80,8 +81,14 @@ def test_parameters_cell_declares_the_protocol(name):
     cls = PROTOCOLS[stage_of(name)]
     fields = {f.name: f for f in dataclasses.fields(cls)}
     hints = knob_types(cls)
-    declared = [n for n in ast.parse(source).body if isinstance(n, ast.AnnAssign)]
-    assert len(declared) == len(ast.parse(source).body) - 1  # the import, then declarations
+    body = ast.parse(source).body
+    declared = [n for n in body if isinstance(n, ast.AnnAssign)]
+    # the import, the declarations, then the reading parameters: plain assignments, which
+    # the protocol's checks (declared_parameters) do not see
+    assert len(declared) == len(body) - 1 - len(READING_PARAMETERS)
+    reading = body[len(body) - len(READING_PARAMETERS):]
+    assert [ast.unparse(n) for n in reading] == [f"{k} = False" for k in READING_PARAMETERS]
+    assert lines[-1].startswith("rerun = False  # True: run the stage even if its outputs exist")
     assert tuple(n.target.id for n in declared) == allowed_parameters(name)
     assert allowed_parameters(name)[:len(COMMON_PARAMETERS)] == COMMON_PARAMETERS
     for node in declared:
@@ -102,7 +109,8 @@ def test_papermill_infers_the_declared_parameters(name):
     papermill = pytest.importorskip("papermill")
 
     inferred = papermill.inspect_notebook(str(NOTEBOOKS / f"{name}.ipynb"))
-    assert tuple(inferred) == allowed_parameters(name)
+    assert tuple(inferred) == (*allowed_parameters(name), *READING_PARAMETERS)
+    assert inferred["rerun"]["default"] == "False"
     assert inferred["profile"]["default"] == '"paper"'
     hints = knob_types(PROTOCOLS[stage_of(name)])
     for key in allowed_parameters(name):
@@ -117,7 +125,8 @@ def test_notebook_body_reads_the_stage_through_notebook_stage(name):
     nb = read(name)
     setup = next(c for c in nb.cells[2:] if c.cell_type == "code")
     assert 'os.environ.setdefault("MUJOCO_GL", "egl")' in setup.source
-    assert f'stage = notebook_stage("{name}", globals())' in setup.source
+    assert (f'stage = notebook_stage("{name}", globals())\n'
+            "display(Markdown(stage.banner))") in setup.source  # the banner comes first
     assert "out = stage.out" in setup.source
     tags = [t for c in nb.cells for t in c.metadata.get("tags", [])]
     assert tags == TAGS[name]
@@ -314,8 +323,10 @@ def test_readme_ablation_changes_table1(tmp_path, monkeypatch):
         table1 = [o for c in nb.cells if "table1" in c.metadata.get("tags", [])
                   for o in c.outputs if "text/html" in o.get("data", {})]
         assert table1 and "<table" in table1[0]["data"]["text/html"]
-        shown[label] = next(o["data"]["text/markdown"] for c in nb.cells for o in
-                            c.get("outputs", []) if "text/markdown" in o.get("data", {}))
+        shown_md = [o["data"]["text/markdown"] for c in nb.cells for o in
+                    c.get("outputs", []) if "text/markdown" in o.get("data", {})]
+        banner, shown[label] = shown_md[0], shown_md[1]
+        assert banner.startswith("**Run now**") and str(results) in banner  # missing: run
         assert str(results) in shown[label]  # read back from where it was written
         tables[label] = pd.read_csv(results / "table1.csv")
         assert set(tables[label].algorithm) == {"trpo"}
@@ -328,5 +339,8 @@ def test_readme_ablation_changes_table1(tmp_path, monkeypatch):
                  {**common, "max_kl": 0.05, "results_dir": str(tmp_path / "ablation")}, tmp_path)
     assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "ablation").iterdir()} == written
     assert [c for c in nb.cells if "table1" in c.metadata.get("tags", [])][0].outputs
+    setup = next(c for c in nb.cells if "notebook_stage(" in c.source)
+    banner = setup.outputs[0]["data"]["text/markdown"]
+    assert banner.startswith("**Read, not recomputed**") and "the same trial keys" in banner
     assert not tables["ablation"].equals(tables["default"])
     assert (tables["ablation"].mean_reward != tables["default"].mean_reward).any()

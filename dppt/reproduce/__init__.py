@@ -7,14 +7,18 @@
 * :mod:`dppt.reproduce.runner` — :func:`run_stage` (one protocol → its tables, the one path)
   and :func:`reproduce` (every stage, then the reports).
 * :mod:`dppt.reproduce.runs` — where outputs go (``results/`` or ``runs/``), the runs listed.
+* :mod:`dppt.reproduce.reading` — the reading rule (outputs of the protocol asked are read,
+  whatever made them) and the banner naming what made them.
 * :mod:`dppt.reproduce.report` — notebook parameters, papermill, HTML export and the index.
 * :mod:`dppt.reproduce.readme` — the README's tables, generated from the committed results.
 """
 
+from dppt.reproduce.reading import describe_outputs
 from dppt.reproduce.runner import (
     OutputError,
     StageUnavailable,
     check_outputs,
+    existing_results,
     notebook_stage,
     read_stage,
     reproduce,
@@ -26,5 +30,5 @@ from dppt.reproduce.runs import default_out, list_runs
 from dppt.reproduce.stages import STAGES
 
 __all__ = ["STAGES", "OutputError", "StageUnavailable", "check_outputs", "default_out",
-           "list_runs", "notebook_stage", "read_stage", "reproduce", "run_stage",
-           "stage_results", "validate"]
+           "describe_outputs", "existing_results", "list_runs", "notebook_stage", "read_stage",
+           "reproduce", "run_stage", "stage_results", "validate"]

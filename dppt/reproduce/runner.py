@@ -11,6 +11,14 @@ run and writes the committed ``results/<stage>/``; any other protocol writes to 
 ``runs/<stage>/<protocol hash>/``, with ``config.json`` and ``provenance.json`` beside its
 tables, so an ablation never overwrites a committed result. ``out`` overrides both.
 
+Reading (:mod:`dppt.reproduce.reading`): :func:`stage_results`, which the notebooks call, reads
+a folder that holds the stage's outputs for the protocol asked, whatever commit, device,
+precision or CPU made them, and runs the stage only when they are missing or ``rerun`` is
+asked; :attr:`StageResults.banner` says who made them and whether this checkout or machine
+would compute them differently. :func:`run_stage` and :func:`reproduce` recompute what the
+cache lacks, so a fresh clone's ``make reproduce`` recomputes everything; ``reuse_outputs``
+(``--reuse-outputs``) makes :func:`reproduce` read such outputs instead.
+
 ``reproduce`` validates the whole request first (stage names, profile, backend, jobs, every
 stage's knobs and every notebook's parameters) and raises a ValueError naming the bad parameter
 and the allowed values before any work starts or any file is written. It then runs the stages
@@ -61,6 +69,7 @@ from dppt.io import (
     write_json,
 )
 from dppt.protocols import PROFILES, is_reference, make_protocol, protocol_dict
+from dppt.reproduce.reading import describe_outputs, matching_provenance
 from dppt.reproduce.runs import (
     OutputError,
     check_outputs,
@@ -69,7 +78,7 @@ from dppt.reproduce.runs import (
     relative,
     runs_dir,
 )
-from dppt.reproduce.stages import STAGES, Stage, StageOutput, get_stage, sweep_key
+from dppt.reproduce.stages import STAGES, Stage, StageOutput, get_stage
 from dppt.reproduce.sweep import run_trials, validate_execution
 
 
@@ -183,6 +192,7 @@ class StageResults:
     stage: str
     out: Path
     provenance: dict[str, Any] = field(default_factory=dict)
+    ran: bool = False  #: whether :func:`stage_results` ran the stage (else it read the outputs)
 
     @cached_property
     def tables(self) -> dict[str, pd.DataFrame]:
@@ -196,6 +206,13 @@ class StageResults:
     @property
     def protocol(self) -> dict[str, Any]:
         return self.provenance.get("protocol", {})
+
+    @cached_property
+    def banner(self) -> str:
+        """Who made these outputs and whether this checkout or machine would compute them
+        differently, with the commands that regenerate them
+        (:func:`dppt.reproduce.reading.describe_outputs`; Markdown)."""
+        return describe_outputs(self.out, self.ran)
 
 
 def read_stage(name: str, out: str | Path) -> StageResults:
@@ -218,40 +235,84 @@ def read_stage(name: str, out: str | Path) -> StageResults:
     return StageResults(name, out, provenance)
 
 
+def existing_results(name: str, protocol: Any, out: str | Path) -> StageResults | None:
+    """The outputs in ``out`` of stage ``name`` for ``protocol``, read and checked, whatever
+    made them (:func:`dppt.reproduce.reading.matching_provenance`); None when there are none,
+    or (with a RuntimeWarning naming the file) when they are cut or altered: then the caller
+    runs the stage, which writes them again. ``--reuse-outputs`` reads through this."""
+    if matching_provenance(name, protocol, out) is None:
+        return None
+    try:
+        return read_stage(name, out)
+    except OutputError as err:
+        warnings.warn(f"running {name} again: {err}", RuntimeWarning, stacklevel=2)
+        return None
+
+
 def stage_results(name: str, profile: str = "paper", results_dir: str | Path | None = None,
                   jobs: int = 1, backend: str = "loky", progress: bool = False,
-                  **knobs: Any) -> StageResults:
-    """A stage's outputs for a protocol: *read* when ``results_dir`` (default
-    :func:`default_out`) already holds exactly this sweep's outputs (same protocol, same code,
-    same models: the same sweep key, computed without training anything), else *run* by
-    :func:`run_stage`.
+                  rerun: bool = False, **knobs: Any) -> StageResults:
+    """A stage's outputs for a protocol, *read* when ``results_dir`` (default
+    :func:`default_out`) holds this stage's outputs for this protocol, whatever commit,
+    device, precision or CPU made them (:func:`dppt.reproduce.reading.matching_provenance`);
+    *run* by :func:`run_stage` (finished trials from the cache) when they are missing, are
+    another protocol's, or ``rerun`` is True.
 
-    The notebooks call this: after ``dppt reproduce``, or on a fresh clone with the committed
-    results, they read; a stage runs once per reproduction, never twice.
+    The notebooks call this: the committed results are read on any machine, without planning
+    a trial, and a changed knob (another protocol, another folder) runs. Outputs that are
+    listed but cut or altered are an :class:`OutputError`; ``rerun`` writes them again. The
+    result's ``banner`` says who made them and whether this checkout or machine would
+    compute them differently.
     """
-    stage, protocol, trials = plan_stage(name, profile, **knobs)
+    protocol = make_protocol(name, profile, **knobs)  # a bad knob: ValueError, before any work
+    validate_execution(jobs, backend)
     out = Path(results_dir) if results_dir is not None else default_out(name, protocol)
-    written = read_json(out / "provenance.json")
-    trials, _ = stage.dependencies(trials)
-    if written and written.get("sweep", {}).get("key") == sweep_key(trials):
-        return read_stage(name, out)
+    if not rerun and matching_provenance(name, protocol, out) is not None:
+        try:
+            return read_stage(name, out)
+        except OutputError as err:
+            raise OutputError(f"{err}; rerun=True writes them again") from err
     output = run_stage(name, profile, out, jobs, backend, progress, **knobs)
-    return read_stage(name, output.out)
+    results = read_stage(name, output.out)
+    results.ran = True
+    return results
+
+
+#: notebook parameters that choose between reading and running, not part of the protocol
+READING_PARAMETERS = ("rerun",)
 
 
 def notebook_stage(name: str, namespace: Mapping[str, Any]) -> Any:
     """Inside a notebook: validate its parameters, then read (or run) its stage's outputs.
 
-    Returns :class:`StageResults`: ``tables``, ``provenance``, ``out``.
+    Returns :class:`StageResults`: ``tables``, ``provenance``, ``out``, ``banner``. Besides
+    the declared parameters (:func:`dppt.reproduce.report.notebook_parameters`) the notebook
+    has ``rerun`` (default False: read the outputs when they exist, :func:`stage_results`),
+    a plain assignment in its ``parameters`` cell, so the protocol's checks never see it.
     """
     from dppt.hardware import set_requested
-    from dppt.reproduce.report import COMMON_PARAMETERS, notebook_parameters, stage_of
+    from dppt.reproduce.report import (
+        COMMON_PARAMETERS,
+        allowed_parameters,
+        injected_names,
+        notebook_parameters,
+        stage_of,
+    )
 
-    params = notebook_parameters(name, namespace)
+    rerun = namespace.get("rerun", False)
+    if not isinstance(rerun, bool):
+        raise ValueError(f"notebook parameter 'rerun' of {name}.ipynb must be True or False, "
+                         f"got {rerun!r}")
+    allowed = [*allowed_parameters(name), *READING_PARAMETERS]
+    unknown = sorted(injected_names(namespace) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {unknown} for notebook {name}.ipynb: "
+                         f"allowed {allowed}")
+    params = notebook_parameters(name, {k: v for k, v in namespace.items() if k != "_ih"})
     set_requested(params["device"], params["precision"])  # None: the environment's (auto)
     knobs = {k: v for k, v in params.items() if k not in COMMON_PARAMETERS}
     return stage_results(stage_of(name), params["profile"], params["results_dir"],
-                         params["jobs"], params["backend"], **knobs)
+                         params["jobs"], params["backend"], rerun=rerun, **knobs)
 
 
 # ---------------------------------------------------------------------------- reproduction
@@ -330,13 +391,16 @@ def reproduce(profile: str = "paper", only: Sequence[str] | None = None, jobs: i
               backend: str = "loky", out: str | Path | None = None, reports: bool = True,
               progress: bool = True, ray_address: str | None = None,
               stage_knobs: Mapping[str, Mapping[str, Any]] | None = None,
-              command: str | None = None) -> dict[str, Any]:
+              command: str | None = None, reuse_outputs: bool = False) -> dict[str, Any]:
     """Run the stages, then (``reports``) the notebooks, HTML reports and index.
 
     Each stage's results go to :func:`default_out` (or ``<out>/results/<stage>/``), the reports
     to ``reports/`` for the reference run (or ``<out>/reports/``, else ``runs/reports/...``).
-    ``stage_knobs`` maps a stage to its protocol's knobs (passed to its notebook too). Returns
-    the run record written to ``<reports>/provenance.json``.
+    ``stage_knobs`` maps a stage to its protocol's knobs (passed to its notebook too). A stage
+    recomputes what the cache lacks, whatever outputs its folder holds; with
+    ``reuse_outputs``, a stage whose folder holds intact outputs of its protocol
+    (:func:`existing_results`, whatever code or hardware made them) is read instead (its
+    record says ``reused``). Returns the run record written to ``<reports>/provenance.json``.
     """
     created = prepare_folders(*([Path(out)] if out is not None else []))  # before the imports
     try:
@@ -357,6 +421,15 @@ def reproduce(profile: str = "paper", only: Sequence[str] | None = None, jobs: i
     for name in request.stages:
         bar.set_postfix_str(name)
         t = time.perf_counter()
+        found = existing_results(name, make_protocol(name, profile, **request.knobs[name]),
+                                 request.outs[name]) if reuse_outputs else None
+        if found is not None:
+            record["stages"][name] = {"seconds": round(time.perf_counter() - t, 3),
+                                      "trials": found.provenance.get("sweep", {}).get("trials", 0),
+                                      "cached": 0, "out": relative(request.outs[name]),
+                                      "reused": found.provenance.get("git_commit", "unknown")}
+            bar.update()
+            continue
         output = run_stage(name, profile, request.outs[name], jobs, backend, progress,
                            ray_address, **request.knobs[name])
         record["stages"][name] = {"seconds": round(time.perf_counter() - t, 3),
