@@ -473,14 +473,14 @@ def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
         "<h2>Table I: simulated reaching, deterministic policies</h2>",
         _table(dirs["reaching"] / "table1.csv", _with_references(dirs["reaching"]),
                "Mean reward over targets of the mean action after training, mean over trials "
-               "[bootstrap 95 % interval], beside the paper's value; each policy scored with the "
-               "reward it was trained with. References (not policies): the untrained policy "
+               "[t 95 % interval over trials], beside the paper's value; each policy scored with "
+               "the reward it was trained with. References (not policies): the untrained policy "
                "(mean action 0) and the best of many prior samples through g_b (the decoder's "
                "ceiling).", skipped),
         "<h2>Table II: robot tasks, deterministic policies</h2>",
         _table(dirs["robot_tasks"] / "table2.csv", tables.table2_beside_paper,
                "Mean reward over attempts (and seeds) with no, known and unknown distractors "
-               "[bootstrap 95 % interval over seeds], or ± std over the attempts of one seed.",
+               "[t 95 % interval over seeds], or ± std over the attempts of one seed.",
                skipped),
         "<h3>Which layer limits Table II?</h3>",
         _table(dirs["robot_tasks"] / "diagnosis.csv", tables.diagnosis_summary,
