@@ -180,13 +180,22 @@ def test_an_output_below_the_threshold_fails(sides):
 def test_an_altered_output_is_reported(sides):
     ref, rep = sides
     path = rep / "reaching/table1.csv"
-    path.write_text(path.read_text().replace("0.413101", "0.413102"))  # digest not updated
+    text = path.read_text()
+    digit = next(i for i in range(len(text) - 1, 0, -1) if text[i].isdigit())
+    path.write_text(text[:digit] + str((int(text[digit]) + 1) % 10) + text[digit + 1:])
+    # the digest in the provenance is not updated
     record, status = check(ref, rep)
     assert status == 1 and any("reaching/table1.csv" in a for a in record["altered"])
 
 
 def test_a_machine_difference_is_said_and_does_not_fail(sides, capsys):
     ref, rep = sides
+    for stage in ("behavior", "perception", "reaching", "robot_tasks", "regimes"):
+        path = ref / stage / "provenance.json"  # a reference written before the CPU fields
+        prov = json.loads(path.read_text())
+        for key in ("cpu_model", "cpu_capability", "bf16_native"):
+            prov["machine"].pop(key, None)
+        path.write_text(json.dumps(prov))
     for stage in ("perception", "reaching"):
         path = rep / stage / "provenance.json"
         prov = json.loads(path.read_text())
@@ -200,6 +209,7 @@ def test_a_machine_difference_is_said_and_does_not_fail(sides, capsys):
     assert record["machine_differences"]["reaching"]["precision"] == ["float32", "bf16"]
     assert "regenerated on another machine or precision" in printed
     assert "does not record cpu_model" in printed  # the old reference does not say
+    assert "NOT A REPLICATION" not in printed
     assert set(record["machine_unknown"]) == {"behavior", "perception", "reaching", "robot_tasks",
                                               "regimes"}
     same, _ = check(ref, ref)
@@ -321,3 +331,19 @@ def test_format_report_names_the_worst_disagreeing_cell(sides):
     rewrite(rep, "behavior", "summary.csv", table)
     text = format_report(verify(locate(rep), locate(ref)))
     assert "Disagreeing cells" in text and "grasp active_units" in text
+
+
+def test_another_protocol_is_compared_for_information_only(sides, capsys):
+    ref, rep = sides
+    path = rep / "robot_tasks" / "config.json"
+    config = json.loads(path.read_text())
+    config["protocol"]["seeds"] += 7
+    path.write_text(json.dumps(config))
+    table = pd.read_csv(rep / "robot_tasks/table2.csv")
+    table["mean_reward"] += 1.0  # every cell moved
+    rewrite(rep, "robot_tasks", "table2.csv", table)
+    record, status = check(ref, rep)
+    printed = capsys.readouterr().out
+    assert not record["outputs"]["table2"]["passes"] and not record["agrees"]
+    assert record["replication"] is False and "seeds" in record["protocol_differs"]["robot_tasks"]
+    assert status == 0 and "NOT A REPLICATION" in printed

@@ -612,11 +612,13 @@ def verify(reproduction: Side, reference: Side, min_agreement: float = MIN_AGREE
               == {k: Path(v).resolve() for k, v in reproduction.stage_dirs.items()})
     altered = list(dict.fromkeys(reference.altered + reproduction.altered))
     agree = (all(o["passes"] for o in outputs.values()) and not changed and not altered)
+    protocols = _protocols(reference, reproduction)
     return {"outputs": outputs, "verdicts_changed": changed,
             "reference": _describe(reference), "reproduction": _describe(reproduction),
             "same_machine": not differ, "machine_differences": differ,
-            "machine_unknown": unknown, "protocol_differs": _protocols(reference, reproduction),
-            "altered": altered, "identical": identical, "itself": itself,
+            "machine_unknown": unknown, "protocol_differs": protocols,
+            "replication": not protocols, "altered": altered, "identical": identical,
+            "itself": itself,
             "min_agreement": min_agreement, "agrees": agree,
             "rule": "|reproduction - reference| <= sqrt(h_ref^2 + h_rep^2), h = (ci_high - "
                     "ci_low) / 2 (95 % intervals of two independent estimates); without "
@@ -708,6 +710,9 @@ def format_report(record: Mapping[str, Any]) -> str:
         lines.append(f"{stage}: the reproduction ran another protocol ({', '.join(keys)}): "
                      "its cells are not expected to agree.")
     failing = [n for n, o in record["outputs"].items() if not o["passes"]]
+    if not record.get("replication", True) and not record["altered"]:
+        lines.append("NOT A REPLICATION: the reproduction ran another protocol than the "
+                     "reference, so its cells were compared for information only (exit 0).")
     lines.append("AGREES: every output has at least "
                  f"{100 * record['min_agreement']:.0f} % of its cells within the allowed "
                  "difference and no verdict changed." if record["agrees"] else
@@ -756,7 +761,13 @@ def run(path: str | Path | None = None, reference: str | Path | None = None,
 
 
 def exit_status(record: Mapping[str, Any]) -> int:
-    """0 when the reproduction agrees, 1 when it does not (a machine difference alone is 0)."""
+    """0 when the reproduction agrees, 1 when it does not (a machine difference alone is 0).
+
+    A reproduction of another protocol (``replication`` False: the code's defaults changed
+    since the reference) is compared for information: 0 unless an output was altered.
+    """
+    if not record.get("replication", True):
+        return 1 if record["altered"] else 0
     return 0 if record["agrees"] else 1
 
 
