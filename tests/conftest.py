@@ -33,6 +33,24 @@ def tasks():
         task.close()
 
 
+@pytest.fixture(scope="session")
+def model_cache(tmp_path_factory):
+    """A cache holding the tiny grasp VAE (what the reaching stage loads), trained once per
+    session: tests copy it into a cache of their own, so no test trains it again in a process
+    of its own (a notebook kernel, a worker) where building its IK grid costs about 20 s."""
+    from dppt.reproduce.stages import ReachingStage
+
+    if ReachingStage().missing():
+        pytest.skip(f"reaching stage: {ReachingStage().missing()}")
+    path = tmp_path_factory.mktemp("models")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DPPT_CACHE", str(path))
+        from dppt.behavior.model import load_behavior
+
+        load_behavior("grasp", "tiny", progress=False)
+    return path
+
+
 @pytest.fixture(scope="module")
 def robot_cache(tmp_path_factory):
     """A fresh ``DPPT_CACHE`` for a test module of robot runs (the frozen ``f_p`` cached per

@@ -304,14 +304,15 @@ def test_notebook_rejects_a_bad_parameter_before_any_work(values, message, tmp_p
 
 
 # -------------------------------------------------------------------------------- ablation
-def test_readme_ablation_changes_table1(tmp_path, monkeypatch):
+def test_readme_ablation_changes_table1(tmp_path, monkeypatch, model_cache):
     """The README's ablation at the tiny profile: TRPO (faithful) with max_kl = 0.05 against
-    the default step size, each into its own results_dir, one cache (one tiny VAE)."""
+    the default step size, each into its own results_dir, one cache (the session's tiny VAE,
+    copied: the kernels run trials, they train no model)."""
     pytest.importorskip("papermill")
     pytest.importorskip("dppt.experiments.reaching")
     import pandas as pd
 
-    monkeypatch.setenv("DPPT_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("DPPT_CACHE", str(shutil.copytree(model_cache, tmp_path / "cache")))
     common = {"profile": "tiny", "algorithms": ["trpo"], "variants": ["faithful"]}
     tables, shown = {}, {}
     for label, knobs in (("ablation", {"max_kl": 0.05}), ("default", {})):

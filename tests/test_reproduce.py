@@ -35,22 +35,8 @@ needs_reaching = pytest.mark.skipif(
 
 
 # ----------------------------------------------------------------------------------- fixtures
-@pytest.fixture(scope="session")
-def model_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A cache holding the tiny grasp VAE (what the reaching stage loads), trained once."""
-    if ReachingStage().missing():
-        pytest.skip(f"reaching stage: {ReachingStage().missing()}")
-    path = tmp_path_factory.mktemp("models")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("DPPT_CACHE", str(path))
-        from dppt.behavior.model import load_behavior
-
-        load_behavior("grasp", "tiny", progress=False)
-    return path
-
-
 def fresh_cache(model_cache: Path, path: Path) -> Path:
-    """A cache with the trained models and no finished trials."""
+    """A cache with the trained models (conftest's ``model_cache``) and no finished trials."""
     shutil.copytree(model_cache, path)
     return path
 
