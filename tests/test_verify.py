@@ -101,7 +101,9 @@ def test_the_record_has_the_documented_shape(sides):
     assert set(worst["cell"]) == {"algorithm", "variant", "reward_type", "targets",
                                   "eval_reward"}
     stage = record["reproduction"]["stages"]["reaching"]
-    assert stage["hardware"] == {"device": "cpu", "precision": "float32"} and stage["machine"]
+    made = json.loads((rep / "reaching/provenance.json").read_text())["hardware"]
+    assert stage["hardware"] == made and made["precision"] in ("float32", "bf16")
+    assert stage["machine"]
     assert isinstance(record["same_machine"], bool)
 
 
@@ -196,17 +198,19 @@ def test_a_machine_difference_is_said_and_does_not_fail(sides, capsys):
         for key in ("cpu_model", "cpu_capability", "bf16_native"):
             prov["machine"].pop(key, None)
         path.write_text(json.dumps(prov))
+    made = json.loads((ref / "reaching/provenance.json").read_text())["hardware"]["precision"]
+    other = "float32" if made == "bf16" else "bf16"  # whichever the committed results are not
     for stage in ("perception", "reaching"):
         path = rep / stage / "provenance.json"
         prov = json.loads(path.read_text())
-        prov["hardware"]["precision"] = "bf16"
+        prov["hardware"]["precision"] = other
         prov["machine"] |= {"cpu_model": "Intel Xeon", "cpu_capability": "AVX512",
                             "bf16_native": True}
         path.write_text(json.dumps(prov))
     record, status = check(ref, rep)
     printed = capsys.readouterr().out
     assert status == 0 and record["same_machine"] is False
-    assert record["machine_differences"]["reaching"]["precision"] == ["float32", "bf16"]
+    assert record["machine_differences"]["reaching"]["precision"] == [made, other]
     assert "regenerated on another machine or precision" in printed
     assert "does not record cpu_model" in printed  # the old reference does not say
     assert "NOT A REPLICATION" not in printed
