@@ -56,8 +56,10 @@ STAGE_COMMANDS: dict[str, tuple[str, str, dict[str, Any]]] = {
                                          "part of robot-tasks)", {"parts": ("diagnosis",)}),
     "regimes": ("regimes", "the regime map: placement x budget x step size on the robot tasks, "
                            "training targets x step size on reaching", {}),
+    "draws": ("draws", "the model-draw study: Table II's headline cells on several training "
+                       "draws of the perception and behaviour models", {}),
 }
-STAGE_NAMES = ("behavior", "perception", "reaching", "robot_tasks", "regimes")
+STAGE_NAMES = ("behavior", "perception", "reaching", "robot_tasks", "regimes", "draws")
 BACKENDS = ("loky", "ray")
 REUSE_HELP = ("read a stage's outputs when its output folder holds them for this protocol, "
               "whatever commit or hardware made them (the committed results included), "
@@ -118,7 +120,7 @@ def _print_stage(stage: str, output: Any) -> None:
         from dppt.experiments.reaching import table1_markdown
 
         print(table1_markdown(output.tables["table1"], output.tables["references"]))
-    elif stage == "regimes":
+    elif stage in ("regimes", "draws"):
         print((output.out / "reading.md").read_text())
     else:
         from dppt.experiments.robot_diagnostics import summary

@@ -12,8 +12,9 @@ changes no key at all (no experiment imports it).
 a root itself. The reaching and robot-task trials use it so that a trial depends on the one
 algorithm it trains with, not on all four that ``dppt.algos`` imports.
 
-Comments and docstrings count as code here: the fingerprint is of the files' bytes, which is
-simple, and a re-run after a docstring edit is the safe side of wrong.
+The fingerprint is of each module's code, not its prose: the syntax tree with every docstring
+removed (:func:`code_text`; comments are not in the tree), so editing a docstring or a comment
+re-runs nothing, and every other edit, down to a constant, re-runs what executes it.
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ import ast
 import functools
 import hashlib
 import importlib.util
+import io
+import tokenize
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -98,14 +101,58 @@ def code_fingerprint(roots: Iterable[str], exclude: Iterable[str] = ()) -> str:
     return _fingerprint(tuple(roots), tuple(sorted(exclude)))
 
 
+def _docstring_nodes(tree: ast.AST) -> list[ast.Expr]:
+    """The docstring statements of every module, class and function of ``tree``."""
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+            first = node.body[0] if node.body else None
+            if (isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant)
+                    and isinstance(first.value.value, str)):
+                found.append(first)
+    return found
+
+
+@functools.cache
+def code_text(module: str) -> str:
+    """What a module's fingerprint hashes: its source without docstrings and comments, each
+    line stripped of trailing blanks, blank lines dropped (the same on every Python version)."""
+    found = _source(module)
+    if found is None:
+        raise ValueError(f"no module {module!r} in the {PACKAGE} package")
+    path, data = found
+    text = data.decode("utf-8")
+    lines = text.splitlines(keepends=True)
+
+    def column(row: int, byte_col: int) -> int:  # ast counts UTF-8 bytes, tokenize characters
+        return len(lines[row - 1].encode("utf-8")[:byte_col].decode("utf-8"))
+
+    spans = [((d.lineno, column(d.lineno, d.col_offset)),
+              (d.end_lineno, column(d.end_lineno, d.end_col_offset)))
+             for d in _docstring_nodes(ast.parse(data, filename=str(path)))]
+    spans += [(t.start, t.end) for t in tokenize.generate_tokens(io.StringIO(text).readline)
+              if t.type == tokenize.COMMENT]
+    starts = [0]
+    for line in lines:
+        starts.append(starts[-1] + len(line))
+    kept, position = [], 0
+    for (row, col), (end_row, end_col) in sorted(spans):
+        start = starts[row - 1] + col
+        if start >= position:
+            kept.append(text[position:start])
+            position = starts[end_row - 1] + end_col
+    kept.append(text[position:])
+    return "\n".join(line.rstrip() for line in "".join(kept).splitlines() if line.strip())
+
+
 @functools.cache
 def _fingerprint(roots: tuple[str, ...], exclude: tuple[str, ...]) -> str:
     """Once per process: sources are read once too (:func:`_source`), planning a stage of a
     few hundred trials hashes them once."""
     h = hashlib.sha256()
     for module in closure(roots, exclude):
-        h.update(module.encode() + b"\0" + _source(module)[1] + b"\0")
+        h.update(module.encode() + b"\0" + code_text(module).encode() + b"\0")
     return h.hexdigest()[:16]
 
 
-__all__ = ["closure", "code_fingerprint", "imports"]
+__all__ = ["closure", "code_fingerprint", "code_text", "imports"]

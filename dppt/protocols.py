@@ -54,7 +54,7 @@ REGIMES = ("whole_region", "paper")
 REGIME_PARTS = ("robot", "reaching")
 PROFILE_NAMES = ("tiny", "quick", "paper")
 #: numeric knobs that may be 0 (every other size, rate and scale must be > 0)
-ZERO_ALLOWED = ("seed", "kl_weight", "smoothness_weight", "reps_ridge", "reps_kl_penalty",
+ZERO_ALLOWED = ("seed", "draw", "kl_weight", "smoothness_weight", "reps_ridge", "reps_kl_penalty",
                 "cem_extra_std")
 
 
@@ -76,6 +76,8 @@ class BehaviorProtocol:
     lr: float = knob(1e-3, "Adam learning rate (cosine decay to a tenth)")
     batch_size: int = knob(128, "VAE minibatch size")
     seed: int = knob(0, "dataset and training seed")
+    draw: int = knob(0, "training draw: another initialisation and minibatch order on the same "
+                     "dataset (0: the reference model; docs/design.md §11)")
 
 
 @dataclass(frozen=True)
@@ -98,6 +100,8 @@ class PerceptionProtocol:
     n_fit: int = knob(150, "renders per task region to fit the linear read-out")
     n_eval: int = knob(100, "held-out renders per task region and distractor condition")
     seed: int = knob(0, "dataset, training and evaluation seed")
+    draw: int = knob(0, "training draw: another initialisation and minibatch order on the same "
+                     "dataset (0: the reference model; docs/design.md §11)")
 
 
 @dataclass(frozen=True)
@@ -192,9 +196,40 @@ class RegimesProtocol:
     reaching_trials: int = knob(10, "reaching trials per cell")
 
 
+@dataclass(frozen=True)
+class DrawsProtocol:
+    """The model-draw study: how much Table II moves with the draw of the trained layers.
+
+    Independent training draws of the paper perception model and of both behaviour VAEs
+    (``draw`` 0 is the reference model of each), their layer metrics, and Table II's headline
+    runs (the paper perception, trained on the robot, scored without distractors and with them)
+    repeated on each draw with the same seeds and scenes. The sizes of one run are the
+    ``robot_tasks`` protocol's of the same profile (docs/design.md §11).
+    """
+
+    profile: str = knob("paper", "the profile whose sizes (and models) are the defaults",
+                        PROFILE_NAMES)
+    draws: int = knob(3, "training draws of every layer, the reference (draw 0) included")
+    seeds: int = knob(10, "runs per cell and draw (the first are Table II's)")
+    tasks: tuple[str, ...] = knob(ROBOT_TASKS, "robot tasks", ROBOT_TASKS)
+    regimes: tuple[str, ...] = knob(REGIMES, "Table II's placement regimes", REGIMES)
+    policy_searches: tuple[str, ...] = knob(("trpo", "trpo_replay"), "policy searches: faithful "
+                                            "TRPO and the best plus search of Table II",
+                                            POLICY_SEARCHES)
+
+
 PROTOCOLS: dict[str, type] = {"behavior": BehaviorProtocol, "perception": PerceptionProtocol,
                               "reaching": ReachingProtocol, "robot_tasks": RobotTasksProtocol,
-                              "regimes": RegimesProtocol}
+                              "regimes": RegimesProtocol, "draws": DrawsProtocol}
+
+#: a training draw ``d`` trains from seed ``seed + DRAW_SEED_STRIDE * d`` (the perception
+#: model's restarts step by 1000 from there: ``dppt.perception.train.RESTART_SEED_STRIDE``)
+DRAW_SEED_STRIDE = 100_000
+
+
+def training_seed(seed: int, draw: int) -> int:
+    """The networks' seed of training draw ``draw`` of a protocol with ``seed``."""
+    return seed + DRAW_SEED_STRIDE * draw
 
 #: the one profile registry: per profile and stage, the sizes that differ from the paper's
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {
@@ -205,6 +240,7 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         "reaching": {"trials": 3, "ceiling_samples": 2000},
         "robot_tasks": {"seeds": 1, "diagnosis_n_prior": 1000},
         "regimes": {"seeds": 1, "reaching_trials": 3},
+        "draws": {"draws": 2, "seeds": 2},
     },
     "tiny": {
         "behavior": {"n_trajectories": 400, "epochs": 4},
@@ -216,6 +252,7 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
                         "efficiency_budget_factor": 2, "efficiency_every": 1,
                         "efficiency_n_eval": 3},
         "regimes": {"seeds": 1, "n_eval": 3, "training_targets": (1, 2), "reaching_trials": 2},
+        "draws": {"draws": 2, "seeds": 2},
     },
 }
 
@@ -360,8 +397,9 @@ __all__ = [
     "BASELINES", "BEHAVIORS", "PERCEPTION_VARIANTS", "PLACEMENTS", "PROFILES", "PROTOCOLS",
     "PAPER_ALGORITHMS", "PLUS_ALGORITHMS", "POLICY_SEARCHES", "REACHING_ALGORITHMS",
     "REACHING_VARIANTS", "REGIMES", "REGIME_PARTS", "REWARD_TYPES",
-    "ROBOT_PARTS", "ROBOT_TASKS", "TRAIN_WORLDS", "BehaviorProtocol", "PerceptionProtocol",
+    "ROBOT_PARTS", "ROBOT_TASKS", "TRAIN_WORLDS", "BehaviorProtocol", "DRAW_SEED_STRIDE",
+    "DrawsProtocol", "PerceptionProtocol",
     "ReachingProtocol", "RegimesProtocol", "RobotTasksProtocol", "changed_knobs",
     "is_reference", "knob_names", "knob_types", "make_protocol", "protocol_class",
-    "protocol_dict", "protocol_hash",
+    "protocol_dict", "protocol_hash", "training_seed",
 ]

@@ -4,12 +4,15 @@ The paper reports single runs without intervals. The reproduction runs several t
 per cell and reports the mean over them with a 95 % Student-t interval: ``mean ± t(n-1) · s/√n``
 over the per-trial or per-seed means (``s`` with ``ddof=1``). A difference between two cells
 paired by seed (common random numbers) is the same interval over the per-seed differences.
-Two intervals from independent runs are compared by :func:`difference_half_width`.
+Two intervals from independent runs are compared by :func:`difference_half_width`. Runs
+crossed over two random factors (training draws of the layers x seeds, every draw run on the
+same seeds) are decomposed by :func:`crossed_components`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import stats as _stats
@@ -41,4 +44,54 @@ def difference_half_width(half_a: float | np.ndarray, half_b: float | np.ndarray
     return np.hypot(half_a, half_b)
 
 
-__all__ = ["LEVEL", "difference_half_width", "t_interval"]
+@dataclass(frozen=True)
+class CrossedComponents:
+    """The two-way random-effects decomposition of a draws x seeds table of cell means."""
+
+    mean: float  #: the grand mean
+    draw_sd: float  #: the between-draw standard deviation, sqrt(max(0, (MS_d - MS_e) / S))
+    seed_sd: float  #: the between-seed standard deviation within a draw (pooled, ddof=1)
+    draw_p: float  #: the F test of no draw effect, MS_d / MS_e on (D-1, (D-1)(S-1)) df
+    low: float  #: the interval of the mean over new draws *and* new seeds
+    high: float
+    df: float  #: its Satterthwaite degrees of freedom
+
+
+def crossed_components(table: np.ndarray, level: float = LEVEL) -> CrossedComponents:
+    """Decompose ``table[d, s]`` (draw ``d``, seed ``s``; every draw run on the same seeds).
+
+    The model is ``y = mu + a_d + b_s + e``, all three random (two-way ANOVA without
+    replication). The interval of ``mu`` that generalises over both draws and seeds has the
+    variance ``(MS_d + MS_s - MS_e) / (D S)`` with Satterthwaite's degrees of freedom; a
+    Student-t interval over one draw's seeds leaves the draw term out. Needs ``D, S >= 2``.
+    """
+    y = np.asarray(table, dtype=np.float64)
+    n_d, n_s = y.shape
+    if n_d < 2 or n_s < 2:
+        raise ValueError(f"needs at least 2 draws and 2 seeds, got {y.shape}")
+    mean = float(y.mean())
+    draw_means, seed_means = y.mean(axis=1), y.mean(axis=0)
+    df_d, df_s, df_e = n_d - 1, n_s - 1, (n_d - 1) * (n_s - 1)
+    ms_d = n_s * float(((draw_means - mean) ** 2).sum()) / df_d
+    ms_s = n_d * float(((seed_means - mean) ** 2).sum()) / df_s
+    residual = y - draw_means[:, None] - seed_means[None, :] + mean
+    ms_e = float((residual ** 2).sum()) / df_e
+    seed_sd = float(np.sqrt(y.var(axis=1, ddof=1).mean()))
+    draw_sd = float(np.sqrt(max(0.0, (ms_d - ms_e) / n_s)))
+    draw_p = float(_stats.f.sf(ms_d / ms_e, df_d, df_e)) if ms_e > 0 else float("nan")
+    # a component estimated below zero counts as zero: its mean square then drops out
+    # (with both kept, MS_d + MS_s - MS_e; with one, its MS; with none, MS_e)
+    kept = [(ms, df) for ms, df in ((ms_d, df_d), (ms_s, df_s)) if ms > ms_e]
+    if len(kept) == 2:
+        combined, terms = ms_d + ms_s - ms_e, [*kept, (ms_e, df_e)]
+    else:
+        terms = kept or [(ms_e, df_e)]
+        combined = terms[0][0]
+    denominator = sum(ms ** 2 / df for ms, df in terms)
+    df = combined ** 2 / denominator if denominator > 0 else float("inf")
+    half = float(_stats.t.ppf(0.5 + level / 2, max(df, 1.0)) * np.sqrt(combined / (n_d * n_s)))
+    return CrossedComponents(mean, draw_sd, seed_sd, draw_p, mean - half, mean + half, df)
+
+
+__all__ = ["LEVEL", "CrossedComponents", "crossed_components", "difference_half_width",
+           "t_interval"]

@@ -61,21 +61,41 @@ def original_keys(package_copy: Path) -> dict:
     return keys_of(package_copy)
 
 
-def edited(package_copy: Path, relative: str, line: str):
-    """A context: ``relative`` (in the copy) with one more line, restored afterwards."""
+def edited(package_copy: Path, relative: str, line: str, old: str | None = None):
+    """A context: ``relative`` (in the copy) with one more line (or with ``old`` replaced by
+    ``line``), restored afterwards."""
     import contextlib
 
     @contextlib.contextmanager
     def manager():
         path = package_copy / relative
         text = path.read_text()
-        path.write_text(text + line + "\n")
+        if old is None:
+            path.write_text(text + line + "\n")
+        else:
+            assert old in text, f"{old!r} not in {relative}"
+            path.write_text(text.replace(old, line, 1))
         try:
             yield
         finally:
             path.write_text(text)
 
     return manager()
+
+
+def test_docstring_and_comment_edits_change_no_key(package_copy, original_keys):
+    """The fingerprint hashes code, not prose: a reworded docstring (module and function), an
+    added comment and blank lines re-run nothing; the same edit to a string that is code does."""
+    trpo = "dppt/algos/trpo.py"
+    text = (package_copy / trpo).read_text()
+    first_doc = text.split('"""', 2)[1]
+    with edited(package_copy, trpo, first_doc + " Reworded, at length.", old=first_doc), \
+            edited(package_copy, "dppt/sim/camera.py", "\n\n# a comment on its own line\n"), \
+            edited(package_copy, "dppt/protocols.py", 'import math  # why: a comment\n',
+                   old="import math\n"):
+        assert keys_of(package_copy) == original_keys
+    with edited(package_copy, trpo, 'NOTE = """Reworded."""'):
+        assert keys_of(package_copy)["trials"] != original_keys["trials"]
 
 
 def test_keys_are_computed_from_the_copy_not_the_checkout(package_copy, original_keys):
@@ -93,7 +113,7 @@ def test_an_algorithm_edit_reruns_its_trials_only(package_copy, original_keys):
     # trpo_replay builds on trpo.py (TRPO's step), so its trials re-run too; more does not
     trpo = {k for k in keys["trials"]
             if k.startswith(("reaching:TrialConfig:trpo/", "reaching:TrialConfig:trpo_replay/",
-                             "robot_tasks:", "regimes:"))
+                             "robot_tasks:", "regimes:", "draws:RunConfig:"))
             and "sb3_contrib" not in k and "/more/" not in k}
     assert changed == trpo, sorted(changed ^ trpo)
     assert not any(k.startswith(("behavior:", "perception:")) for k in changed)

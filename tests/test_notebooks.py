@@ -43,6 +43,7 @@ TAGS = {
                     "provenance"],
     "regimes": ["parameters", "robot_map", "robot_curves", "reaching_map", "reading",
                 "provenance"],
+    "draws": ["parameters", "spread", "layers", "reading", "provenance"],
 }
 METADATA = {"kernelspec": {"display_name": "Python 3 (ipykernel)", "language": "python",
                            "name": "python3"},

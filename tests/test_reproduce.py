@@ -377,13 +377,15 @@ EXPECTED_OUTPUTS = {
                     "diagnosis": "text/html"},
     "regimes": {"robot_map": "image/png", "reaching_map": "image/png",
                 "reading": "text/markdown"},
+    "draws": {"spread": "text/html", "layers": "text/html", "reading": "text/markdown"},
 }
 #: small tiny-profile runs of each stage (one behaviour, one perception variant)
 TINY_OPTIONS = {"behavior": {"behaviors": ["grasp"]}, "perception": {"variants": ["paper"]},
                 "robot_tasks": {"tasks": ["grasp"], "perception_variants": ["paper"],
                                 "trained_in": ["robot"]},
                 "regimes": {"tasks": ["grasp"], "placements": ["fixed", "whole_region"],
-                            "max_kls": [0.01]}}
+                            "max_kls": [0.01]},
+                "draws": {"policy_searches": ["trpo"], "tasks": ["grasp"], "regimes": ["paper"]}}
 
 
 def tagged_outputs(nb, tag: str) -> list[dict]:

@@ -22,7 +22,7 @@ from dppt.checkpoint import CorruptCheckpoint, load_checkpoint, save_checkpoint
 from dppt.fingerprint import code_fingerprint
 from dppt.hardware import resolve
 from dppt.io import cache_dir, config_hash, discard_corrupt
-from dppt.protocols import BehaviorProtocol, make_protocol
+from dppt.protocols import BehaviorProtocol, make_protocol, training_seed
 
 
 @dataclass(frozen=True)
@@ -37,13 +37,14 @@ class BehaviorModel:
 
 def behavior_model(behavior: str, protocol: BehaviorProtocol | str = "paper") -> BehaviorModel:
     """The model of ``behavior`` that a behaviour protocol (or a profile's default) trains,
-    on this process's resolved device and precision (:func:`dppt.hardware.resolve`)."""
+    on this process's resolved device and precision (:func:`dppt.hardware.resolve`): the
+    dataset of ``seed``, the networks of training draw ``draw``."""
     blind_config(behavior)  # validates the name
     p = make_protocol("behavior", protocol) if isinstance(protocol, str) else protocol
     hw = resolve()
     vae = VAEConfig(latent_dim=p.latent_dim, kl_weight=p.kl_weight, epochs=p.epochs,
-                    batch_size=p.batch_size, lr=p.lr, seed=p.seed, device=hw.device,
-                    precision=hw.precision)
+                    batch_size=p.batch_size, lr=p.lr, seed=training_seed(p.seed, p.draw),
+                    device=hw.device, precision=hw.precision)
     return BehaviorModel(behavior, p.n_trajectories, p.seed, vae)
 
 

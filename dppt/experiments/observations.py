@@ -304,7 +304,7 @@ def plan_fill(needs: dict[Batch, set[tuple[str, str]]], batches_per_job: int = 4
     jobs = []
     for i in range(0, len(order), batches_per_job):
         chunk = tuple(order[i:i + batches_per_job])
-        jobs.append(FillJob(chunk, tuple(tuple(sorted(needs[b])) for b in chunk)))
+        jobs.append(FillJob(chunk, tuple(tuple(sorted(needs[b], key=repr)) for b in chunk)))
     return jobs
 
 

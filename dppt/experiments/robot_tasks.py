@@ -58,7 +58,7 @@ from dppt.experiments.observations import (
 from dppt.network import DeepPredictivePolicy, evaluate
 from dppt.perception import benchmark
 from dppt.policy import GaussianMLPPolicy
-from dppt.protocols import ROBOT_TASKS, RobotTasksProtocol
+from dppt.protocols import ROBOT_TASKS, PerceptionProtocol, RobotTasksProtocol
 from dppt.sim.tasks import DISTRACTOR_FAMILIES
 from dppt.sim.tasks import TASKS as TASK_CLASSES
 from dppt.sim.tasks.base import Scene, Task
@@ -85,7 +85,8 @@ class RunConfig:
     n_attempts: int = 12
     n_eval: int = 12
     behavior: BehaviorModel | None = None  #: None: the paper profile's model of the task
-    perception_profile: str = "paper"
+    #: the perception model's protocol, or a profile name (its default protocol)
+    perception_profile: str | PerceptionProtocol = "paper"
     max_kl: float = 0.01  #: faithful TRPO's step size (plus searches use their own defaults)
     baseline: str = "linear"  #: faithful TRPO's baseline (likewise)
     init_std: float = 1.0

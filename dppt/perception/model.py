@@ -26,7 +26,7 @@ from dppt.perception.checkpoints import load_spatial_autoencoder, save_spatial_a
 from dppt.perception.dataset import DatasetConfig, PerceptionDataset, build_dataset, dataset_path
 from dppt.perception.spatial_autoencoder import SpatialAutoencoder, SpatialAutoencoderConfig
 from dppt.perception.train import PerceptionTrainConfig, train_spatial_autoencoder
-from dppt.protocols import PERCEPTION_VARIANTS, PerceptionProtocol, make_protocol
+from dppt.protocols import PERCEPTION_VARIANTS, PerceptionProtocol, make_protocol, training_seed
 
 
 def perception_model(variant: str, protocol: PerceptionProtocol | str = "paper"
@@ -49,7 +49,8 @@ def perception_model(variant: str, protocol: PerceptionProtocol | str = "paper"
     return (DatasetConfig(variant=variant, n_base=p.n_base, n_variants=p.n_variants,
                           seed=p.seed),
             PerceptionTrainConfig(model=network, epochs=p.epochs, batch_size=p.batch_size,
-                                  lr=p.lr, smoothness_weight=p.smoothness_weight, seed=p.seed,
+                                  lr=p.lr, smoothness_weight=p.smoothness_weight,
+                                  seed=training_seed(p.seed, p.draw),
                                   restart_above_cm=p.restart_above_cm or None,
                                   device=hw.device, precision=hw.precision))
 

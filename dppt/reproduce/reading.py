@@ -29,7 +29,7 @@ from typing import Any
 
 from dppt.fingerprint import closure
 from dppt.io import REPO_ROOT, in_checkout, machine
-from dppt.protocols import changed_knobs, make_protocol, protocol_dict, protocol_hash
+from dppt.protocols import changed_knobs, make_protocol, protocol_hash
 from dppt.reproduce.runs import default_out, read_json, relative
 from dppt.reproduce.stages import get_stage, sweep_key
 
@@ -37,14 +37,17 @@ from dppt.reproduce.stages import get_stage, sweep_key
 ASSEMBLY_MODULES = ("dppt.reproduce.stages", "dppt.reproduce.sweep")
 #: the command-line command of each stage (``dppt <command>``)
 COMMANDS = {"behavior": "train-behavior", "perception": "train-perception",
-            "reaching": "reaching", "robot_tasks": "robot-tasks", "regimes": "regimes"}
+            "reaching": "reaching", "robot_tasks": "robot-tasks", "regimes": "regimes",
+            "draws": "draws"}
 #: files named in the banner before it says "and N more"
 SHOWN_FILES = 6
 
 
 def matching_provenance(name: str, protocol: Any, out: str | Path) -> dict[str, Any] | None:
-    """The provenance in ``out`` if it holds stage ``name``'s outputs for ``protocol`` (the
-    protocol hash it records; the protocol itself for provenance without one), else None.
+    """The provenance in ``out`` if it holds stage ``name``'s outputs for ``protocol``, else
+    None: the protocol it records, with any knob added to the protocol since at its profile's
+    value (a new knob's default is the behaviour it did not have a name for), equals
+    ``protocol``; provenance without a protocol matches by its protocol hash.
 
     Commit, device, precision and CPU do not enter: outputs are read wherever they were made.
     The outputs' integrity is checked when they are read (:func:`dppt.reproduce.read_stage`).
@@ -52,9 +55,13 @@ def matching_provenance(name: str, protocol: Any, out: str | Path) -> dict[str, 
     written = read_json(Path(out) / "provenance.json")
     if not written or written.get("stage") != name:
         return None
-    if "protocol_hash" in written:
-        return written if written["protocol_hash"] == protocol_hash(protocol) else None
-    return written if written.get("protocol") == protocol_dict(protocol) else None
+    if isinstance(written.get("protocol"), dict):
+        try:
+            recorded = _protocol(written)
+        except ValueError:  # a knob this checkout no longer has, or a value it refuses
+            return None
+        return written if recorded == protocol else None
+    return written if written.get("protocol_hash") == protocol_hash(protocol) else None
 
 
 def hardware_here() -> dict[str, Any]:

@@ -409,6 +409,14 @@ def _regimes_section(regimes_dir: Path | None, page_dir: Path, embed: bool,
     return "".join(parts) + report
 
 
+def _reading(path: Path) -> str:
+    """A stage's generated ``reading.md`` (without its title), or nothing."""
+    if not path.exists():
+        return ""
+    text = path.read_text(encoding="utf-8")
+    return markdown_html("\n".join(line for line in text.splitlines() if not line.startswith("# ")))
+
+
 def _seconds(value: Any) -> str:
     if not isinstance(value, int | float):
         return ""
@@ -498,6 +506,11 @@ def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
                "Table II score.", skipped),
         figures("robot_tasks", "efficiency.png", "Reward of the deterministic policy against "
                 "attempts on the whole region; dashed: the paper's Table II score"),
+        "<h3>Model draws: how far Table II's cells move with the layers' training draws</h3>",
+        _reading(dirs["draws"] / "reading.md"),
+        figures("draws", "draws.png", "Table II's headline cells (no distractors) on each "
+                "training draw of f_p and g_b: t 95 % intervals over seeds (colours), and over "
+                "draws and seeds (black); dashed: the paper's value"),
         "<h2>Fig. 5 and Fig. 6: learning curves</h2>",
         figures("reaching", "fig5.png", "Fig. 5: average reward of the stochastic policy per "
                 "iteration, simulated reaching (faithful rllab defaults, as the paper)"),

@@ -655,6 +655,112 @@ class RegimesStage(RobotTasksStage):
                 "config.json", "provenance.json"]
 
 
+# ------------------------------------------------------------------------------ model draws
+class DrawsStage(RobotTasksStage):
+    """The model-draw study (:mod:`dppt.experiments.draws`): each training draw's layer trials
+    (the behaviour and perception stages' own trials for draw 0) and Table II's headline runs
+    on each draw (draw 0's are the robot-task stage's own runs, so their cache is shared)."""
+
+    name, title, notebook = "draws", "How far do Table II's cells move with the layers' draws?", \
+        "draws"
+    modules = ("dppt.experiments.draws", "dppt.perception.model")
+
+    def plan(self, protocol) -> list[Trial]:
+        from dppt.behavior.model import behavior_model
+        from dppt.behavior.results import BehaviorTrial, behavior_trial
+        from dppt.experiments import draws, robot_tasks
+        from dppt.perception.results import PerceptionTrial, perception_trial
+        from dppt.sim.tasks import TASKS
+
+        behaviours = list(dict.fromkeys(TASKS[t].behaviour for t in protocol.tasks))
+        layers = []
+        for draw in range(protocol.draws):
+            behavior, perception = draws.layer_protocols(protocol, draw)
+            layers += [Trial("behavior" if draw == 0 else self.name, behavior_trial,
+                             BehaviorTrial(behavior_model(b, behavior)),
+                             code=trial_code("dppt.behavior.results")) for b in behaviours]
+            layers.append(Trial("perception" if draw == 0 else self.name, perception_trial,
+                                PerceptionTrial("paper", perception),
+                                code=trial_code("dppt.perception.results")))
+        runs = [Trial("robot_tasks" if draws.draw_of(c) == 0 else self.name, robot_tasks.run,
+                      c, code=trial_code("dppt.experiments.robot_tasks", c.policy_search))
+                for c in draws.run_configs(protocol)]
+        return layers + runs
+
+    def train_models(self, trials, progress=False):
+        super().train_models([t for t in trials if _is_run(t)], progress)
+
+    def dependencies(self, trials):
+        vaes: dict[Any, str] = {}
+        perception: dict[tuple[str, Any], dict[str, str]] = {}
+
+        def vae(spec: Any) -> str:
+            if spec not in vaes:
+                vaes[spec] = vae_key(spec)
+            return vaes[spec]
+
+        def sae(variant: str, profile: Any) -> dict[str, str]:
+            if (variant, profile) not in perception:
+                perception[variant, profile] = perception_dependency(variant, profile)
+            return perception[variant, profile]
+
+        ready = []
+        for t in trials:
+            c = t.config
+            if _is_run(t):
+                deps = {"vae": vae(c.behavior_model),
+                        "perception": sae(c.perception_variant, c.perception_profile)}
+            elif hasattr(c, "model"):  # a behaviour trial
+                deps = {"vae": vae(c.model)}
+            else:  # a perception trial
+                deps = sae(c.variant, c.protocol)
+            ready.append(replace(t, deps=deps))
+        return ready, {}
+
+    def precompute(self, trials, jobs, backend, ray_address=None, progress=False):
+        return super().precompute([t for t in trials if _is_run(t)], jobs, backend,
+                                  ray_address, progress)
+
+    def model_files(self, trials):
+        runs = iter(super().model_files([t for t in trials if _is_run(t)]))
+        return [next(runs) if _is_run(t) else {} for t in trials]
+
+    def assemble(self, sweep, protocol, extra) -> StageOutput:
+        from dppt.experiments import draws, robot_tasks
+
+        runs = [r for r in sweep.results if isinstance(r, robot_tasks.RunResult)]
+        records = [{**result["record"], "draw": draws.draw_of(trial.config)}
+                   for trial, result in zip(sweep.trials, sweep.results, strict=True)
+                   if not _is_run(trial)]
+        table = draws.runs_table(runs)
+        tables = {"runs": table, "per_draw": draws.per_draw(table),
+                  "spread": draws.spread(table), "layers": draws.layers_table(records)}
+        provenance = {"experiment": "model draws (beyond the paper)",
+                      **base_provenance(self, protocol, sweep), **extra,
+                      "duration_seconds": observed_duration(sweep, extra)}
+        return StageOutput(self.name, tables, provenance, protocol=protocol)
+
+    def write_files(self, output: StageOutput, out: Path) -> list[Path]:
+        from dppt.experiments.draws import write_outputs
+
+        paths = [write_csv(out / f"{n}.csv", table) for n, table in output.tables.items()]
+        paths += write_outputs(out, output.tables)
+        paths.append(write_config(out, output.protocol, self.name))
+        return paths
+
+    def expected_files(self, output: StageOutput) -> list[str]:
+        return [*(f"{n}.csv" for n in output.tables),
+                *(["draws.png"] if len(output.tables["spread"]) else []), "reading.md",
+                "config.json", "provenance.json"]
+
+
+def _is_run(trial: Trial) -> bool:
+    """Whether a trial is a robot run (not a layer trial of the draws stage)."""
+    from dppt.experiments.robot_tasks import RunConfig
+
+    return isinstance(trial.config, RunConfig)
+
+
 def _behavior_spec(config: Any) -> Any:
     """The behaviour model a robot run or reaching trial loads."""
     return getattr(config, "behavior_model", None) or config.behavior
@@ -663,7 +769,7 @@ def _behavior_spec(config: Any) -> Any:
 #: every stage, in dependency order
 STAGES: dict[str, Stage] = {s.name: s for s in (BehaviorStage(), PerceptionStage(),
                                                 ReachingStage(), RobotTasksStage(),
-                                                RegimesStage())}
+                                                RegimesStage(), DrawsStage())}
 
 
 def get_stage(name: Any) -> Stage:

@@ -65,7 +65,7 @@ MACHINE_FIELDS = (("machine", "cpu_model"), ("machine", "cpu_capability"),
                   ("machine", "bf16_native"), ("hardware", "device"),
                   ("hardware", "precision"))
 #: the stages in the order of ``dppt.reproduce.stages.STAGES`` (which imports torch; tested)
-STAGE_NAMES = ("behavior", "perception", "reaching", "robot_tasks", "regimes")
+STAGE_NAMES = ("behavior", "perception", "reaching", "robot_tasks", "regimes", "draws")
 VERIFICATION = "verification.json"
 
 Key = tuple[tuple[str, Any], ...]
@@ -389,6 +389,13 @@ def table2(side: Side) -> Values | None:
     return None if frame is None else _with_interval(frame, [k for k in keys if k in frame])
 
 
+def draws(side: Side) -> Values | None:
+    """The model-draw study: ``mean_reward`` per (task, regime, policy_search, distractors,
+    draw), each with its t interval over seeds (``per_draw.csv``)."""
+    return _with_interval(side.table("draws", "per_draw.csv"),
+                          ["task", "regime", "policy_search", "distractors", "draw"])
+
+
 def regimes(side: Side) -> Values | None:
     """The regime map: robot ``mean_reward`` per (task, placement, attempts, max_kl) over seeds
     and reaching rewards (every column but the keys and ``trial``) per (n_targets, max_kl)
@@ -481,6 +488,7 @@ OUTPUTS: dict[str, tuple[str, str, Callable[[Side], Values | None]]] = {
     "efficiency": ("robot_tasks", "robot_tasks/efficiency_summary.csv", efficiency),
     "perception": ("perception", "perception/summary.csv", perception),
     "behavior": ("behavior", "behavior/summary.csv", behavior),
+    "draws": ("draws", "draws/per_draw.csv", draws),
 }
 CLAIM_STAGES = ("reaching", "robot_tasks", "regimes")  #: the stages the claims are read from
 
