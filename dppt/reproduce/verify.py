@@ -554,12 +554,25 @@ def _machines(reference: Side, reproduction: Side) -> tuple[dict, dict]:
     return differ, unknown
 
 
+def _complete(stage: str, recorded: dict[str, Any]) -> dict[str, Any]:
+    """A recorded protocol with the knobs added since at its profile's value (as recorded
+    when this checkout cannot build it: an unknown knob or a refused value)."""
+    from dppt.protocols import make_protocol, protocol_dict
+
+    knobs = {k: v for k, v in recorded.items() if k != "profile"}
+    try:
+        return protocol_dict(make_protocol(stage, recorded.get("profile", "paper"), **knobs))
+    except ValueError:
+        return recorded
+
+
 def _protocols(reference: Side, reproduction: Side) -> dict[str, list[str]]:
-    """Per stage on both sides, the protocol fields (``config.json``) whose values differ."""
+    """Per stage on both sides, the protocol fields (``config.json``) whose values differ; a
+    field one side's protocol did not have yet counts at its profile's value there."""
     differ = {}
     for stage in [s for s in reference.stages() if s in reproduction.stages()]:
-        a = (_json(reference.read(stage, "config.json")) or {}).get("protocol", {})
-        b = (_json(reproduction.read(stage, "config.json")) or {}).get("protocol", {})
+        a, b = (_complete(stage, (_json(side.read(stage, "config.json")) or {}).get(
+            "protocol", {})) for side in (reference, reproduction))
         keys = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
         if keys:
             differ[stage] = keys
