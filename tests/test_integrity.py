@@ -76,7 +76,8 @@ def float_knobs() -> list[tuple[str, str, bool]]:
 
 def test_every_protocol_has_float_knobs_to_check():
     stages = {stage for stage, _, _ in float_knobs()}
-    assert stages == set(PROTOCOLS) and len(float_knobs()) >= 15
+    # the model-draw study's protocol has counts and names only
+    assert stages == set(PROTOCOLS) - {"draws"} and len(float_knobs()) >= 15
     assert ("regimes", "max_kls", True) in float_knobs()
 
 
