@@ -352,7 +352,7 @@ def test_readme_block_reads_claims_csv(tmp_path):
 
 
 def test_index_opens_with_claims_and_regimes(tmp_path):
-    from dppt.reproduce.report import markdown_html, write_index
+    from dppt.reproduce.report import write_index
 
     results, reports = tmp_path / "results", tmp_path / "reports"
     table1(results)
@@ -365,19 +365,18 @@ def test_index_opens_with_claims_and_regimes(tmp_path):
     reports.mkdir()
     (reports / "regimes.html").write_text("<html></html>")
     page = write_index(results, reports, runs=tmp_path / "runs").read_text()
-    claims_at = page.index("<table class='claims'>")
+    claims_at = page.index('<table class="claims">')
     regimes_at = page.index("<h2>In which regime does the paper's claim hold?</h2>")
     assert claims_at < regimes_at < page.index("<h2>Table I")
-    assert "class='verdict reproduced'" in page and "class='verdict not-measured'" in page
+    assert 'class="verdict reproduced"' in page and 'class="verdict not-measured"' in page
     assert 'href="../results/reaching/table1.csv#L' in page
     assert 'src="../results/regimes/robot_heatmap.png"' in page
     assert page.index("robot_heatmap.png") < page.index("reaching_heatmap.png")
-    assert "<li><b>grasping</b>: <code>pm3cm</code> continues</li><li>throwing &lt; 1</li>" \
-        in page and "<p>A paragraph.</p>" in page
+    assert "<h3>Reading</h3>\n<ul>\n<li><strong>grasping</strong>: <code>pm3cm</code>\ncontinues" \
+        "</li>\n<li>throwing &lt; 1</li>" in page and "<p>A paragraph.</p>" in page
     assert '<a href="regimes.html">' in page
     embedded = write_index(results, reports, embed_images=True, runs=tmp_path / "runs")
     assert "data:image/png;base64," in embedded.read_text()
-    assert markdown_html("a\nb\n\n- c") == "<p>a b</p><ul><li>c</li></ul>"
 
 
 def test_index_without_claims_or_regimes(tmp_path):

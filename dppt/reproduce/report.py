@@ -15,24 +15,28 @@ kernel, including a parameter papermill injected that the notebook does not decl
 work.
 :func:`execute_notebook` runs a notebook with papermill into ``reports/<name>.ipynb`` and
 :func:`export_html` turns it into ``reports/<name>.html`` with the code hidden and every image
-embedded. :func:`write_index` writes one page that opens with the claims table
-(:mod:`dppt.reproduce.claims`) and the regime map, then both tables beside the paper's values,
-every figure (linked relative to the page, or embedded), links to the reports and provenance.
+embedded (nbconvert's own ``lab`` template). :func:`write_index` renders
+``templates/index.html.j2`` (jinja2, autoescaped): one page that opens with the claims table
+(:mod:`dppt.reproduce.claims`) and the regime map, then both tables beside the paper's values
+(``DataFrame.to_html``), every figure (linked relative to the page, or embedded), the readings
+(Markdown by mistune), links to the reports and provenance.
 """
 
 from __future__ import annotations
 
 import ast
 import base64
-import html
 import os
-import re
 import sys
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import mistune
 import pandas as pd
+from jinja2 import Environment, PackageLoader, StrictUndefined
+from markupsafe import Markup, escape
 
 import dppt.reproduce.tables as tables
 from dppt.io import REPO_ROOT, atomic_write, in_checkout, workspace_root
@@ -228,51 +232,40 @@ def export_html(notebook: Path, output: Path | None = None) -> Path:
 
 
 # ------------------------------------------------------------------------------------ index
-CSS = """
-body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1240px;
-margin:1.5em auto;padding:0 1em;color:#222;line-height:1.45}
-h1{font-size:1.6em;margin-bottom:.2em}h2{border-bottom:1px solid #ddd;padding-bottom:.2em;
-margin-top:1.6em}table{border-collapse:collapse;margin:.6em 0;font-size:.88em}
-th,td{border:1px solid #ccc;padding:.25em .55em;text-align:right}th{background:#f4f4f4}
-td:first-child,th:first-child{text-align:left}.meta{color:#555;font-size:.92em}
-.missing{color:#a33}.grid{display:grid;grid-template-columns:repeat(2,minmax(0,1fr));gap:1em}
-figure{margin:.6em 0}figure img{width:100%;border:1px solid #eee}
-figcaption{color:#555;font-size:.85em}nav a{margin-right:1em}
-table.claims td{text-align:left;vertical-align:top}.verdict{font-weight:600;white-space:nowrap}
-.reproduced{background:#d8f0d8}.in-some-regimes{background:#fff0c2}
-.not-reproduced{background:#f7d4d4}.not-measured{background:#eee;color:#555}
-"""
+class _Renderer(mistune.HTMLRenderer):
+    """HTML with Markdown's ``#`` headings two levels down (a reading's title is an ``h3``)."""
+
+    def heading(self, text: str, level: int, **attrs: Any) -> str:
+        return f"<h{min(level + 2, 6)}>{text}</h{min(level + 2, 6)}>\n"
 
 
-def _missing(what: str, stage: str, skipped: Mapping[str, str]) -> str:
-    why = skipped.get(stage) or f"stage {stage} has not been run"
-    return f"<p class='missing'>{html.escape(what)} not available: {html.escape(why)}.</p>"
+_markdown = mistune.create_markdown(renderer=_Renderer(escape=True), plugins=["table"])
 
 
-def _table(csv: Path, view: Any, note: str, skipped: Mapping[str, str]) -> str:
-    """A stage's table through ``view`` (beside the paper's values), with a note."""
-    if not csv.exists():
-        return _missing(csv.name, csv.parent.name, skipped)
-    return (view(pd.read_csv(csv)).to_html(border=0, na_rep="") +
-            f"<p class='meta'>{html.escape(note)}</p>")
+def markdown_html(text: str) -> Markup:
+    """Markdown (CommonMark, tables) as HTML by mistune; raw HTML in it is escaped."""
+    return Markup(_markdown(text))
 
 
-def _with_references(reaching_dir: Path) -> Any:
-    """Table I's view, with the reference rows when ``references.csv`` exists."""
-    path = reaching_dir / "references.csv"
-    refs = pd.read_csv(path) if path.exists() else None
-    return lambda table: tables.table1_beside_paper(table, refs)
+def _duration(value: Any) -> str:
+    if not isinstance(value, int | float):
+        return ""
+    return f"{value / 60:.1f} min" if value >= 120 else f"{value:.0f} s"
 
 
-def _figures(stage_dir: Path, stage: str, pattern: str, caption: str, page_dir: Path,
-             embed: bool, skipped: Mapping[str, str]) -> str:
-    """The figures ``stage_dir/pattern`` side by side (two per row)."""
-    paths = sorted(stage_dir.glob(pattern))
-    if not paths:
-        return _missing(caption, stage, skipped)
-    cells = [_figure(path, caption + (f" ({path.stem.split('_')[0]})" if "*" in pattern else ""),
-                     page_dir, embed) for path in paths]
-    return "<div class='grid'>" + "".join(cells) + "</div>"
+TEMPLATES = Environment(loader=PackageLoader("dppt.reproduce", "templates"), autoescape=True,
+                        undefined=StrictUndefined, trim_blocks=True, lstrip_blocks=True)
+TEMPLATES.filters["duration"] = _duration
+
+
+@dataclass(frozen=True)
+class Figure:
+    """A figure as the page shows it (its caption is the template's)."""
+
+    src: str  #: relative to the page, or a ``data:`` URI
+    name: str  #: the file's name (the image's alt text)
+    path: str  #: as records show it (:func:`dppt.reproduce.runs.relative`)
+    label: str  #: what tells a glob's figures apart (the file name's first word), or ""
 
 
 def _href(path: Path, page_dir: Path) -> str:
@@ -280,49 +273,28 @@ def _href(path: Path, page_dir: Path) -> str:
     return Path(os.path.relpath(Path(path).resolve(), page_dir.resolve())).as_posix()
 
 
-def _figure(path: Path, caption: str, page_dir: Path, embed: bool) -> str:
-    """One figure, linked relative to the page or embedded as base64."""
-    src = ("data:image/png;base64," + base64.b64encode(path.read_bytes()).decode() if embed
-           else _href(path, page_dir))
-    return (f'<figure><img src="{html.escape(src)}" alt="{html.escape(path.name)}">'
-            f"<figcaption>{html.escape(caption)}. <code>{html.escape(relative(path))}</code>"
-            "</figcaption></figure>")
-
-
-def _claims_section(results: Path | None, page_dir: Path) -> str:
-    """``<results>/claims.csv``: each claim, its verdict (colour-coded), where it holds, and
-    links to its evidence (relative to the page)."""
-    head = "<h2>The paper's claims, reproduced?</h2>"
+def _claims(results: Path | None, page_dir: Path) -> dict[str, Any] | None:
+    """``<results>/claims.csv`` with each claim's evidence as links relative to the page."""
     path = None if results is None else results / "claims.csv"
     if path is None or not path.exists():
-        return head + ("<p class='missing'>Claims table not available: "
-                       "<code>results/claims.csv</code> has not been written "
-                       "(<code>dppt.reproduce.claims.write_claims</code>).</p>")
-    frame = pd.read_csv(path, dtype=str, keep_default_na=False)
+        return None
     rows = []
-    for claim in frame.itertuples(index=False):
+    for claim in pd.read_csv(path, dtype=str, keep_default_na=False).to_dict("records"):
         links = []
-        for item in (e for e in claim.evidence.split("; ") if e):
+        for item in (e for e in claim["evidence"].split("; ") if e):
             target, _, anchor = item.partition("#")
-            href = _href(results.parent / target, page_dir) + (f"#{anchor}" if anchor else "")
-            links.append(f'<a href="{html.escape(href)}">{html.escape(item)}</a>')
-        rows.append(f"<tr><td>{html.escape(claim.claim)}</td>"
-                    f"<td class='verdict {claim.verdict.replace(' ', '-')}'>"
-                    f"{html.escape(claim.verdict)}</td><td>{html.escape(claim.regime)}</td>"
-                    f"<td>{'<br>'.join(links)}</td></tr>")
-    return (head + "<table class='claims'><thead><tr><th>claim</th><th>verdict</th>"
-            "<th>regime</th><th>evidence</th></tr></thead><tbody>" + "".join(rows) +
-            "</tbody></table><p class='meta'>Each verdict is a rule on the measured numbers "
-            "(docs/design.md §8, <code>dppt/reproduce/claims.py</code>): "
-            f"<code>{html.escape(relative(path))}</code>.</p>")
+            links.append((_href(results.parent / target, page_dir) +
+                          (f"#{anchor}" if anchor else ""), item))
+        rows.append(claim | {"links": links, "css": claim["verdict"].replace(" ", "-")})
+    return {"rows": rows, "path": relative(path)}
 
 
-def _verification_section(path: Path, dirs: Mapping[str, Path]) -> str:
-    """``verification.json`` (``dppt verify``), when there is one: agreed / total per output,
-    and a warning when a stage finished after it was written (it then shows an earlier run)."""
+def _verification(path: Path, dirs: Mapping[str, Path]) -> dict[str, Any] | None:
+    """``verification.json`` (``dppt verify``) as agreed / total per output, and the stages that
+    finished after it was written (it then shows an earlier run); None without one."""
     record = read_json(path)
     if not record or not isinstance(record.get("outputs"), dict):
-        return ""
+        return None
     rows = [{"output": name, "agreed": out.get("agreed"), "total": out.get("total"),
              "note": out.get("skipped", "" if out.get("passes") else "below the threshold")}
             for name, out in record["outputs"].items()]
@@ -330,119 +302,72 @@ def _verification_section(path: Path, dirs: Mapping[str, Path]) -> str:
                 for s, d in dirs.items()}
     stale = [s for s, info in record.get("reproduction", {}).get("stages", {}).items()
              if finished.get(s) not in (None, info.get("finished"))]
-    changed = ", ".join(c.get("claim", "") for c in record.get("verdicts_changed", []))
-    return ("<h2>Verification against the reference</h2>" +
-            pd.DataFrame(rows).to_html(index=False, border=0) +
-            f"<p class='meta'><b>{'agrees' if record.get('agrees') else 'disagrees'}</b> "
-            f"with {html.escape(str(record.get('reference', {}).get('source')))}; machine and "
-            f"precision (as recorded): {'same' if record.get('same_machine') else 'different'}"
-            "; verdicts changed: "
-            f"{html.escape(changed or 'none')} (<code>dppt verify</code>, docs/design.md §9, "
-            f"<code>{html.escape(relative(path))}</code>).</p>" +
-            (f"<p class='missing'>Written before {html.escape(', '.join(stale))} finished: it "
-             "verifies an earlier run; run <code>dppt verify</code> again.</p>" if stale else ""))
+    return {"table": Markup(pd.DataFrame(rows).to_html(index=False, border=0)),
+            "agrees": record.get("agrees"), "same_machine": record.get("same_machine"),
+            "source": record.get("reference", {}).get("source"), "path": relative(path),
+            "changed": ", ".join(c.get("claim", "") for c in record.get("verdicts_changed", [])),
+            "stale": stale}
 
 
-def _inline(text: str) -> str:
-    text = html.escape(text)
-    text = re.sub(r"`([^`]+)`", r"<code>\1</code>", text)
-    return re.sub(r"\*\*([^*]+)\*\*", r"<b>\1</b>", text)
+def _tables(dirs: Mapping[str, Path]) -> dict[str, Markup]:
+    """``{"<stage>/<file>": HTML}``: each stage table that exists, beside the paper's values."""
+    refs = dirs["reaching"] / "references.csv"
+    views = {"reaching/table1.csv": lambda table: tables.table1_beside_paper(
+                 table, pd.read_csv(refs) if refs.exists() else None),
+             "robot_tasks/table2.csv": tables.table2_beside_paper,
+             "robot_tasks/diagnosis.csv": tables.diagnosis_summary,
+             "robot_tasks/efficiency_summary.csv": tables.efficiency_summary,
+             "perception/summary.csv": tables.perception_summary,
+             "behavior/summary.csv": tables.behavior_summary}
+    shown = {}
+    for key, view in views.items():
+        stage, name = key.split("/")
+        if (dirs[stage] / name).exists():
+            shown[key] = Markup(view(pd.read_csv(dirs[stage] / name)).to_html(border=0,
+                                                                                na_rep=""))
+    return shown
 
 
-def markdown_html(text: str) -> str:
-    """Minimal Markdown as HTML: ``#`` headings, paragraphs, ``- `` bullets, `code`, **bold**."""
-    out: list[str] = []
-    kind, lines = "", []  # the block being read: "p" (paragraph) or "ul" (bullets)
-
-    def flush(kind: str, lines: list[str]) -> None:
-        if kind == "p":
-            out.append("<p>" + _inline(" ".join(lines)) + "</p>")
-        elif kind == "ul":
-            out.append("<ul>" + "".join(f"<li>{_inline(i)}</li>" for i in lines) + "</ul>")
-
-    for line in text.splitlines():
-        stripped = line.strip()
-        if not stripped or stripped.startswith("#"):
-            flush(kind, lines)
-            kind, lines = "", []
-            if stripped:
-                out.append(f"<h3>{_inline(stripped.lstrip('#').strip())}</h3>")
-        elif stripped.startswith(("- ", "* ")):
-            if kind != "ul":
-                flush(kind, lines)
-                kind, lines = "ul", []
-            lines.append(stripped[2:])
-        elif kind == "ul" and line[:1].isspace():  # a bullet's continuation line
-            lines[-1] += " " + stripped
-        else:
-            if kind != "p":
-                flush(kind, lines)
-                kind, lines = "p", []
-            lines.append(stripped)
-    flush(kind, lines)
-    return "".join(out)
-
-
-REGIME_FIGURES = (("robot_heatmap.png", "Robot tasks: mean reward per object placement, "
-                   "budget and TRPO step size"),
-                  ("reaching_heatmap.png", "Reaching (Table I's TRPO): novel-target reward per "
-                   "number of training targets and step size"))
-
-
-def _regimes_section(regimes_dir: Path | None, page_dir: Path, embed: bool,
-                     skipped: Mapping[str, str]) -> str:
-    """The regime map: its heatmaps, its reading (``reading.md``) and a link to its report."""
-    head = "<h2>In which regime does the paper's claim hold?</h2>"
-    figures = [(regimes_dir / name, caption) for name, caption in REGIME_FIGURES
-               if regimes_dir is not None and (regimes_dir / name).exists()]
-    reading = None if regimes_dir is None else regimes_dir / "reading.md"
-    report = ('<p>The full map: <a href="regimes.html">regimes.html</a>.</p>'
-              if (page_dir / "regimes.html").exists() else "")
-    if not figures and (reading is None or not reading.exists()):
-        return head + _missing("The regime map", "regimes", skipped) + report
-    parts = [head]
-    if reading is not None and reading.exists():
-        parts.append(markdown_html(reading.read_text(encoding="utf-8")))
-    if figures:
-        parts.append("<div class='grid'>" + "".join(
-            _figure(path, caption, page_dir, embed) for path, caption in figures) + "</div>")
-    return "".join(parts) + report
-
-
-def _reading(path: Path) -> str:
-    """A stage's generated ``reading.md`` (without its title), or nothing."""
-    if not path.exists():
-        return ""
-    text = path.read_text(encoding="utf-8")
-    return markdown_html("\n".join(line for line in text.splitlines() if not line.startswith("# ")))
-
-
-def _seconds(value: Any) -> str:
-    if not isinstance(value, int | float):
-        return ""
-    return f"{value / 60:.1f} min" if value >= 120 else f"{value:.0f} s"
+def _stages(dirs: Mapping[str, Path], reports_dir: Path, skipped: Mapping[str, str]) -> Markup:
+    """Each stage's report link and provenance (profile, commit, trials, times) as a table."""
+    rows = []
+    for stage in STAGES.values():
+        prov = read_json(dirs[stage.name] / "provenance.json") or {}
+        sweep = prov.get("sweep", {})
+        report = (Markup('<a href="{0}.html">{0}.html</a>').format(stage.notebook)
+                  if (reports_dir / f"{stage.notebook}.html").exists() else "")
+        rows.append({"stage": stage.name, "report": report, "profile": prov.get("profile", ""),
+                     "commit": str(prov.get("git_commit", ""))[:12],
+                     "trials": sweep.get("trials", ""), "cached": sweep.get("cached", ""),
+                     "compute": _duration(sweep.get("compute_seconds")),
+                     "wall": _duration(sweep.get("wall_seconds")),
+                     "finished": prov.get("finished", ""),
+                     "note": skipped.get(stage.name) or ("" if prov else "not run")})
+    frame = pd.DataFrame(rows).set_index("stage").map(escape)  # escaped here, links kept
+    return Markup(frame.to_html(escape=False, border=0))
 
 
 def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
                 run: Mapping[str, Any] | None = None, embed_images: bool = False,
                 runs: Path | None = None, results: Path | None = None) -> Path:
-    """Write ``reports_dir/index.html`` from the stage outputs in ``stage_dirs``.
+    """Write ``reports_dir/index.html`` from the stage outputs in ``stage_dirs``
+    (``templates/index.html.j2``).
 
     ``stage_dirs`` maps a stage to its output folder (a single folder means
     ``<folder>/<stage>`` for every stage). ``runs`` (default ``<workspace>/runs``) is listed at the
     end: every ablation run on this machine, with the knobs it changed. A stage missing from
     ``stage_dirs`` is read from ``<workspace>/results/<stage>`` (:func:`dppt.io.workspace_root`).
-    ``results`` is the folder holding ``claims.csv`` and ``regimes/`` (default: the folder
-    holding the stage folders when they share one; none for ablations under ``runs/``).
+    ``results`` is the folder holding ``claims.csv`` and ``verification.json`` (default: the
+    folder holding the stage folders when they share one; none for ablations under ``runs/``).
 
-    The page opens with the claims table (``<results>/claims.csv``, verdicts colour-coded,
-    evidence linked relative to the page), ``dppt verify``'s agreed / total per output when
-    ``<results>/verification.json`` (else ``reports_dir/verification.json``) exists, the
-    regime map (``regimes/*_heatmap.png``, ``regimes/reading.md``, a link to ``regimes.html``);
-    then both tables beside the paper's values, every figure, links to the stage reports and
-    provenance. Figures are linked relative to the page (``../results/...``: they display when
-    the page is opened from disk in a checkout and keep the page small in git), or embedded as
-    base64 with ``embed_images`` for a page that stands alone. ``run`` is ``reproduce``'s record.
+    The page opens with the claims table (verdicts colour-coded, evidence linked relative to
+    the page), ``dppt verify``'s agreed / total per output when ``<results>/verification.json``
+    (else ``reports_dir/verification.json``) exists, the regime map (heatmaps, ``reading.md``, a
+    link to ``regimes.html``); then both tables beside the paper's values, every figure, links to
+    the stage reports and provenance. Figures are linked relative to the page (``../results/...``:
+    they display when the page is opened from disk in a checkout and keep the page small in git),
+    or embedded as base64 with ``embed_images`` for a page that stands alone. ``run`` is
+    ``reproduce``'s record. What is missing says why (``run["skipped"]``, or not run yet).
     """
     run = dict(run or {})
     skipped = run.get("skipped", {})
@@ -451,129 +376,29 @@ def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
     dirs = {name: Path(stage_dirs.get(name, workspace_root() / "results" / name))
             for name in STAGES}
     results = Path(results) if results is not None else results_root(dirs)
-    regimes_dir = dirs.get("regimes") or (results / "regimes" if results else None)
 
-    def figures(stage: str, pattern: str, caption: str) -> str:
-        return _figures(dirs[stage], stage, pattern, caption, reports_dir, embed_images,
-                        skipped)
+    def figures(stage: str, pattern: str) -> list[Figure]:
+        return [Figure("data:image/png;base64," + base64.b64encode(path.read_bytes()).decode()
+                       if embed_images else _href(path, reports_dir), path.name, relative(path),
+                       path.stem.split("_")[0] if "*" in pattern else "")
+                for path in sorted(dirs[stage].glob(pattern))]
 
-    parts = ["<h1>Deep Predictive Policy Training, reproduced</h1>",
-             "<p class='meta'>Ghadirzadeh, Maki, Kragic and Björkman, <i>Deep Predictive Policy "
-             "Training using Reinforcement Learning</i>, IROS 2017, reproduced in MuJoCo on a CPU "
-             "by <code>dppt</code>.</p>"]
-    if run:
-        machine = run.get("machine", {})
-        parts.append(
-            f"<p class='meta'>profile <b>{html.escape(str(run.get('profile')))}</b> · commit "
-            f"<code>{html.escape(str(run.get('git_commit')))}</code> · finished "
-            f"{html.escape(str(run.get('finished')))} · took "
-            f"<b>{_seconds(run.get('duration_seconds'))}</b> on "
-            f"{html.escape(str(machine.get('platform')))} "
-            f"({machine.get('cpus')} CPUs) · <code>{html.escape(str(run.get('command')))}</code>"
-            "</p>")
-    links = [f'<a href="{s.notebook}.html">{html.escape(s.title)}</a>' for s in STAGES.values()
-             if (reports_dir / f"{s.notebook}.html").exists()]
-    parts.append("<nav>Reports: " + (" ".join(links) or "none yet") + "</nav>")
-    parts += [
-        _claims_section(results, reports_dir),
-        _verification_section((results or reports_dir) / "verification.json", dirs),
-        _regimes_section(regimes_dir, reports_dir, embed_images, skipped),
-        "<h2>Table I: simulated reaching, deterministic policies</h2>",
-        _table(dirs["reaching"] / "table1.csv", _with_references(dirs["reaching"]),
-               "Mean reward over targets of the mean action after training, mean over trials "
-               "[t 95 % interval over trials], beside the paper's value; each policy scored with "
-               "the reward it was trained with. References (not policies): the untrained policy "
-               "(mean action 0) and the best of many prior samples through g_b (the decoder's "
-               "ceiling).", skipped),
-        "<h2>Table II: robot tasks, deterministic policies</h2>",
-        _table(dirs["robot_tasks"] / "table2.csv", tables.table2_beside_paper,
-               "Mean reward over attempts (and seeds) with no, known and unknown distractors "
-               "[t 95 % interval over seeds], or ± std over the attempts of one seed.",
-               skipped),
-        "<h3>Which layer limits Table II?</h3>",
-        _table(dirs["robot_tasks"] / "diagnosis.csv", tables.diagnosis_summary,
-               "Measured without perception: the behaviour ceiling (the best decoded prior "
-               "sample per scene: what a perfect policy over g_b could get) and TRPO on the true "
-               "object position (the paper's budget and four times it); mean over seeds "
-               "[seed range]. Perception's own error is in the perception table below.",
-               skipped),
-        "<h3>Data efficiency: attempts to the paper's score on the whole region</h3>",
-        _table(dirs["robot_tasks"] / "efficiency_summary.csv", tables.efficiency_summary,
-               "Beyond the paper: faithful TRPO and the data-efficient trpo_replay and "
-               "more (docs/design.md §7) over the whole task region for up to 720 attempts, the "
-               "deterministic policy scored on 36 fresh scenes without distractors every 60 "
-               "attempts; the first budget at which the mean over seeds reaches the paper's "
-               "Table II score.", skipped),
-        figures("robot_tasks", "efficiency.png", "Reward of the deterministic policy against "
-                "attempts on the whole region; dashed: the paper's Table II score"),
-        "<h3>Model draws: how far Table II's cells move with the layers' training draws</h3>",
-        _reading(dirs["draws"] / "reading.md"),
-        figures("draws", "draws.png", "Table II's headline cells (no distractors) on each "
-                "training draw of f_p and g_b: t 95 % intervals over seeds (colours), and over "
-                "draws and seeds (black); dashed: the paper's value"),
-        "<h2>Fig. 5 and Fig. 6: learning curves</h2>",
-        figures("reaching", "fig5.png", "Fig. 5: average reward of the stochastic policy per "
-                "iteration, simulated reaching (faithful rllab defaults, as the paper)"),
-        figures("reaching", "fig5_extended.png", "Fig. 5 with every variant (corrected "
-                "algorithms, sb3-contrib peer, no behaviour layer, plus: trpo_replay, more)"),
-        figures("robot_tasks", "fig6.png", "Fig. 6: reward of the stochastic policy against "
-                "attempts on the robot (grasping and ball throwing; faithful TRPO, "
-                "trpo_replay and more)"),
-        "<h2>Fig. 7: feature points with known (top) and unknown (bottom) distractors</h2>",
-        figures("perception", "*_features.png", "Fig. 7: feature points of f_p"),
-        "<h2>Perception super-layer</h2>",
-        _table(dirs["perception"] / "summary.csv", tables.perception_summary,
-               "Linear read-out of the 16 feature points to the object's table position, on real "
-               "renders of the robot world (the paper shows Fig. 7 only).", skipped),
-        figures("perception", "*_dataset.png", "Training inputs and their clean targets"),
-        figures("perception", "*_convergence.png", "Held-out read-out error and reconstruction "
-                "against training epoch (the curves the epoch count is read from)"),
-        figures("perception", "*_benchmark_failures.png", "Held-out distractor benchmark: "
-                "feature points on the worst read-out failures (error above 3 cm)"),
-        "<h2>Behaviour super-layer</h2>",
-        _table(dirs["behavior"] / "summary.csv", tables.behavior_summary,
-               "Decoded prior samples should be valid and cover the training outcomes "
-               "(docs/design.md §5; the paper reports no numbers).", skipped),
-        figures("behavior", "*_reconstructions.png", "Trajectory VAE: reconstructions"),
-        figures("behavior", "*_traversal.png", "Trajectory VAE: latent traversals, coverage"),
-        _stages_table(dirs, reports_dir, run),
-        _runs_table(runs),
-    ]
-    page = ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
-            "<title>dppt: reproduction report</title>"
-            f"<style>{CSS}</style></head><body>{''.join(parts)}</body></html>\n")
-    return atomic_write(reports_dir / "index.html", lambda p: p.write_text(page, "utf-8"))
+    def reading(stage: str, title: bool = True) -> Markup:
+        path = dirs[stage] / "reading.md"
+        if not path.exists():
+            return Markup()
+        lines = path.read_text(encoding="utf-8").splitlines()
+        return markdown_html("\n".join(x for x in lines if title or not x.startswith("# ")))
 
-
-def _runs_table(runs: Path | None) -> str:
-    """Every run under ``runs/`` (ablations, other profiles), newest first."""
     frame = list_runs(runs or runs_dir())
-    if frame.empty:
-        return ("<h2>Other runs on this machine</h2><p class='meta'>None: every ablation or "
-                "non-paper profile writes to <code>runs/&lt;stage&gt;/&lt;hash&gt;/</code> "
-                "(git-ignored) and is listed here; <code>dppt runs</code> lists them too.</p>")
-    return ("<h2>Other runs on this machine</h2>" + frame.to_html(index=False, border=0) +
-            "<p class='meta'>Ablations and other profiles (git-ignored, never the committed "
-            "results); <code>changed</code>: the knobs that differ from the profile's "
-            "defaults.</p>")
-
-
-def _stages_table(dirs: Mapping[str, Path], reports_dir: Path, run: Mapping[str, Any]) -> str:
-    rows = []
-    for stage in STAGES.values():
-        prov = read_json(dirs[stage.name] / "provenance.json") or {}
-        sweep = prov.get("sweep", {})
-        report = (f'<a href="{stage.notebook}.html">{stage.notebook}.html</a>'
-                  if (reports_dir / f"{stage.notebook}.html").exists() else "")
-        status = run.get("skipped", {}).get(stage.name) or ("" if prov else "not run")
-        rows.append({"stage": stage.name, "report": report, "profile": prov.get("profile", ""),
-                     "commit": str(prov.get("git_commit", ""))[:12],
-                     "trials": sweep.get("trials", ""), "cached": sweep.get("cached", ""),
-                     "compute": _seconds(sweep.get("compute_seconds")),
-                     "wall": _seconds(sweep.get("wall_seconds")),
-                     "finished": prov.get("finished", ""), "note": html.escape(status)})
-    frame = pd.DataFrame(rows).set_index("stage")
-    return ("<h2>Stages and provenance</h2>" + frame.to_html(escape=False, border=0) +
-            "<p class='meta'>compute: sum of the trials' seconds (including trials finished by "
-            "earlier, interrupted runs); wall: the last run that wrote the stage. Per-stage "
-            "details in <code>results/&lt;stage&gt;/provenance.json</code>.</p>")
+    page = TEMPLATES.get_template("index.html.j2").render(
+        run=run, figures=figures, reading=reading,
+        why={s: skipped.get(s) or f"stage {s} has not been run" for s in STAGES},
+        reports=[(f"{s.notebook}.html", s.title) for s in STAGES.values()
+                 if (reports_dir / f"{s.notebook}.html").exists()],
+        regimes_report=(reports_dir / "regimes.html").exists(),
+        claims=_claims(results, reports_dir), tables=_tables(dirs),
+        verification=_verification((results or reports_dir) / "verification.json", dirs),
+        stages=_stages(dirs, reports_dir, skipped),
+        runs=None if frame.empty else Markup(frame.to_html(index=False, border=0)))
+    return atomic_write(reports_dir / "index.html", lambda p: p.write_text(page, "utf-8"))
