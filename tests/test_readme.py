@@ -1,5 +1,5 @@
-"""The repository stands on its own: README tables from the committed results, design docs,
-no reference to documents outside the repository."""
+"""The repository stands on its own: the README's and the docs pages' tables from the committed
+results, design docs, no reference to documents outside the repository."""
 
 from __future__ import annotations
 
@@ -9,17 +9,61 @@ import subprocess
 import pytest
 
 from dppt.io import REPO_ROOT
-from dppt.reproduce.readme import BLOCKS, MARKER, render
+from dppt.reproduce.readme import BLOCKS, MARKER, link_base, pages, render
 
 #: what no file may mention: the team's brief outside the repository, its issue numbers
 FORBIDDEN = re.compile(r"\.\./shared|\bSPEC\b|\b[Ii]ssues? #?\d+|\bissue item\b")
 
 
+#: the generated tables the README shows; the docs pages show every table
+README_BLOCKS = ("claims", "table1", "table2")
+
+
 def test_readme_tables_are_the_committed_results():
     text = (REPO_ROOT / "README.md").read_text()
     names = [m.group(2) for m in MARKER.finditer(text)]
-    assert sorted(names) == sorted(BLOCKS), "every generated table appears once"
+    assert sorted(names) == sorted(README_BLOCKS), "the README's tables, each once"
     assert render(text) == text, "README tables differ from results/: run dppt reproduce"
+
+
+@pytest.mark.parametrize("page", [p.name for p in pages()[1:]])
+def test_docs_tables_are_the_committed_results(page):
+    path = REPO_ROOT / "docs" / page
+    text = path.read_text()
+    names = [m.group(2) for m in MARKER.finditer(text)]
+    assert len(names) == len(set(names)), f"{page}: a table appears twice"
+    assert render(text, base=link_base(path)) == text, \
+        f"docs/{page}: its tables differ from results/: run dppt reproduce"
+
+
+def test_every_table_is_on_a_docs_page():
+    shown = {m.group(2) for page in pages()[1:] for m in MARKER.finditer(page.read_text())}
+    assert shown == set(BLOCKS), f"not on any docs page: {sorted(set(BLOCKS) - shown)}"
+
+
+def test_links_in_a_block_are_relative_to_its_page():
+    assert link_base(REPO_ROOT / "README.md") == ""
+    assert link_base(REPO_ROOT / "docs" / "index.md") == "../"
+    text = "<!-- dppt:claims -->\n<!-- /dppt:claims -->"
+    assert "](results/reaching/" in render(text)
+    docs = render(text, base="../")
+    assert "](../results/reaching/" in docs and "](results/" not in docs
+
+
+def test_update_readme_rewrites_the_docs_pages_too(tmp_path, monkeypatch):
+    import dppt.reproduce.readme as readme
+
+    (tmp_path / "docs").mkdir()
+    stale = "<!-- dppt:table1 -->\nstale\n<!-- /dppt:table1 -->\n"
+    for name in ("README.md", "docs/reaching.md"):
+        (tmp_path / name).write_text(stale)
+    checkout_pages = readme.pages
+    monkeypatch.setattr(readme, "pages", lambda: checkout_pages(tmp_path))
+    assert readme.update_readme() is True
+    for name in ("README.md", "docs/reaching.md"):
+        text = (tmp_path / name).read_text()
+        assert "stale" not in text and "| TRPO |" in text, name
+    assert readme.update_readme() is False
 
 
 def rewrite(path, text: str) -> None:
@@ -60,11 +104,11 @@ def test_a_partial_run_reads_the_other_stages_from_the_checkout(tmp_path):
 
     folder = tmp_path / "perception"
     shutil.copytree(REPO_ROOT / "results" / "perception", folder)
-    text = (REPO_ROOT / "README.md").read_text()
-    assert render(text, {"perception": folder}) == render(text)
+    text = (REPO_ROOT / "docs" / "perception.md").read_text()
+    assert render(text, {"perception": folder}, "../") == render(text, base="../") == text
     summary = folder / "summary.csv"
     rewrite(summary, summary.read_text().replace("paper", "papers", 1))
-    changed = render(text, {"perception": folder})
+    changed = render(text, {"perception": folder}, "../")
     assert changed != text and "papers" in changed
     assert changed.count("papers") == 1
 

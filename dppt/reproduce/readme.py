@@ -1,21 +1,25 @@
-"""The README's result tables, generated from the committed results (never typed by hand).
+"""The result tables of the README and the documentation pages, generated from the committed
+results (never typed by hand).
 
-The README marks each generated table with a pair of comments::
+The README and the pages of ``docs/`` mark each generated table with a pair of comments::
 
     <!-- dppt:table2 -->
     | ... the table ... |
     <!-- /dppt:table2 -->
 
-:func:`update_readme` rewrites every marked block from the stage outputs (``dppt reproduce``
-does it after a reference run), and ``tests/test_readme.py`` checks that the committed README
-equals what the committed results give, so the README and ``results/`` cannot disagree. The
-tables are the same views as the notebooks' and the index's (``dppt.reproduce.tables``). The
+:func:`update_readme` rewrites every marked block of every page (:func:`pages`) from the stage
+outputs (``dppt reproduce`` does it after a reference run), and ``tests/test_readme.py`` checks
+that the committed pages equal what the committed results give, so the README, the docs and
+``results/`` cannot disagree. Links in a block are relative to the page that holds it
+(:func:`link_base`). The tables are the same views as the notebooks' and the index's
+(``dppt.reproduce.tables``; the model-draw study's is :func:`draws_summary`). The
 CSVs are checked against the digests and shapes their stage's provenance lists, as
 :func:`dppt.reproduce.runner.read_stage` does: an altered or cut table is an error naming it.
 """
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -26,6 +30,8 @@ from dppt.io import REPO_ROOT, atomic_write, in_checkout, workspace_root
 from dppt.reproduce.claims import read_claims, results_root
 from dppt.reproduce.runs import check_outputs, read_json
 from dppt.reproduce.tables import (
+    CONDITIONS,
+    TASK_NAMES,
     behavior_summary,
     diagnosis_summary,
     efficiency_summary,
@@ -43,11 +49,40 @@ def evidence_links(evidence: str, base: str = "") -> str:
     return ", ".join(f"[{p.removeprefix('results/')}]({base}{p})" for p in paths)
 
 
-def claims_summary(claims: pd.DataFrame) -> pd.DataFrame:
-    """The claims table (``results/claims.csv``): claim | verdict | regime | evidence links."""
+def claims_summary(claims: pd.DataFrame, base: str = "") -> pd.DataFrame:
+    """The claims table (``results/claims.csv``): claim | verdict | regime | evidence links
+    (relative to ``base``, the page's way to the repository root)."""
     return pd.DataFrame({"verdict": list(claims.verdict), "regime": list(claims.regime),
-                         "evidence": [evidence_links(e) for e in claims.evidence]},
+                         "evidence": [evidence_links(e, base) for e in claims.evidence]},
                         index=pd.Index(list(claims.claim), name="claim"))
+
+
+#: the draws' regime labels (``results/draws/spread.csv``)
+DRAW_REGIMES = {"whole_region": "whole region", "paper": "paper regime"}
+
+
+def draws_summary(spread: pd.DataFrame) -> pd.DataFrame:
+    """The model-draw study (``results/draws/spread.csv``): per task, regime and policy search
+    (rows) and distractor condition (columns), the mean over draws and seeds with its 95 %
+    interval; ``†`` where the F test detects a draw effect (p < 0.05)."""
+    def cell(row: pd.Series) -> str:
+        if any(math.isnan(v) for v in (row.ci_low, row.ci_high)):
+            return f"{row.mean_reward:.2f}"
+        mark = " †" if str(row.draw_detected) == "True" else ""
+        return f"{row.mean_reward:.2f} [{row.ci_low:.2f}, {row.ci_high:.2f}]{mark}"
+
+    table = spread.set_index(["task", "regime", "policy_search", "distractors"])
+    conditions = [c for c in CONDITIONS if c in set(spread.distractors)]
+    rows, index = [], []
+    for regime in (r for r in DRAW_REGIMES if r in set(spread.regime)):
+        for search in dict.fromkeys(spread.policy_search):
+            for task in (t for t in TASK_NAMES if t in set(spread.task)):
+                rows.append([cell(table.loc[(task, regime, search, c)])
+                             if (task, regime, search, c) in table.index else ""
+                             for c in conditions])
+                index.append((TASK_NAMES[task], DRAW_REGIMES[regime], search))
+    return pd.DataFrame(rows, columns=conditions, index=pd.MultiIndex.from_tuples(
+        index, names=["task", "regime", "policy search"]))
 
 
 #: block name -> (stage, CSV files read, view of those frames); the claims table is
@@ -62,6 +97,7 @@ BLOCKS: dict[str, tuple[str, tuple[str, ...], Callable[..., pd.DataFrame]]] = {
     "perception": ("perception", ("summary.csv",), perception_summary),
     "regimes_robot": ("regimes", ("robot.csv",), regimes_robot_summary),
     "regimes_reaching": ("regimes", ("reaching.csv",), regimes_reaching_summary),
+    "draws": ("draws", ("spread.csv",), draws_summary),
 }
 #: rows left out of the README (they vary from run to run; the index and reports show them)
 TIMING_ROWS = ("training seconds",)
@@ -87,12 +123,12 @@ def markdown(frame: pd.DataFrame) -> str:
                      for row in rows) + "\n"
 
 
-def block(name: str, stage_dirs: Mapping[str, Path]) -> str:
-    """One generated block, from the CSVs of its stage."""
+def block(name: str, stage_dirs: Mapping[str, Path], base: str = "") -> str:
+    """One generated block, from the CSVs of its stage (links relative to ``base``)."""
     stage, files, view = BLOCKS[name]
     if name == "claims":
         results = results_root(stage_dirs) or Path(stage_dirs[stage]).parent
-        frame = view(read_claims(results, stage_dirs))
+        frame = view(read_claims(results, stage_dirs), base)
     else:
         folder = Path(stage_dirs[stage])
         check_outputs(folder, read_json(folder / "provenance.json") or {})  # as read_stage
@@ -105,8 +141,9 @@ def _default_dirs() -> dict[str, Path]:
     return {stage: workspace_root() / "results" / stage for stage, _, _ in BLOCKS.values()}
 
 
-def render(text: str, stage_dirs: Mapping[str, Path] | None = None) -> str:
-    """``text`` with every marked block regenerated (unknown block names are an error).
+def render(text: str, stage_dirs: Mapping[str, Path] | None = None, base: str = "") -> str:
+    """``text`` with every marked block regenerated (unknown block names are an error), its
+    links relative to ``base`` (``""`` for the README, ``"../"`` for a page of ``docs/``).
 
     ``stage_dirs`` overrides the checkout's ``results/<stage>`` folders; a stage it does not
     name (``dppt reproduce --only`` runs some) is read from the checkout's results."""
@@ -116,28 +153,46 @@ def render(text: str, stage_dirs: Mapping[str, Path] | None = None) -> str:
         name = match.group(2)
         if name not in BLOCKS:
             raise ValueError(f"README block {name!r} is not one of {tuple(BLOCKS)}")
-        return match.group(1) + block(name, dirs) + match.group(4)
+        return match.group(1) + block(name, dirs, base) + match.group(4)
 
     return MARKER.sub(fill, text)
 
 
+def pages(root: Path = REPO_ROOT) -> list[Path]:
+    """The pages whose marked blocks are generated: the README and the pages of ``docs/``."""
+    return [root / "README.md", *sorted((root / "docs").glob("*.md"))]
+
+
+def link_base(page: Path, root: Path = REPO_ROOT) -> str:
+    """How links on ``page`` reach the repository root: ``""`` for the README, ``"../"`` for a
+    page of ``docs/`` (``""`` for a page outside the repository)."""
+    try:
+        depth = len(page.resolve().parent.relative_to(root.resolve()).parts)
+    except ValueError:
+        return ""
+    return "../" * depth
+
+
 def update_readme(path: Path | None = None, stage_dirs: Mapping[str, Path] | None = None
                   ) -> bool:
-    """Regenerate the README's blocks in place; whether anything changed.
+    """Regenerate the marked blocks in place; whether anything changed.
 
-    ``path`` defaults to the checkout's README; an installed ``dppt`` has none (ValueError), so
-    it never writes beside the installed package.
+    ``path`` is one page; by default every page of the checkout (:func:`pages`: the README and
+    ``docs/*.md``). An installed ``dppt`` has no README (ValueError), so it never writes beside
+    the installed package.
     """
     if path is None and not in_checkout():
         raise ValueError("update_readme needs path= outside a checkout of the dppt repository "
                          f"(the installed package at {REPO_ROOT / 'dppt'} has no README)")
-    path = path or REPO_ROOT / "README.md"
-    text = path.read_text()
-    new = render(text, stage_dirs)
-    if new != text:
-        atomic_write(path, lambda p: p.write_text(new))
-    return new != text
+    changed = False
+    for page in [path] if path is not None else pages():
+        text = page.read_text()
+        new = render(text, stage_dirs, link_base(page))
+        if new != text:
+            atomic_write(page, lambda p, new=new: p.write_text(new))
+            changed = True
+    return changed
 
 
-__all__ = ["BLOCKS", "block", "claims_summary", "evidence_links", "markdown", "render",
-           "update_readme"]
+__all__ = ["BLOCKS", "block", "claims_summary", "draws_summary", "evidence_links", "link_base",
+           "markdown", "pages", "render", "update_readme"]
