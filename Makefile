@@ -1,6 +1,8 @@
 # make test       -- bootstrap .venv on first use, then run the test suite
 # make reproduce  -- bootstrap .venv on first use, then regenerate every result and report and
 #                   verify them against the committed ones (dppt verify)
+# make docs       -- bootstrap .venv on first use, then build the documentation site into site/
+#                   (mkdocs-material, --strict: a broken link or anchor fails the build)
 # make clean-notebooks -- strip outputs from notebooks/*.ipynb (the nbstripout git filter that
 #                         the bootstrap registers does the same on git add)
 # The bootstrap installs the optional extras too: the sb3-contrib peer rows of Table I (peers)
@@ -19,7 +21,7 @@ NB_EXTRA_KEYS := metadata.language_info.codemirror_mode metadata.language_info.f
 	metadata.language_info.mimetype metadata.language_info.nbconvert_exporter \
 	metadata.language_info.pygments_lexer metadata.language_info.version
 
-.PHONY: test reproduce lint bench clean-venv clean-notebooks nbstripout-filter
+.PHONY: test reproduce docs lint bench clean-venv clean-notebooks nbstripout-filter
 
 $(BIN)/dppt: pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -47,6 +49,10 @@ test: $(BIN)/dppt
 reproduce: $(BIN)/dppt
 	$(BIN)/dppt reproduce --profile paper --jobs $(JOBS)
 	$(BIN)/dppt verify
+
+# the pages of docs/ (mkdocs.yml), with results/ and reports/ served beside them
+docs: $(BIN)/dppt
+	$(BIN)/mkdocs build --strict --site-dir site
 
 bench: $(BIN)/dppt
 	$(BIN)/dppt bench --out results/bench.json
