@@ -114,6 +114,7 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Installed:
         env={**os.environ, "PIP_NO_INPUT": "1"})
     assert done.returncode == 0, done.stdout + done.stderr
     assert (target / "dppt" / "sim" / "assets" / "pr2_scene.xml").is_file()  # package data
+    assert (target / "dppt" / "reproduce" / "templates" / "index.html.j2").is_file()
     return Installed(target, home)
 
 
