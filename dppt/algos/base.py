@@ -1,4 +1,4 @@
-"""The interface every policy-search algorithm shares, and their helpers (design.md §7).
+"""The interface every policy-search algorithm shares, and their helpers (docs/design.md §7).
 
 One iteration of Algorithm 1 (paper Sec. III-C) is::
 
@@ -6,15 +6,13 @@ One iteration of Algorithm 1 (paper Sec. III-C) is::
     rewards = <run the episodes>                 # one terminal reward each
     info = algo.update(states, actions, rewards) # train π' on the recorded triples
 
-``update`` validates the batch (clear ``ValueError`` for mismatched lengths, wrong widths and
-non-finite values), lets the algorithm do its step (``_update``), and if the step produced
-non-finite parameters it restores the previous ones (and any algorithm state, via
-``_checkpoint``/``_rollback``), warns, and reports ``restored=True``. Every update also reports
-``kl`` (mean KL(old‖new) of the policy over the batch states) and ``policy_std`` (mean σ).
-
-Shared helpers: ``check_batch`` (the validation), ``centered_advantages`` (rllab's z-scored
-advantages), ``gaussian_kl`` / ``gaussian_log_prob`` (diagonal Gaussians, rllab's formulas) and
-``single_threaded_scipy_blas`` (for scipy's L-BFGS-B in REPS).
+``update`` validates the batch (``ValueError`` for mismatched lengths, wrong widths, non-finite
+values), runs the algorithm's ``_update``, and if that produced non-finite parameters restores
+the previous ones and any algorithm state (``_checkpoint``/``_rollback``), warns and reports
+``restored=True``. Every update reports ``kl`` (mean KL(old‖new) over the batch states) and
+``policy_std`` (mean σ). Helpers: ``check_batch``, ``centered_advantages`` (rllab's z-scored
+advantages), ``gaussian_kl`` / ``gaussian_log_prob`` (diagonal Gaussians, rllab's formulas),
+``single_threaded_scipy_blas``.
 """
 
 from __future__ import annotations
@@ -107,8 +105,8 @@ def _scipy_openblas() -> ctypes.CDLL | None:
 def single_threaded_scipy_blas() -> Iterator[None]:
     """Run scipy's bundled OpenBLAS on one thread inside the block (a no-op if not found).
 
-    scipy's L-BFGS-B (REPS) makes thousands of tiny BLAS calls; with OpenBLAS's worker threads
-    on a busy 2-core machine each call waits for them, measured 40-80x slower than one thread.
+    For scipy's L-BFGS-B in REPS: results then do not depend on the thread count, and its many tiny
+    BLAS calls do not wait for OpenBLAS's worker threads (docs/decisions.md, *REPS*).
     """
     lib = _scipy_openblas()
     if lib is None:

@@ -1,46 +1,20 @@
-"""Cross-entropy method over all policy parameters with rllab's defaults (docs/design.md §7).
+"""Cross-entropy method over the flat policy parameters, rllab defaults (docs/design.md §7).
 
-rllab's ``CEM`` searches the flat parameter vector θ of the policy (hidden and output layers and
-the log-std) with a diagonal Gaussian ``N(m, diag s²)``, ``m₀`` = the initial policy, ``s₀ = 1``.
-Iteration k:
+:class:`CEM` searches θ (``GaussianMLPPolicy.get_flat``) with a diagonal Gaussian
+``N(m, diag s²)``, ``m₀`` the initial policy, ``s₀ = init_std``. Iteration k: ``act`` samples
+one θᵢ per episode with std ``sqrt(s² + extra_std² · max(1 - k/extra_decay_time, 0))`` and
+draws one stochastic action from each π_θᵢ; ``update`` keeps the
+``n_elites = max(min_elites or 1, int(best_frac · n))`` best, sets ``m`` (and the policy) to
+their mean and ``s`` to their population std.
 
-1. sample one θᵢ per episode with std ``sqrt(s² + extra_std² · max(1 - k/100, 0))``
-   (``extra_std = 1`` decaying linearly over ``extra_decay_time = 100`` iterations);
-2. run **one stochastic episode** per θᵢ (the action is sampled from π_θᵢ(·|s));
-3. keep the ``n_elites = max(1, int(0.05 · n))`` best, set ``m`` = their mean and ``s`` = their
-   (population) std, and the policy's parameters to ``m``.
+Defaults are rllab's (the *faithful* variant; with 25 episodes a single elite, docs/design.md
+§7, *Faithful and corrected variants*). ``CORRECTED["cem"]`` in :mod:`dppt.algos`
+(``min_elites=10, search="output", extra_std=0.5``) is the corrected variant; ``search``
+chooses the searched entries (:func:`search_scale`). Why each value: docs/decisions.md, *CEM*.
 
-rllab sets the policy to the best sample; with one elite that is ``m`` itself, and with more
-elites we use their mean, the usual CEM estimate.
-
-Variants:
-
-- defaults (*faithful*): with the paper's 25 episodes per iteration ``int(0.05 · 25) = 1``, so a
-  **single elite** is kept, ``s`` collapses to exactly 0 after the first iteration and the search
-  is a random walk of the best single noisy episode with only the decaying extra std: CEM's
-  "unstable performance" (paper Fig. 5, Table I: -1.12). Its unit std on *every* parameter of the
-  (32, 32) MLP also gives output weights of std ≥ 1 over 32 hidden units, i.e. μ(s) of std ≈ 6–8
-  per action dimension: on the bandit it ends at -2.3e3 (2-D) and -3.2e3 (16-D states, mean of
-  12 seeds) against the initial -10; ``min_elites=5`` alone still ends at -1.2e3 and -1.4e3.
-- ``CORRECTED["cem"]`` in :mod:`dppt.algos` (*corrected*): ``min_elites=10, search="output",
-  extra_std=0.5``.
-
-  - ``min_elites``: ``n_elites = max(min_elites, int(0.05 · n))``, so the elite std estimates a
-    real spread and never collapses; 10 of 25 (40 %) because each sample is ranked by one noisy
-    episode, and averaging more elites cuts that noise in the new mean.
-  - ``search="output"``: only the log-std and the output layer are searched, the output layer's
-    std scaled by ``1/sqrt(fan_in)`` (:func:`search_scale`). The output layer is linear in the
-    fixed random hidden features and starts at zero (the N(0, I) prior), so this keeps rllab's
-    unit std as a perturbation of μ(s) of order 1 instead of 6–8, and leaves the 1.1k–1.6k hidden
-    parameters out, which 375 one-episode evaluations cannot search.
-  - ``extra_std=0.5``: the extra noise that stops the elite std shrinking, at half rllab's 1;
-    with 1 its cost (on top of ``init_std = 1``) outweighs the gain on 16-D states (measured).
-
-  On the bandit (tests/test_cem.py, 12 seeds) it improves the initial policy's expected reward
-  in every seed, by 5.6 (worst 3.1) for 2-D and 3.1 (worst 1.9) for 16-D states.
-
-Diagnostics: ``n_elites``, ``elite_std`` (mean of s), ``sample_std`` (mean std the next iteration
-samples with), ``elite_reward`` (mean reward of the elites), plus ``kl`` and ``policy_std``.
+``update`` needs the batch proposed by the preceding ``act``. Diagnostics: ``n_elites``,
+``elite_std`` (mean of s), ``sample_std`` (mean std of the next samples), ``elite_reward``
+(mean reward of the elites), plus ``kl`` and ``policy_std``.
 """
 
 from __future__ import annotations

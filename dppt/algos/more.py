@@ -1,35 +1,21 @@
-"""Contextual MORE: a quadratic reward model over the recent attempts, and the policy that
-maximises it within a KL bound (beyond the paper; docs/design.md §7).
-
-MORE (Abdolmaleki et al. 2015, "Model-Based Relative Entropy Stochastic Search", NeurIPS) fits a
-quadratic model of the reward to the samples and solves the KL-bounded policy update in closed
-form; its contextual form (C-MORE, Tangkaratt et al. 2017, "Policy Search with High-Dimensional
-Context Variables", AAAI) lets the model's linear term depend on the context. The model is a
-regression, so every attempt of the window counts fully, without importance weights. Each update:
+"""Contextual MORE: a quadratic reward model of the recent attempts and its KL-bounded optimum
+(beyond the paper; docs/design.md §7, *Contextual MORE*; Abdolmaleki et al. 2015, Tangkaratt et
+al. 2017). :class:`ContextualMORE`, one update per iteration:
 
 1. **Model.** Ridge regression (``model_ridge``, constant unpenalised) of the z-scored rewards
-   of the last ``history`` iterations on
-   ``R̂(s, d) = -½ dᵀ R d + dᵀ K ψ(s) + c·φ(s)``, ``ψ(s) = [s, 1]``, ``φ(s) = [s, s², 1]``, in
-   the action's offset from the current mean, ``d = a - μ(s)`` (``centred``; MORE's own
-   coordinates, ``d = a``, with ``centred=False``). Centred, the MLP's μ(s) carries what depends
-   nonlinearly on s and the model only the local correction. ``R`` is projected onto the
-   positive-definite matrices (eigenvalues ``≥ min_curvature``), as MORE does.
-2. **Closed-form step** (MORE's, without its entropy bound):
-   ``π*(d|s) ∝ π_old(d|s) · exp(R̂(s, d)/η)`` is Gaussian with precision ``F = Σ⁻¹ + R/η`` and
-   mean ``m(s) = F⁻¹(Σ⁻¹ d₀(s) + K ψ(s)/η)``, ``d₀`` the old mean (0 when centred); η is the
-   one that makes the mean ``KL(π*‖π_old)`` over the window's states ``max_kl`` (Brent's method
-   on log η).
-3. **Projection onto the policy** (a parametric M-step as in MPO, Abdolmaleki et al. 2018,
-   ICLR): σ² = diag(F⁻¹), the moment match of a diagonal Gaussian; the MLP's μ(s) is fitted to
-   the new means at the window's states by L-BFGS (``fit_iterations``), each dimension weighted
-   by 1/σ², i.e. it minimises the mean-part of ``KL(π*‖π)``.
+   of the last ``history`` iterations on ``R̂(s, d) = -½ dᵀRd + dᵀK ψ(s) + c·φ(s)``,
+   ``ψ(s) = [s, 1]``, ``φ(s) = [s, s², 1]``, with ``d = a - μ(s)`` (``centred``) or ``d = a``;
+   ``R`` projected to eigenvalues ``≥ min_curvature``.
+2. **Closed-form step.** ``π*(d|s) ∝ π_old(d|s) exp(R̂/η)``: precision ``F = Σ⁻¹ + R/η``,
+   mean ``F⁻¹(Σ⁻¹d₀(s) + K ψ(s)/η)``; η (Brent's method on log η) makes the mean
+   ``KL(π*‖π_old)`` over the window's states equal ``max_kl``. No entropy bound.
+3. **Projection.** σ² = diag(F⁻¹); μ(s) fitted to the new means at the window's states by
+   ``fit_iterations`` L-BFGS iterations, each dimension weighted by 1/σ².
 
-The defaults (``max_kl=0.15``, ``history=5``, ``model_ridge=10``, ``centred=True``) were fixed on
-reaching trials of another seed than Table I's and on the synthetic bandit (docs/design.md §7),
-before any robot-task run.
-
-Diagnostics: ``eta``, ``model_r2`` (the model's in-sample R² on the window), ``buffer``
-(attempts in the window), ``step_kl`` (the closed-form step's mean KL, before the projection).
+Defaults (``max_kl=0.15``, ``history=5``, ``model_ridge=10``, ``centred=True``) and the sweep
+that fixed them: docs/design.md §7. Diagnostics: ``eta``, ``model_r2`` (in-sample R² on the
+window), ``buffer`` (attempts in the window), ``step_kl`` (the step's mean KL before the
+projection), plus ``kl`` and ``policy_std``.
 """
 
 from __future__ import annotations

@@ -1,67 +1,21 @@
 """Relative Entropy Policy Search with rllab's defaults (docs/design.md §7; Peters et al. 2010).
 
-Each update has two steps, both solved with scipy's L-BFGS-B (50 iterations):
+Each update solves, by scipy's L-BFGS-B (``max_opt_itr`` iterations, one OpenBLAS thread), the
+**dual** over ``η ≥ 1e-8`` and ``v`` (η₀ = ``eta0``, v₀ ~ U[0, 1), warm-started), with
+``δᵢ = rᵢ - v·φ(sᵢ)`` and ``φ(s) = [clip(s, ±10), clip(s, ±10)², 1]``::
 
-1. **Dual.** With ``δᵢ = rᵢ - v·φ(sᵢ)`` (rllab's Bellman error ``r + v·(φ(s') - φ(s))`` with
-   ``φ(s') = 0`` after the single step) and ``φ`` the baseline features
-   ``[clip(s, ±10), clip(s, ±10)², 1]``, minimise over ``η ≥ 0`` and ``v``::
+    rllab:      g(η, v) = η ε + η log mean_i exp(δᵢ / η)  (+ (ridge/2)‖v‖²)
+    contextual: the same + v·mean_i φ(sᵢ)
 
-       rllab:      g(η, v) = η ε + η log mean_i exp(δᵢ / η)
-       contextual: g(η, v) = η ε + η log mean_i exp(δᵢ / η) + v·mean_i φ(sᵢ)
+then the **policy** over all its parameters: minimise ``-mean_i wᵢ log π(aᵢ|sᵢ)``,
+``wᵢ = exp(δᵢ/η - max_j δⱼ/η)``, or with ``kl_penalty = α > 0``
+``-Σ_i qᵢ log π(aᵢ|sᵢ) + α mean_i KL(π_old‖π)``, ``q = w / Σw``.
 
-   plus ``(ridge/2)‖v‖²`` when ``ridge > 0``. ε = 0.5, η₀ = 15, v₀ ~ U[0, 1), warm-started from
-   the previous iteration.
-2. **Policy.** Weighted maximum likelihood: minimise ``-mean_i wᵢ log π(aᵢ|sᵢ)`` over all policy
-   parameters, ``wᵢ = exp(δᵢ/η - max_j δⱼ/η)``, starting from the current parameters. With
-   ``kl_penalty = α > 0`` the loss is ``-Σ_i qᵢ log π(aᵢ|sᵢ) + α mean_i KL(π_old(·|sᵢ)‖π(·|sᵢ))``
-   with the normalised weights ``q = w / Σw``.
-
-Variants (``dual=``):
-
-- ``"rllab"`` (default, *faithful*): rllab's dual, which omits the initial-state term
-  ``v·mean φ(s₀)``. For episodic data it is unbounded below: φ holds a constant feature, and
-  ``g(η, v + t·e_const) = g(η, v) - t`` for every t (a known rllab bug). L-BFGS-B
-  just walks down that direction and along the other features, so the weights end up set by
-  ``v·φ(s)`` rather than by the rewards: REPS then does not learn (paper Table I: REPS ≈ 0).
-- ``"contextual"``: adds ``v·mean φ(s)``, the contextual-REPS dual (Kupcsik et al. 2013;
-  Deisenroth et al. 2013): the weights then solve ``max E_q[r]`` s.t. ``KL(q‖p) ≤ ε`` with the
-  state-feature mean of q matched to the samples', and at the dual optimum ``KL(q‖uniform) = ε``.
-  The constant feature is invariant under this dual. Alone it is not enough: with
-  ``n ≤ 2·state_dim + 1`` (25 episodes of 16-D states, 33 features) feature matching only admits
-  uniform weights, the dual has no finite minimiser and ``weights_kl`` misses ε; and the
-  unregularised M-step fits the 1.3k–1.8k MLP parameters to 25 weighted samples (on 16-D states
-  the policy's KL to the old one is ≈ 2e3 after the first update, σ falls to ≈ 0.1), so μ(s)
-  overfits: the bandit's expected reward falls, in 12 of 12 seeds.
-
-``CORRECTED["reps"]`` in :mod:`dppt.algos` (*corrected*) is ``dual="contextual", ridge=1,
-kl_penalty=1``:
-
-- ``ridge``: ``(ridge/2)‖v‖²`` is the convex conjugate of a quadratic penalty
-  ``‖E_q φ - mean φ‖² / (2·ridge)`` on the feature mismatch, i.e. the dual of REPS with the
-  matching constraint relaxed, so the dual stays well-posed (strictly convex in v) with more
-  features than episodes; ∂g/∂η is unchanged, so ``KL(q‖uniform) = ε`` still holds at the optimum.
-- ``kl_penalty``: the M-step as a KL-regularised projection of the reweighted samples onto the
-  policy class, as in MPO's M-step (Abdolmaleki et al. 2018): 25 weighted samples do not
-  determine an MLP, so the new policy also stays close to the old one on the batch states.
-
-On the bandit (tests/test_reps.py, 12 seeds) it improves the initial policy's expected reward in
-every seed, by 3.6 (worst 1.8) for 2-D and 4.3 (worst 3.3) for 16-D states, with
-``KL(q‖uniform) = ε`` to 1e-4 in every update.
-
-On the synthetic bandit (tests/test_reps.py) the rllab dual falls to -1e14…-1e53 within the first
-update, with η and v of the same magnitude, and reweighting with shuffled rewards gives the same
-weights; the contextual dual converges with ``KL(q‖uniform) = ε`` to 1e-5.
-
-The solves run with scipy's OpenBLAS on one thread (``single_threaded_scipy_blas``), so results do
-not depend on the machine's thread count, and L-BFGS-B's tiny BLAS calls avoid a 40-80x slowdown
-measured on a busy 2-core machine.
-
-η is bounded below by ``1e-8`` instead of rllab's 0, where ``δ/η`` is undefined.
-
-Diagnostics: ``eta``, ``dual_before``, ``dual_after``, ``v_norm``, ``weight_entropy`` (nats of the
-normalised weights; ``log n`` is uniform), ``weights_kl`` (``KL(q‖uniform) = log n - entropy``),
-``loss_before``, ``loss_after`` (weighted negative log-likelihood, plus the KL term with
-``kl_penalty``), plus ``kl`` and ``policy_std``.
+``dual="rllab"`` (default, *faithful*) is unbounded below for one-step episodes;
+``CORRECTED["reps"]`` is ``dual="contextual", ridge=1, kl_penalty=1`` (docs/design.md §7,
+*Faithful and corrected variants*; measurements in docs/decisions.md, *REPS*). Diagnostics:
+``eta``, ``dual_before``/``dual_after``, ``v_norm``, ``weight_entropy`` (nats), ``weights_kl``
+(``KL(q‖uniform)``), ``loss_before``/``loss_after`` (M-step loss), ``kl``, ``policy_std``.
 """
 
 from __future__ import annotations

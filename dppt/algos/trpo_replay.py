@@ -1,34 +1,21 @@
-"""TRPO that learns from every past attempt (beyond the paper; docs/design.md §7).
+"""TRPO that learns from every past attempt (beyond the paper; docs/design.md §7, *Data-efficient
+policy search*). :class:`ReplayTRPO` keeps all attempts and differs from faithful TRPO
+(:mod:`dppt.algos.trpo`) in three ways:
 
-Faithful TRPO (``dppt.algos.trpo``) learns from the last batch only: 12 attempts on the robot,
-25 in reaching, advantages from rllab's linear baseline fit to the previous batch. Every attempt
-is a robot motion, so this variant keeps them all and changes three things:
+1. **Value over the history.** ``V(s) = φ(s)·c``, ridge regression (``value_ridge``) of every
+   past reward on ``φ(s) = [s, s², 1]``; advantages ``A = r - V(s)``, z-scored over the history.
+2. **Off-policy surrogate.** Attempt i, drawn from its iteration's policy β_i, is weighted by
+   ``ρᵢ = min(π_old(aᵢ|sᵢ) / β_i(aᵢ|sᵢ), truncation)`` (ACER, Wang et al. 2017):
+   ``L(θ) = mean_i π_θ(aᵢ|sᵢ)/π_old(aᵢ|sᵢ) · ρᵢ Aᵢ``; TRPO's step and line search
+   (``TRPO.step``) bound the mean KL over the history's states by ``max_kl``.
+3. **σ by covariance adaptation** (``std_rule="cma"``, PPO-CMA, Hämäläinen et al. 2020): before
+   the step, σ² per action dimension is the A-weighted spread of the positive-advantage actions
+   of the last ``std_history`` iterations around the current mean, and the step moves μ only;
+   ``std_rule="trust_region"`` lets the step move σ too, as faithful TRPO.
 
-1. **Value over the history.** ``V(s) = φ(s)·c``: ridge regression (``value_ridge``) of every
-   past reward on the features of rllab's baseline, ``φ(s) = [s, s², 1]``. The advantages
-   ``A = r - V(s)`` are z-scored over the history (rllab's ``center_adv``).
-2. **Off-policy surrogate.** Attempt i was drawn from the policy of its iteration, β_i, and
-   enters the surrogate with the truncated importance weight
-   ``ρᵢ = min(π_old(aᵢ|sᵢ) / β_i(aᵢ|sᵢ), truncation)`` (truncated importance sampling as in
-   ACER, Wang et al. 2017, ICLR; reusing past samples in a trust-region step as in POIS, Metelli
-   et al. 2018, NeurIPS): ``L(θ) = mean_i π_θ(aᵢ|sᵢ)/π_old(aᵢ|sᵢ) · ρᵢ Aᵢ``, whose gradient at
-   θ_old is the importance-sampled policy gradient over the history. TRPO's natural-gradient
-   step and line search (``TRPO.step``) then bound the mean KL over the history's states by
-   ``max_kl``.
-3. **Exploration by covariance adaptation** (``std_rule="cma"``, PPO-CMA, Hämäläinen et al.
-   2020, IEEE MLSP): before the mean's step, σ² is set per action dimension to the
-   advantage-weighted spread of the positive-advantage actions of the last ``std_history``
-   iterations around the current mean (CMA-ES's rank-μ update), and the step moves μ only. A
-   trust region that also moves σ (``std_rule="trust_region"``, as faithful TRPO) narrows σ by
-   only a few per cent per iteration, so after 15 iterations the attempts still explore far from
-   μ(s), which is what Tables I and II score.
-
-The defaults (``max_kl=0.1``, ``value_ridge=1``, ``truncation=1``, ``std_rule="cma"``,
-``std_history=3``) were fixed on reaching trials of another seed than Table I's and on the
-synthetic bandit (docs/design.md §7), before any robot-task run.
-
-Diagnostics: TRPO's, plus ``buffer`` (attempts used) and ``effective_attempts``
-(``(Σρ)² / Σρ²``, how many of them the importance weights keep).
+Defaults (``max_kl=0.1``, ``value_ridge=1``, ``truncation=1``, ``std_rule="cma"``,
+``std_history=3``) and the sweep that fixed them: docs/design.md §7. Diagnostics: TRPO's, plus
+``buffer`` (attempts used) and ``effective_attempts`` (``(Σρ)² / Σρ²``).
 """
 
 from __future__ import annotations
