@@ -1,24 +1,18 @@
-"""Blind controllers: vision-free generators of the behaviour datasets (paper Sec. III-B).
+"""Blind controllers: vision-free generators of the behaviour datasets (paper Sec. III-B;
+docs/design.md §5, *Blind controllers*).
 
-The paper devised, per behaviour, a controller that "randomly generates action trajectories
-irrespective of state", by "demonstrating several motion samples to the robot and deriving a
-general model which produces similar motions". Ours:
+- ``grasp`` (also serves ``reach``): :func:`grasp_trajectories`, parametric
+  (:class:`GraspBlindConfig`): home posture → via point above a random table point → top-down
+  grasp posture by command 13, held while the gripper closes (command 14) → lift. Postures come
+  from IK of the tool frame interpolated on a grid (:class:`IKGrid`); segments are minimum-jerk.
+- ``throw``: :func:`throw_trajectories`, demonstration-based (:class:`ThrowBlindConfig`): a
+  random bilinear interpolation of the nine stored demonstrations (``THROW_DEMONSTRATIONS``, one
+  6-parameter swing per target of a 3 x 3 grid in the throw region, ``THROW_PARAMS``) plus a
+  small jitter of every parameter; :func:`record_throw_demonstrations` regenerates them.
 
-- ``grasp`` (also serves ``reach``): parametric. From the home posture to a via point above a
-  random table point, down to a top-down grasp posture by command 13, held while the gripper
-  closes (command 14), then lifted. Postures come from IK of the tool frame (hand pointing down),
-  interpolated on a precomputed grid; segments are minimum-jerk.
-- ``throw``: demonstration-based. Nine recorded demonstrations (``THROW_DEMONSTRATIONS``) aim at
-  a 3 x 3 grid of targets inside the throw task's region; each is one parameter vector of a
-  swing from the throwing posture (an aiming turn of the shoulder, then velocity bells of
-  shoulder, elbow and wrist around the fixed release at command 10), found by a scripted
-  demonstrator searching in ``sim`` (:func:`record_throw_demonstrations` regenerates them). The
-  "similar motions" interpolate between neighbouring demonstrations at random and jitter every
-  parameter a little, so the landings fill the region and centre on it.
-
-Every trajectory is smooth, within the velocity limits and keeps the commanded path inside the
-safety layer's soft position limits *by construction* (samples that would not are redrawn), so
-the safety layer never has to change a blind trajectory.
+Both return ``[n, 20, 7]`` joint-velocity commands (rad/s), smooth, within the velocity limits
+and keeping the commanded path inside the safety layer's soft position limits by construction
+(samples that would not are redrawn), so the safety layer never changes a blind trajectory.
 """
 
 from __future__ import annotations
@@ -45,8 +39,8 @@ class GraspBlindConfig:
     region: tuple[float, float, float, float] = (0.33, 0.67, -0.07, 0.47)  #: x0, x1, y0, y1
     grasp_height_jitter: float = 0.01  #: +- around the object's grasp height
     above: tuple[float, float] = (0.06, 0.12)  #: via point height above the grasp point
-    #: lateral jitter of the via point (small: each extra random degree of freedom the 5-D latent
-    #: must encode costs end-point accuracy; 3 cm gave 4.4 cm reconstruction error, 1 cm 1.9 cm)
+    #: lateral jitter of the via point; small, because each extra random degree of freedom the
+    #: 5-D latent must encode costs end-point accuracy (docs/design.md §5)
     via_offset: float = 0.01
     approach_steps: tuple[int, int] = (9, 11)  #: the via point is reached at one of these
     grasp_step: int = CLOSE_STEP - 1  #: at the grasp posture by here, held to CLOSE_STEP + 1
@@ -101,12 +95,8 @@ class ThrowBlindConfig:
     demonstrations: tuple[tuple[float, ...], ...] = THROW_DEMONSTRATIONS
     grid: tuple[int, int] = (3, 3)  #: demonstrations per row (x) and per column (y)
     #: standard deviation of the Gaussian jitter of each parameter around the interpolated
-    #: demonstration (about 1 cm of landing each). Small: the VAE scales each joint to unit
-    #: variance, so a joint that varies by jitter alone weighs as much as the aim and strength;
-    #: such jitter takes latent dimensions, and the decoder's average over the rest biases the
-    #: landings (demonstrations varying the elbow only, with lift and wrist jitter of 0.03 and
-    #: 0.05 rad/s and 0.1-command timing jitter: 1.7 cm reconstruction error against 1.1 cm,
-    #: paper profile; at the quick profile 2.4 cm and 1 of 2 seeds collapsed)
+    #: demonstration (about 1 cm of landing each); small, because the VAE scales each joint to
+    #: unit variance (docs/design.md §5; docs/decisions.md, *Blind controllers*)
     jitter: tuple[float, ...] = (0.01, 0.02, 0.01, 0.03, 0.03, 0.03)
     home: tuple[float, ...] = field(default_factory=lambda: tuple(THROW_HOME))
 
@@ -122,9 +112,9 @@ def _soft_ok(q0: np.ndarray, u: np.ndarray) -> np.ndarray:
 class IKGrid:
     """Top-down IK solutions on a grid of table points at a few heights, bilinearly interpolated.
 
-    Solving IK for every one of 10 000 random motions would take minutes; the solution field is
-    smooth (continuation from neighbouring grid points), so interpolation is accurate to a few mm,
-    and the dataset records where each motion really ended anyway.
+    ``region`` is (x0, x1, y0, y1) in metres, ``heights`` the grid's z values (m), ``step`` its
+    spacing (m). The solution field is smooth (each solve starts from its neighbour's), so
+    interpolation is accurate to a few mm; the dataset records where each motion really ended.
     """
 
     def __init__(self, region: tuple[float, float, float, float], heights: np.ndarray,
@@ -163,7 +153,7 @@ class IKGrid:
 
 @lru_cache(maxsize=4)
 def ik_grid(region: tuple[float, float, float, float], step: float) -> IKGrid:
-    """The IK grid of a region, built once per process (about 7 s at 2 cm)."""
+    """The IK grid of a region at spacing ``step`` (m), built once per process (cached)."""
     z_grasp = TABLE_Z + GRASP_HEIGHT
     return IKGrid(region, z_grasp + np.array([-0.02, 0.04, 0.10, 0.16]), step)
 

@@ -1,23 +1,18 @@
-"""The trajectory VAE whose decoder is the behaviour super-layer ``g_b`` (paper Sec. II, III-B).
+"""The trajectory VAE whose decoder is the behaviour super-layer ``g_b`` (paper Sec. II, III-B;
+docs/design.md §5, *VAE*).
 
-Architecture (paper, design.md §5): the 20x7 velocity trajectory is flattened to 140 values; encoder
-140 -> 1000 -> 500 (shared) then two 250-unit branches for the mean and the log-variance of a
-5-D latent; decoder 5 -> 250 -> 500 -> 1000 -> 140. Prior N(0, I); the decoder's *mean* output is
-``g_b(a)``.
+:class:`TrajectoryVAE`: a ``[B, 20, 7]`` joint-velocity trajectory (rad/s) is flattened to 140
+values; encoder 140 → 1000 → 500 (shared) → two 250-unit branches for the mean and log-variance
+of a 5-D latent; decoder 5 → 250 → 500 → 1000 → 140; ELU activations; prior N(0, I).
+``g_b(a)`` is the decoder's mean output (:meth:`TrajectoryVAE.decode`; :func:`decode` on numpy).
+Inputs are divided per joint by that joint's standard deviation over the training set (buffer
+``scale``, saved in the checkpoint).
 
-Choices the paper leaves open:
-- Inputs are scaled per joint: each joint's velocities are divided by that joint's standard
-  deviation over the training set (``scale`` buffer, saved in the checkpoint), so the wrist's
-  small motions weigh as much as the shoulder's.
-- Loss = sum of squared errors over the 140 scaled values / 2 + ``kl_weight`` x KL. A
-  ``kl_weight`` of 1 is the textbook VAE with unit output variance; we use a smaller value
-  (``VAEConfig.kl_weight``, documented there) because reconstructions must land within 2 cm, and
-  check that the prior still produces valid, covering trajectories (``dppt.behavior.evaluate``).
-- ELU hidden activations; Adam with cosine learning-rate decay; one torch thread (the
-  network is small: a second thread gains little and oversubscribes a busy 2-core machine).
-- ``device``/``precision`` (:mod:`dppt.hardware`): bf16 autocast of the matrix products where
-  the CPU has native bf16 (1.2× faster on one thread here), losses and weights in float32; the
-  trained model is returned on the CPU.
+:func:`train_vae` minimises ½ × the sum of squared errors over the 140 scaled values +
+``VAEConfig.kl_weight`` × KL, with Adam and cosine learning-rate decay on one torch thread,
+deterministic given ``VAEConfig.seed``. ``device``/``precision`` (:mod:`dppt.hardware`): bf16
+autocast of the matrix products where the device has native bf16, weights and losses in
+float32; the trained model is returned on the CPU, in eval mode.
 """
 
 from __future__ import annotations
