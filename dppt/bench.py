@@ -1,27 +1,18 @@
-"""``dppt bench``: speed and fidelity figures, each a ratio against a bare baseline measured in
-the same run (docs/design.md §10), never a timed unit test.
+"""``dppt bench``: speed and fidelity figures, each speed a ratio against a bare baseline measured
+in the same run, interleaved, best of several repeats (docs/design.md §10); no test times them.
 
-- ``rollout_ratio``: episodes/s of a task's batched ``execute`` (safety layer, control schedule,
-  initial states, scoring) over episodes/s of one bare ``mujoco.rollout`` call on the same model,
-  controls and threads.
-- ``render_ratio`` / ``render_ms``: observations/s of the task camera pipeline (render of the
-  550x350 crop, resize, noise, centre) over bare ``mujoco.Renderer`` frames/s of the paper's
-  50° 640x480 frame of the same scene; ``render_pipeline_ratio`` over bare frames/s of the
-  550x350 crop camera itself (the pipeline's own overhead).
-- ``sim_gap_cm``: mean end-effector distance between ``sim`` and ``robot`` after the same
-  blind-ish trajectories; ``clipped_fraction`` and ``joint_limit_violations`` over them.
-- ``trpo_update_ms``: one TRPO update on a 25-episode batch, 16-D state, 5-D action (with the
-  bare forward+backward of the same policy beside it).
-- ``perception_train_ratio``: training images/s of the real spatial-autoencoder loop over a bare
-  forward+backward+step of the same network on in-memory tensors, same batch size.
-- ``perception_train_speedup``: images/s of that loop under bf16 autocast + channels-last over
-  float32, same batches, same run (None where the CPU has no native bf16).
-- ``renders_per_robot_run``, ``robot_run_speedup`` (docs/design.md §8, *Render once*): the
-  Table II runs of the paper regime's grasping cell (every policy search, perception variant
-  and training world) for ``robot_seeds`` seeds, once through the per-trial path (every run
-  renders its own observations with tasks of its own) and once through the observation store
-  (cold: each scene rendered once, then the runs; warm: the runs again), in one process, the
-  same runs; seconds per run of each and renders per run.
+- ``rollout_ratio``: episodes/s of a task's batched ``execute`` over one bare ``mujoco.rollout``
+  call on the same model, controls and threads.
+- ``render_ms``, ``render_ratio``, ``render_pipeline_ratio``: the observation pipeline against
+  bare renders of the 640x480 frame and of the 550x350 crop camera (:func:`bench_render`).
+- ``sim_gap_cm``, ``clipped_fraction``, ``joint_limit_violations``: scripted trajectories in
+  ``sim`` and ``robot`` (docs/design.md §2).
+- ``trpo_update_ms`` beside ``policy_forward_backward_ms`` (:mod:`dppt.algos.benchmarks`).
+- ``perception_train_ratio``, ``perception_train_speedup``: :mod:`dppt.perception.train`.
+- ``renders_per_robot_run``, ``robot_run_speedup``: Table II runs through the per-trial path
+  and through the observation store (:func:`bench_robot_runs`; docs/design.md §8).
+
+:func:`run_bench` returns them as a dict (``quick``: smaller sizes).
 """
 
 from __future__ import annotations
@@ -92,7 +83,7 @@ def bench_rollout(n: int, repeats: int = 3, seed: int = 0) -> dict[str, float]:
 
 def bench_render(n: int, seed: int = 0) -> dict[str, float]:
     """Observation cost against two bare renderers of the same scene: the paper's 640x480
-    frame (``render_ratio``, what the pipeline once rendered and cropped) and the lean camera's
+    frame (``render_ratio``: the uncropped frame, as the paper's camera gives it) and the camera's
     own 550x350 render (``render_pipeline_ratio``: the pipeline's overhead alone)."""
     task = make_task("grasp", "robot")
     scene = task.make_scene(seed, "known")
@@ -152,8 +143,12 @@ def bench_limits(n: int, seed: int = 0) -> dict[str, int]:
 
 
 def bench_robot_runs(profile: str = "paper", seeds: int = 3) -> dict[str, Any]:
-    """The per-trial path against the observation store on the same Table II runs (see module
-    docstring); the store is a temporary one, the models come from the cache."""
+    """The paper regime's grasping cell of Table II (every policy search, perception variant and
+    training world) for ``seeds`` seeds of ``profile``, run once through the per-trial path (each
+    run renders its own observations) and once through a temporary observation store (cold: each
+    scene rendered once, then the runs; warm: the runs again), in one process; seconds per run of
+    each and renders per run. The models come from the cache.
+    """
     import tempfile
 
     protocol = make_protocol("robot_tasks", profile, tasks=["grasp"], regimes=["paper"],

@@ -1,32 +1,17 @@
 """The ``dppt`` command line: thin wrappers over the library, nothing else.
 
-Every experiment command runs its stage through :func:`dppt.reproduce.run_stage` (the one path
-from a protocol to its tables); its flags are derived from the stage's protocol dataclass
-(:mod:`dppt.protocols`): one ``--knob-name`` per field, None meaning the profile's value, and
-argparse rejects an unknown flag or a value of the wrong type before any work.
+Each experiment command (``STAGE_COMMANDS``: ``train-behavior``, ``train-perception``,
+``reaching``, ``robot-tasks``, ``robot-diagnostics``, ``regimes``, ``draws``) runs its stage
+through :func:`dppt.reproduce.run_stage`, with one ``--knob-name`` flag per field of the
+stage's protocol (:mod:`dppt.protocols`; unset: the profile's value). Also ``reproduce``
+(every stage and the reports), ``runs``, ``verify``, ``bench`` and ``render-scenes``
+(``dppt --help``). Outputs go where :func:`dppt.reproduce.runs.default_out` says (docs/design.md
+§9, *Where outputs go*); ``--reuse-outputs`` reads a stage's outputs for the protocol asked
+instead of recomputing what the cache lacks (:mod:`dppt.reproduce.reading`).
 
-    dppt train-behavior   [--profile P] [--behaviors ...] [--epochs N] ...   (behaviour VAEs)
-    dppt train-perception [--profile P] [--variants ...] [--epochs N] ...    (f_p)
-    dppt reaching         [--profile P] [--max-kl X] [--algorithms ...] ...  (Fig. 5, Table I)
-    dppt robot-tasks      [--profile P] [--seeds N] ...                      (Fig. 6, Table II)
-    dppt robot-diagnostics [--profile P] ...        (which layer limits Table II)
-    dppt reproduce        [--profile P] [--only STAGE ...] [--jobs N]        (everything)
-    dppt runs                                        (the ablation runs on this machine)
-    dppt verify [DIR] [--reference DIR|git:REV]      (a reproduction against the reference)
-    dppt bench [--quick] [--out FILE]                (speed and sim-to-robot gap)
-    dppt render-scenes [--out DIR]                   (the README's scene pictures)
-
-A bad knob (``nan``, ``inf`` included) exits with status 2 and a folder that cannot be
-written (``--out``, ``$DPPT_CACHE``: full, read-only, not a directory) with status 1, each with
-one line and before any work where it can be known then.
-
-A stage command and ``dppt reproduce`` recompute what the cache lacks (a fresh clone: every
-trial); ``--reuse-outputs`` reads a stage's outputs instead when its folder holds them for the
-protocol asked, whatever commit or hardware made them, and prints who made them.
-
-The paper profile with default knobs writes the committed ``results/<stage>/``; anything else
-writes to ``runs/<stage>/<hash>/`` (or ``--out``). Both are under the repository in a checkout
-and under the current working directory for an installed ``dppt`` (``dppt.io.workspace_root``).
+Exit status (:func:`main`): 2 for a bad flag or knob (unknown, ill-typed, ``nan``/``inf``),
+before any work; 1 for a folder that cannot be written (``--out``, ``$DPPT_CACHE``: a
+:class:`dppt.io.StorageError`, one line), and from ``verify`` when the reproduction disagrees.
 """
 
 from __future__ import annotations

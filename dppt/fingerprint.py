@@ -1,20 +1,14 @@
-"""Fingerprints of the package's own source code, so that cached work knows the code it ran.
+"""Fingerprints of the package's own source code, so that cached work knows the code it ran
+(docs/design.md §9, *Cache, checkpoints*).
 
-A cached model or trial is keyed by its config, its data and :func:`code_fingerprint` of the
-``dppt`` modules it executes: the modules named as roots and every ``dppt`` module they import,
-directly or not (found statically from the source, function-level imports included, together
-with the packages' ``__init__`` modules that importing them runs). Editing an algorithm then
-re-runs the trials that train with it, but retrains no behaviour or perception model (their
-modules never import the algorithms), and editing the reporting code (``dppt.reproduce``)
-changes no key at all (no experiment imports it).
-
-``exclude`` cuts the closure: an excluded module is neither hashed nor followed unless it is
-a root itself. The reaching and robot-task trials use it so that a trial depends on the one
-algorithm it trains with, not on all four that ``dppt.algos`` imports.
-
-The fingerprint is of each module's code, not its prose: the syntax tree with every docstring
-removed (:func:`code_text`; comments are not in the tree), so editing a docstring or a comment
-re-runs nothing, and every other edit, down to a constant, re-runs what executes it.
+:func:`code_fingerprint` ``(roots, exclude)`` is a 16-hex-digit hash of :func:`closure`: the
+``dppt`` modules named as roots and every ``dppt`` module they import, directly or not (found
+statically, function-level imports included, with the packages' ``__init__`` modules that
+importing them runs). An excluded module is neither hashed nor followed unless it is a root; the
+reaching and robot-task trials exclude the algorithms they do not train with. Each module
+contributes :func:`code_text`: its source without docstrings and comments, trailing blanks and
+blank lines, so a docstring or comment edit changes no fingerprint and any other edit, down to
+a constant, changes the fingerprint of every closure that contains the module.
 """
 
 from __future__ import annotations

@@ -1,25 +1,18 @@
-"""Small I/O helpers shared by every stage: atomic writes, config hashing, cache and provenance.
+"""Small I/O helpers shared by every stage: atomic writes, digests, cache, workspace, provenance.
 
-Every result file is written atomically (temp file + ``os.replace``) so an interrupted run never
-leaves a half-written table (design.md §10). Trained artefacts live in a cache outside git, keyed
-by a hash of their config, data and code (docs/design.md §9).
-
-Where files go depends on whether this copy of ``dppt`` runs from a checkout of its repository
-(:func:`in_checkout`) or was installed (``pip install``) into a researcher's own environment.
-In a checkout the cache is ``<repo>/.cache`` and outputs go under the repository
-(:func:`workspace_root`); installed, the cache is the user's cache directory
-(``$XDG_CACHE_HOME/dppt`` or ``~/.cache/dppt``) and outputs go under the current working
-directory, so nothing is ever written inside the installed package. ``$DPPT_CACHE`` overrides
-the cache in both cases.
-
-Integrity (docs/design.md §10): every cached artefact (checkpoint, dataset, trial file,
-observation) is written with :func:`write_artefact`, which stores a SHA-256 digest of its
-content beside it (``<file>.sha256``), and read back through :func:`verify_digest` or
-:func:`read_verified`, which raise :class:`CorruptArtefact` naming the file when the content no
-longer matches (``$DPPT_VERIFY=0`` skips the check, to measure its cost). Writes that fail for
-lack of space or permission raise :class:`StorageError`: one line naming the folder and what
-the error means. :func:`remove_stale_temporaries` deletes the temp files of writes that were
-killed.
+- Every file is written atomically (:func:`atomic_write`: temp file + ``os.replace``), so an
+  interrupted run never leaves a half-written file (docs/design.md §10). A write that fails for
+  lack of space or permission raises :class:`StorageError` naming the folder;
+  :func:`remove_stale_temporaries` deletes the temp files of killed writes.
+- Every cached artefact is written by :func:`write_artefact` with its SHA-256 beside it
+  (``<file>.sha256``) and read through :func:`verify_digest` or :func:`read_verified`, which
+  raise :class:`CorruptArtefact` naming the file on a mismatch (``$DPPT_VERIFY=0`` skips the
+  check). docs/design.md §9, *Cache, checkpoints*.
+- Where files go (docs/design.md §9, *Where outputs go*): :func:`workspace_root` (the repository
+  in a checkout, :func:`in_checkout`; else the working directory) and :func:`cache_dir`
+  (``$DPPT_CACHE``, else ``<repo>/.cache`` or the user's XDG cache directory).
+- Keys and provenance: :func:`config_hash`, :func:`git_commit`, :func:`machine`,
+  :func:`cpu_model`, :func:`cpu_isa`, :func:`library_versions`.
 """
 
 from __future__ import annotations

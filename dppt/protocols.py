@@ -1,24 +1,17 @@
-"""One frozen config per experiment protocol: every knob a researcher would ablate.
+"""One frozen config per experiment protocol: every knob a researcher would ablate (docs/design.md
+§9, *Protocols and profiles*).
 
-Each stage of the reproduction (behaviour, perception, reaching, robot tasks) runs one
-*protocol*, a frozen dataclass whose defaults are the paper's values (or, where the paper is
-silent, the documented choice of ``docs/design.md``). A *profile* is a named set of size
-overrides of those dataclasses, all in one registry (:data:`PROFILES`): ``paper`` (the paper's
-sizes, the committed results), ``quick`` (minutes) and ``tiny`` (the test suite). Profiles change
-sizes only, never code paths.
+``PROTOCOLS`` maps each stage (``behavior``, ``perception``, ``reaching``, ``robot_tasks``,
+``regimes``, ``draws``) to its frozen dataclass, whose defaults are the paper's values (or the
+documented choices of ``docs/design.md``). A *profile* (:data:`PROFILES`: ``paper``, ``quick``,
+``tiny``) overrides sizes only, never code paths.
 
 :func:`make_protocol` is the one way to build a protocol: the profile's sizes, then the caller's
-knobs, each validated against the dataclass (an unknown name or a value of the wrong type is a
-ValueError naming it and the allowed names or type) before any work. The command line
-(``dppt.cli``) and the notebooks' parameter cells are derived from these fields. Every float
-knob must be finite (``inf``, ``-inf`` and ``nan`` are refused) and ``> 0`` (``>= 0`` for those
-of :data:`ZERO_ALLOWED`).
-
-A protocol that equals the paper profile's defaults is the *reference* run: only it writes the
-committed ``results/<stage>/``; any other writes to ``runs/<stage>/<hash>/``
-(:func:`is_reference`, :func:`protocol_hash`).
-
-This module imports nothing heavy, so the command line parses without torch or MuJoCo.
+knobs, each checked against the dataclass before any work; an unknown name, a wrong type, a
+non-finite float, a negative number or a zero float (outside :data:`ZERO_ALLOWED`) is a
+ValueError naming the knob. The paper profile with default knobs is the *reference* run
+(:func:`is_reference`); :func:`protocol_hash` names any other. This module imports nothing
+heavy, so the command line parses without torch or MuJoCo.
 """
 
 from __future__ import annotations

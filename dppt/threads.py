@@ -12,9 +12,9 @@ import torch
 def torch_threads(n: int) -> Iterator[None]:
     """torch on ``n`` threads inside the block, the previous count restored afterwards.
 
-    Small networks (the policy, the VAE) and single images (the camera's resize) run faster on
-    one thread on this 2-core machine: torch's idle OpenMP workers otherwise spin on the cores
-    that the renderer and the other jobs need, and float32 sums depend on the thread count.
+    Used with ``n = 1`` around small networks (the policy, the VAE) and single images (the camera's
+    resize): float32 sums then do not depend on the thread count, and torch's idle OpenMP workers do
+    not spin on the cores the renderer and other jobs need (docs/design.md §10).
     """
     before = torch.get_num_threads()
     torch.set_num_threads(n)
