@@ -1,20 +1,17 @@
-"""Observations rendered once: scene streams, the observation store, the process's tasks.
+"""Observations rendered once: scene streams, the observation store, the process's tasks
+(docs/design.md §8, *Render once*).
 
-An observation does not depend on the policy: the image of a scene, hence its state
-``s = f_p(o)``, is fixed by the task, the world, the object placement, the distractor condition,
-the scene's seed and the camera. So (docs/design.md §8, *Render once*):
+An observation does not depend on the policy, so:
 
-- training scenes come from their own stream per (task, placement, condition, seed,
+- training scenes come from a stream of their own per (task, placement, condition, seed,
   iteration) (:func:`training_batch`), not from the policy search's generator: every policy
-  search and perception variant of a seed sees the same attempts' scenes (common random
-  numbers, which pair the comparisons between them);
-- the states of a :class:`Batch` of scenes are stored once per ``f_p`` model under
+  search, perception variant and world of a seed meets the same scenes (common random numbers);
+- the states ``[n, 16]`` (float64) of a :class:`Batch` are stored once per ``f_p`` model under
   ``<cache>/observations/`` (:class:`Observer`), keyed by the batch, the render code's
-  fingerprint and the perception model's cache key, each with its digest; a truncated or
-  altered entry is reported and rebuilt;
-- :func:`fill` renders each missing batch once and encodes it with every perception model that
-  needs it (the robot stages call it before their trials);
-- tasks, with their renderer and rollout pool, live for the process (:func:`shared_task`).
+  fingerprint and the perception model's cache key (:func:`perception_key`), each with its
+  digest; a truncated or altered entry is reported and rebuilt (:func:`load_entry`);
+- :func:`plan_fill` and :func:`run_fill` render each missing batch once and encode it with every
+  perception model that needs it; tasks live for the process (:func:`shared_task`).
 """
 
 from __future__ import annotations

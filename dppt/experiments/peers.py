@@ -1,21 +1,18 @@
 """Peer implementation for the reaching experiment: sb3-contrib's TRPO (docs/design.md §8).
 
-Needs the optional ``peers`` extra (sb3-contrib, stable-baselines3, gymnasium); this module
-imports them at the top, so import it lazily (:func:`dppt.experiments.reaching.run_trial` does,
-after :func:`~dppt.experiments.reaching.peers_missing` said they are there).
+Needs the optional ``peers`` extra (sb3-contrib, stable-baselines3, gymnasium), imported at the
+top, so import this module lazily (as :func:`dppt.experiments.reaching.run_trial` does, after
+:func:`~dppt.experiments.reaching.peers_missing`).
 
-Same task, state, reward, behaviour decoder, targets and budget as our algorithms: a gymnasium
-one-step environment (:class:`OneStepReachEnv`) whose observation is the normalised 2-D target,
-whose action is the 5-D latent (a ``Box(-10, 10)``: the N(0, I) prior lies well inside, so sb3's
-clipping to the box never binds in practice), executed through ``g_b`` in ``sim`` with the trial's
-reward. ``n_steps = batch_size = 25`` episodes per update and ``total_timesteps = 15 x 25``; the
-training targets come in consecutive random permutations, as for our algorithms. Everything else
-is sb3-contrib's default: a (64, 64) tanh MLP policy with orthogonal init and log-std 0 (std 1),
-a learned value function (10 Adam steps per update, lr 1e-3) instead of rllab's linear baseline,
-GAE(0.99, 0.95) (one-step episodes: the advantage is ``r - V(s)``), normalised advantages,
-target KL 0.01, 15 conjugate-gradient steps with damping 0.1 and 10 line-search steps × 0.8.
-Episodes run one at a time (a gymnasium env steps one episode), so a trial costs about twice
-the batched ones.
+:class:`OneStepReachEnv` is a gymnasium one-step environment with the trial's task, state
+(the normalised 2-D target), reward, behaviour decoder and targets: the action is the 5-D latent
+(``Box(-10, 10)``, far outside the N(0, I) prior, so sb3's clipping does not bind), executed
+through ``g_b`` in ``sim``. :func:`train_sb3_trpo` trains with ``n_steps = batch_size = 25`` and
+``total_timesteps = 15 x 25``, the training targets in consecutive random permutations;
+everything else is sb3-contrib's default ((64, 64) tanh MLP, orthogonal init, log-std 0, a
+learned value function with 10 Adam steps of lr 1e-3 per update, GAE(0.99, 0.95), normalised
+advantages, target KL 0.01, 15 CG steps, damping 0.1, 10 line-search steps × 0.8). Episodes
+run one at a time (a gymnasium environment steps one episode).
 """
 
 from __future__ import annotations

@@ -1,64 +1,21 @@
-"""The simulated reaching experiment: Fig. 5 and Table I of the paper (Sec. IV-B; design.md §4, §8).
+"""The simulated reaching experiment: Fig. 5 and Table I of the paper (Sec. IV-B; docs/design.md
+§8, *Reaching*).
 
-The network is the policy super-layer π'(s) followed by the frozen *grasp* behaviour decoder g_b
-("the reaching task utilizes the same behavior model as the grasping task", paper Sec. IV-B);
-there is no perception layer: the state is the 2-D target. Episodes run in the ``sim`` world
-(:class:`dppt.sim.tasks.reach.Reach`), rewards in decimetres (docs/design.md §4).
+The network is π'(s) followed by the frozen *grasp* decoder ``g_b``, without perception: the
+state is the 2-D target mapped to [-1, 1]² over ``Reach.region`` (:func:`normalise`). Episodes
+run in the ``sim`` world, rewards in decimetres (docs/design.md §4). One *trial* per
+(algorithm, variant, reward type, trial) (:class:`TrialConfig`, :func:`plan`):
+:func:`run_trial` trains π' by Algorithm 1 on the trial's training targets
+(:func:`trial_targets`: 25 training and 25 novel targets, seeded by ``(seed, trial)`` alone, so
+every algorithm and variant of trial k shares them and its initial policy) and scores the
+deterministic policy μ(s) on both target sets with both rewards; it is a pure function of its
+config. Variants (``faithful``, ``corrected``, ``sb3_contrib``, ``no_behavior``, ``plus``):
+docs/design.md §8. :func:`references` gives the untrained policy and the decoder's ceiling.
 
-Protocol (paper Sec. IV-B, Algorithm 1), one *trial* per (algorithm, variant, reward type, trial)::
-
-    training, novel = trial_targets(seed, trial)        # 25 + 25 targets, disjoint, seeded
-    for iteration in range(15):                         # Algorithm 1 (dppt.algos.train_policy)
-        s = normalise(targets in a random order)        # one episode per training target
-        a ~ π'(s);  u = g_b(a);  r = reward(run u in sim)
-        update π' with (s, a, r)                        # TRPO, VPG, REPS or CEM
-    for targets in (training, novel):                   # Table I
-        run g_b(μ(s)) once per target, score it with both reward types
-
-Choices the paper leaves open (docs/design.md §8 asks to write them down):
-
-- **State**: the target's table (x, y), mapped per axis to [-1, 1] over the target region
-  ``Reach.region`` (:func:`normalise`), so the policy's inputs are O(1) like the N(0, I) prior.
-- **Targets**: per trial, 25 training targets uniform in ``Reach.region`` and 25 novel targets
-  uniform in the same region, each at least ``NOVEL_MIN_DISTANCE`` (1 cm) from every training
-  target. Every iteration runs each training target once, in a fresh random order. The number
-  of *distinct* training targets is a knob (``training_targets``: the first k of the 25, each
-  then repeated to fill the 25 episodes of an iteration; the novel targets stay the same), which
-  the paper leaves open and the regime map varies.
-- **Seeds**: a trial's targets and its seed (policy initialisation, episode order, action noise,
-  REPS' v₀, CEM's samples) depend only on ``(seed, trial)``, so every algorithm and variant of
-  trial k sees the same targets and starts from the same N(0, I) policy (common random numbers).
-- **Table I's columns**: ``reward_type`` is the reward a policy is *trained* with (the Fig. 5
-  panel); the deterministic policy is scored with both rewards (``eval_reward``). The paper's
-  "continuous"/"discrete" columns are read as the rows with ``eval_reward == reward_type``; the
-  ``paper`` column is filled there (faithful variant only).
-- **Intervals**: the Student-t 95 % interval over trials of the mean over trials of each
-  trial's mean over targets (:func:`dppt.stats.t_interval`, docs/design.md §11).
-
-Variants (``variant`` column):
-
-- ``faithful``: rllab's defaults (the paper), all four algorithms;
-- ``corrected``: REPS with the contextual dual, CEM searching its output layer with 10 elites
-  (``dppt.algos.CORRECTED``);
-- ``sb3_contrib``: a peer, sb3-contrib's TRPO with its own defaults on a gymnasium one-step env
-  with the same task, state, reward, decoder, targets and budget (:mod:`dppt.experiments.peers`;
-  skipped with a message when the optional ``peers`` extra is not installed);
-- ``no_behavior``: the ablation the paper argues but never shows: faithful TRPO directly over the
-  140-D trajectory space, without the behaviour layer. The action ``a ∈ R^140`` is the trajectory
-  ``u = a.reshape(20, 7) · scale``, ``scale`` the behaviour data's per-joint velocity std (the VAE's
-  input scaling), so the initial N(0, I) policy explores velocities of the data's magnitude;
-- ``plus``: the data-efficient algorithms beyond the paper (``PLUS_ALGORITHMS``: ``trpo_replay``
-  and ``more``), each with its own default configuration, fixed on reaching trials of another seed
-  (docs/design.md §7) and not touched by the protocol's TRPO knobs.
-
-Beyond the paper the ``paper`` profile runs 10 trials (the first 3 are exactly the 3-trial
-protocol's). Outputs (:func:`write_outputs`) under ``results/reaching/``: ``curves.csv`` (Fig. 5),
-``evaluation.csv`` (per trial), ``table1.csv`` and ``table1.md`` (Table I beside the paper's),
-``references.csv`` (the untrained policy and the decoder's coverage ceiling, :func:`references`),
-``targets.csv``, ``fig5.png`` (faithful, as the paper), ``fig5_extended.png`` (every variant) and
-``provenance.json``.
-Each trial is a pure function of its :class:`TrialConfig` (:func:`run_trial`, top level and
-picklable), so an orchestrator can run and cache trials one by one.
+Tables: :func:`table1` (each policy under the reward it was trained with, Student-t 95 %
+intervals over trials, the paper's value beside the faithful rows); :func:`write_outputs` writes
+``curves.csv``, ``evaluation.csv``, ``table1.csv``, ``table1.md``, ``references.csv``,
+``targets.csv``, ``fig5.png``, ``fig5_extended.png`` and ``provenance.json``.
 """
 
 from __future__ import annotations
@@ -363,9 +320,9 @@ class TrialResult:
 def run_trial(config: TrialConfig) -> TrialResult:
     """Train one policy (Algorithm 1) and evaluate its deterministic version (Table I).
 
-    A pure function of ``config``: torch runs single-threaded (the policy nets are tiny and
-    thread start-up on a busy 2-core machine costs more than it saves), MuJoCo stays batched
-    and multi-threaded.
+    A pure function of ``config``: torch runs on one thread (the policy networks are tiny, and
+    float sums then do not depend on the thread count); MuJoCo stays batched and multi-threaded.
+    Returns the trial's Fig. 5 curves and Table I evaluation rows (:class:`TrialResult`).
     """
     start = time.perf_counter()
     c = config

@@ -1,23 +1,18 @@
-"""The regime map: in which regime does the paper's claim hold? (beyond the paper; design.md §8)
+"""The regime map: in which regime does the paper's claim hold? (beyond the paper; docs/design.md
+§8, *Regime map*)
 
-The paper reports one configuration per experiment and leaves open factors that turn out to
-decide its results: how widely the object is placed on the table, how many distinct targets the
-reaching policy trains on, the TRPO step size and the budget. This module measures them:
+- **Robot tasks** (:func:`robot_runs`; Table II's network, ``robot`` world, no distractors):
+  task × placement (``fixed``, ``pm3cm``, ``pm10cm``, ``whole_region``) × TRPO step size ×
+  seed. Each run is trained for the largest budget and its deterministic policy scored on the
+  same ``n_eval`` fresh scenes after every budget (``budget_factors`` × 15 iterations), which
+  gives each budget's score exactly as a run of that length would.
+- **Reaching** (:func:`reaching_trials`; Table I's faithful TRPO, continuous reward): distinct
+  training targets × step size × trial, scored on the trial's training and novel targets.
 
-- **robot tasks** (Table II's network: ``f_p`` → ``π'`` → ``g_b``, robot world, no distractors):
-  placement {fixed, ±3 cm, ±10 cm, whole region} × TRPO step size × seed, each run trained for
-  the largest budget and its deterministic policy evaluated on the same fresh scenes after
-  every budget (180, 360 and 720 attempts at the paper's sizes): one run gives the three
-  budgets' scores, exactly as three runs of those lengths would (:func:`robot_runs`);
-- **reaching** (Table I's TRPO, continuous reward): distinct training targets {1, 5, 25} × step
-  size × trial, scored on the trial's training targets and on its 25 novel targets
-  (:func:`reaching_trials`).
-
-All other sizes are those of the ``robot_tasks`` and ``reaching`` protocols of the same profile.
-Outputs (:func:`write_outputs`): ``robot.csv`` (one row per task, placement, budget, step size
-and seed), ``robot_curves.csv`` (the stochastic policy's reward per iteration), ``reaching.csv``,
-``robot_heatmap.png`` and ``reaching_heatmap.png`` (the paper's value marked) and ``reading.md``,
-a short reading generated from the numbers.
+All other sizes are the ``robot_tasks`` and ``reaching`` protocols' of the same profile.
+:func:`write_outputs` writes ``robot.csv`` (``ROBOT_COLUMNS``), ``robot_curves.csv``,
+``reaching.csv`` (``REACHING_COLUMNS``), ``robot_heatmap.png``, ``reaching_heatmap.png`` and
+``reading.md`` (:func:`reading`, generated from the numbers).
 """
 
 from __future__ import annotations

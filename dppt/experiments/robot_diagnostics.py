@@ -1,20 +1,17 @@
-"""Which layer limits the robot tasks? Measurements that need no perception model.
+"""Which layer limits the robot tasks? Measurements that need no perception model (docs/design.md
+§8, *Diagnosis*).
 
-Table II can fall short of the paper for three reasons, one per super-layer. Perception is
-measured by its own stage (the read-out error of ``results/perception``). The other two:
-
-- ``behaviour_ceiling``: for fresh scenes, the best of ``n_prior`` decoded prior samples,
-  chosen by where it would act (grasp: the tool frame at closing time; throw: where the ball
-  first lands), found by executing every sample once on the empty table, then executed with
-  the object. Chosen from ``robot`` executions it is what a perfect policy over this decoder
-  could get; chosen from ``sim`` executions, the same without any adaptation to the robot.
+- ``behaviour_ceiling``: on fresh scenes, the best of ``n_prior`` decoded prior samples, chosen
+  by where it acts on the empty table (grasp: the tool frame at closing time; throw: the ball's
+  first landing), then executed with the object. Chosen from ``robot`` executions: what a
+  perfect policy over this decoder could get; from ``sim`` executions: the same without
+  adaptation to the robot.
 - ``oracle_trpo``: the paper's protocol (faithful TRPO, ``n_iterations`` x 12 attempts) with
-  the perception layer replaced by the object's true table position (normalised to [-1, 1]
-  over the task region): what policy search achieves with perfect perception; run at the
-  paper's budget and at four times it, to tell a budget limit from a search that stalls.
+  ``f_p`` replaced by the object's true table position (normalised to [-1, 1] over the task
+  region), at the paper's budget and at ``diagnosis_budget_factor`` times it.
 
-``dppt robot-diagnostics`` prints the table; ``dppt reproduce`` writes it as
-``results/robot_tasks/diagnosis.csv`` beside Table II.
+:func:`plan` gives the measurements and :func:`diagnose` runs one; the robot stage writes them
+to ``results/robot_tasks/diagnosis.csv``.
 """
 
 from __future__ import annotations

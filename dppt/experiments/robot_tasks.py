@@ -1,35 +1,21 @@
-"""Grasping and ball throwing in the ``robot`` world: Fig. 6 and Table II (paper Sec. IV-C).
+"""Grasping and ball throwing in the ``robot`` world: Fig. 6 and Table II (paper Sec. IV-C;
+docs/design.md §8, *Robot tasks*).
 
-The full network maps one overhead image to a 2 s trajectory: ``f_p`` (spatial autoencoder,
-frozen) -> ``π'`` (16-D feature points -> 5-D action, trained here) -> ``g_b`` (the grasp or the
-throw VAE, frozen, trained on ``sim`` data only). Only the policy super-layer sees the robot.
+The full network maps one overhead image to a 2 s trajectory: ``f_p`` (frozen) → ``π'``
+(16 feature points → 5-D action, trained here by the run's policy search) → ``g_b`` (the task's
+VAE decoder, frozen). One *run* per (policy search, regime, task, seed, perception variant,
+training world) (:class:`RunConfig`, :func:`plan`; :func:`efficiency_plan` for the
+data-efficiency runs): :func:`run` trains π' for ``n_iterations`` × ``n_attempts`` attempts on
+the scenes of :func:`training_stream` and scores μ(s) on ``n_eval`` evaluation scenes per
+distractor condition (``CONDITIONS``: none, known, unknown and the held-out benchmark), the
+same scenes for every run of a seed (:func:`eval_seeds`). States come from the observation
+store (:mod:`dppt.experiments.observations`). Regimes: ``whole_region`` or ``paper``
+(``RobotTasksProtocol.paper_placement``). ``trained_in = sim`` trains with the nominal world
+and clean camera and evaluates unchanged in ``robot``.
 
-Protocol, one *run* per (task, seed, perception variant, training world)::
-
-    for iteration in range(15):                              # Algorithm 1, faithful TRPO
-        12 attempts: the iteration's scenes -> image o -> s = f_p(o) -> a ~ π'(s)
-                     -> u = g_b(a) -> run u on the robot -> reward (+2 / +1 / ...)
-        update π' with the 12 triples
-    Table II: the deterministic policy μ(s), 12 fresh attempts each with no, known and
-    unknown distractors (placed physically in the scene), and (beyond the paper) with the
-    held-out benchmark's objects (dppt.perception.benchmark) on the same object positions
-
-Beyond the paper: ≥ 10 seeds (the paper ran one) with t intervals, the ``robust``
-perception variant, and a *sim-to-robot* row: the policy trained in ``sim`` (nominal dynamics,
-clean camera) and evaluated unchanged in ``robot`` (``trained_in = sim``), against the policy
-trained on the robot (``trained_in = robot``): what the policy layer absorbs.
-
-Placement regimes (``regime`` column): ``whole_region`` places the object uniformly over the
-task's region (``Task.region``), ``paper`` at the placement the paper's experiments most
-plausibly used (``RobotTasksProtocol.paper_placement``, ±3 cm around the region's centre; the
-argument is in docs/design.md §8).
-
-Choices: the training scenes of an iteration come from a stream of their own, and the
-evaluation scenes (seeded apart, ``EVAL_SEED_OFFSET``) are the same for every run of a seed, so
-policy searches, perception variants and conditions meet identical scenes (common random
-numbers; :mod:`dppt.experiments.observations` renders each once); the "paper" column of
-Table II is filled for the paper's configuration only (``perception_variant == "paper"``,
-``trained_in == "robot"``).
+Tables: :func:`table2` (mean over attempts and seeds with its t 95 % interval over seeds; the
+paper's ``PAPER_TABLE2`` beside the paper configuration), :func:`efficiency`,
+:func:`attempts_to_paper`; figures :func:`fig6`, :func:`efficiency_figure`.
 """
 
 from __future__ import annotations
