@@ -1,25 +1,16 @@
-"""A held-out distractor benchmark: procedural objects no training set ever shows.
+"""A held-out distractor benchmark: procedural objects no training set ever shows (beyond the
+paper; docs/design.md §6, *Held-out distractor benchmark*).
 
-The paper's Fig. 7 and Table II measure ``f_p`` against distractors it never saw (the "unknown"
-condition: −47 % throwing, −46 % grasping). Our ``unknown`` family is four fixed shapes, one of
-them near the object's colour, too few to say how ``f_p`` fails. The benchmark
-(docs/design.md §6):
-
-* **Objects.** ``N_OBJECTS`` = 40 procedural objects (``bench_<i>``) from :data:`BENCHMARK_SEED`
-  on their own random stream: 1-3 primitives each (box, sphere, cylinder, capsule, ellipsoid;
-  2-10 cm long, capsules up to 13 cm; stacked or side by side), 30 % with a two-colour checker
-  or gradient texture. Object ``i`` belongs to colour bin ``COLOUR_BINS[i % 4]``:
-  ``object_hue`` (hue within ±15° of the object's yellow), ``near_hue`` (15-45° from it),
-  ``table`` (within ±0.08 per RGB channel of the table) or ``other`` (≥ 45° from the yellow);
-  every colour of an object (both texture colours too) comes from its bin.
-* **Scenes.** For a held-out scene seed, the object stands where the ``none`` scene of that seed
-  puts it (so benchmark errors are paired with the other conditions) and 1-4 objects of one
-  colour bin (bin ``seed % 4``) stand on the table by the rule of ``Task.make_scene`` (x 0.3-1.6,
-  y -0.4-0.7 m, ≥ 12 cm from the object, ≥ 10 cm apart), in both task regions.
-* **Disjoint from training.** The ``paper`` variant trains on the ``known`` family only; the
-  ``robust`` variant's pool is drawn from the dataset seed on another stream with another name
-  prefix; :func:`check_disjoint` asserts that no training seed is the benchmark's and that no
-  benchmark object equals a training object (tests/test_benchmark.py).
+- **Objects** (:func:`benchmark_objects`): ``N_OBJECTS`` procedural objects (``bench_<i>``)
+  from ``BENCHMARK_SEED`` on their own stream ``BENCHMARK_STREAM``, 1-3 primitives each;
+  object ``i`` has colour bin :func:`colour_bin` ``(i)`` (``COLOUR_BINS[i % 4]``: ``object_hue``,
+  ``near_hue``, ``table``, ``other``; :func:`dppt.perception.dataset.bin_colour`).
+- **Scenes** (:func:`benchmark_scene`): for a held-out scene seed, the object where the ``none``
+  scene of that seed puts it (errors paired with the other conditions) and 1-4 objects of bin
+  ``seed % 4`` placed by the rule of ``Task.make_scene``, in both task regions.
+- **Disjoint from training** (:func:`check_disjoint`, tests/test_benchmark.py): no training
+  seed is the benchmark's and no benchmark object equals a training object.
+- :func:`summary`: median, p90 and ``share_over_3cm`` (errors above ``THRESHOLD_CM``).
 """
 
 from __future__ import annotations

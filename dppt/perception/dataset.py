@@ -1,69 +1,21 @@
-"""The perception training set: base renders expanded by displacement and distractors.
+"""The perception training set: base renders expanded by displacement and distractors (paper
+Sec. III-A; docs/design.md §6, *Training set*).
 
-Paper (Sec. III-A): 50 photos of the Pikachu at different places on the table, expanded to 5400
-images by "randomly displacing the Pikachu within few pixels and also overlaying a number of
-distractors at random positions"; the autoencoder reconstructs the *clean* image. Here:
+:func:`build_dataset` ``(DatasetConfig)`` renders (or loads from the cache) a
+:class:`PerceptionDataset` of ``n_base × n_variants`` images (paper: 50 × 108 = 5400):
 
-* **Base images.** ``n_base`` object positions rendered by the ``robot`` world's camera (its pose
-  error, dimmed lights and seeded pixel noise), split evenly between the two task regions that
-  share the perception model: ``grasp`` (x 0.40-0.60, y 0.00-0.40 m) and ``throw`` (x 0.8-1.2,
-  y 0.0-0.6 m); positions are a Latin hypercube in each region (even coverage with few images).
-  Grasp-region images show the arm tucked away (the grasp task's home; the raised throwing arm
-  would hide that region). The variants of a throw-region base image *alternate* between the
-  throw task's posture (arm raised, ball in the hand: what the throw policy sees) and the tucked
-  arm. Why (measured at the quick size, read-out error with known distractors): with the raised
-  arm only, the throw region was never learned (15-19 cm, chance level) with any initial
-  temperature (0.03-0.1), smoothness weight (0-0.01) or learning rate (1e-4-1e-3) tried, nor with
-  tucked-arm throw-region images as sequences of their own (17 cm), while the grasp region was
-  (0.6-1.3 cm, in some of those runs): the object-tracking filters lock onto the static,
-  high-contrast arm in throw images, and a static point costs nothing. Alternating postures
-  inside a sequence makes the arm a "distractor" for the smoothness penalty (the object did not
-  move, so a point that jumps to the arm is penalised): grasp 0.4-0.6 cm, throw 0.8-0.9 cm.
-* **Displacement** "within few pixels": every variant *re-renders* the scene with the object moved
-  (exact perspective, lighting and arm occlusion, no pasting). The offsets of a sequence are a
-  random walk in image pixels (Gaussian steps of ``shift_step_px``) kept inside a disc of
-  ``max_shift_px`` around the base, converted to table offsets through the projection's local
-  Jacobian. A walk rather than independent offsets because consecutive variants are the
-  "consecutive frames" of the smoothness penalty: with independent 3-px offsets, tracking the
-  object cost more in that penalty (8 points × 9 px² mean squared jump) than it gained in
-  reconstruction (the object is ~8 of the 3600 target pixels), and training settled on static
-  points.
-* **Distractors**: 1-4 bodies of the ``known`` family (``paper`` variant) at random table
-  positions, by the rule of :meth:`dppt.sim.tasks.base.Task.make_scene` (x 0.3-1.6, y -0.4-0.7 m,
-  ≥ 12 cm from the object, ≥ 10 cm apart), drawn afresh for every variant. The paper overlays
-  distractors on photos: the *composite* ``where(mask, distractor frame, clean frame)`` with
-  ``mask`` the exact pixels whose geom belongs to a distractor body. Because the renderer has no
-  shadows (design.md §3) every non-distractor pixel of the distractor frame is the clean frame's
-  pixel, so that composite *is* the distractor frame, pixel for pixel (the tests render the
-  segmentation and assert it), and the input is the distractor frame; the target is computed
-  from the clean frame alone, so no distractor pixel can reach it
-  (``tests/test_perception_data.py``).
-* **Input** = the camera pipeline (:func:`dppt.sim.camera.pipeline`) of the composite: central
-  crop, 200×200 bilinear resize, the robot world's seeded Gaussian pixel noise, per-image
-  mean-centring. Stored as the uint8 resized composite plus the noise seed (4× smaller than
-  float32); :meth:`PerceptionDataset.inputs` applies noise and centring exactly as the camera does.
-* **Target** = the clean displaced frame, central crop, area-averaged (anti-aliased: the object is
-  ~3 target pixels wide) to 60×60, ITU-R 601 luma in [0, 1], no noise.
-* **Sequences**: the variants of one base image form one sequence (``sequence_ids``) for the
-  smoothness penalty of :mod:`dppt.perception.train`.
+- ``n_base`` object positions seen by the ``robot`` camera, a Latin hypercube per base group
+  (``BASE_GROUPS``: the grasp region with the tucked arm; the throw region with variants
+  alternating between the raised throwing arm and the tucked arm);
+- each variant a re-render with the object moved along a random walk in image pixels
+  (``shift_step_px`` steps inside ``max_shift_px``) and 1-4 distractors placed by the rule of
+  ``Task.make_scene``: ``known`` bodies, or for ``robust`` also procedural objects, some
+  coloured as decoys (``decoy_fraction``, ``decoy_bins``);
+- inputs: the uint8 200×200 resized frame plus its noise seed (:meth:`PerceptionDataset.inputs`
+  applies the camera's noise and centring); targets: the clean frame, area-averaged to 60×60
+  luma in [0, 1]; ``sequence_ids``: one sequence per base image (the smoothness penalty's).
 
-``robust`` variant (beyond the paper; its own future work: "more images"). Each distractor slot is
-a ``known`` body with probability ``known_fraction`` and otherwise one of ``n_procedural``
-procedural objects: 1-3 random primitives (box, sphere, cylinder, capsule, ellipsoid; 1-4.5 cm
-half-sizes; stacked or side by side; random yaw), 30 % with a random two-colour checker or
-gradient cube texture. They are added as extra visual-only mocap bodies (``robust_<i>``) to a copy
-of the scene through ``mujoco.MjSpec`` and compiled into the same perturbed ``robot`` world.
-Colours: the first ``decoy_fraction`` of the pool are *decoys*, coloured by the ``decoy_bins`` in
-turn (:func:`bin_colour`: the object's yellow ±15°, hues 15-45° from it, the table's colour);
-every other colour (flat or texture) stays ``COLOUR_EXCLUSION`` (RGB distance) away from the
-``unknown`` family's and the object's colours. The decoys are what makes ``f_p`` survive unseen
-object-like distractors (measured on :mod:`dppt.perception.benchmark`, whose objects come from
-another seed and stream: docs/design.md §6); with them the ``unknown`` family is unseen in shape,
-no longer in colour.
-
-Datasets are cached outside git (``dppt.io.cache_dir()/perception``) under a key hashing the
-config, the generator version, the scene XML and the robot world, so changing any of them
-rebuilds; a content hash of the arrays keys the checkpoints trained on them.
+The cache key hashes the config, ``GENERATOR_VERSION``, the scene file and the ``robot`` world.
 """
 
 from __future__ import annotations
@@ -123,10 +75,10 @@ _GEOM_TYPES = {"box": mujoco.mjtGeom.mjGEOM_BOX, "sphere": mujoco.mjtGeom.mjGEOM
 
 @dataclass(frozen=True)
 class DatasetConfig:
-    """What the perception training set is made of (module docstring); defaults = paper size.
+    """What the perception training set is made of (docs/design.md §6); defaults = paper size.
 
-    ``n_base`` base positions (split between grasp and throw regions) × ``n_variants`` variants
-    each = ``n_base * n_variants`` images (50 × 108 = 5400 in the paper).
+    ``n_base`` base positions (split between the ``base_groups``) × ``n_variants`` variants each =
+    ``n_base * n_variants`` images (50 × 108 = 5400 in the paper).
     """
 
     variant: str = "paper"
@@ -445,7 +397,7 @@ class Frames:
     def composite(self) -> np.ndarray:
         """The paper's overlay ``where(mask, distractor frame, clean)``: without shadows it *is*
         the distractor frame, pixel for pixel (asserted in tests/test_perception_data.py), so
-        the dataset needs no segmentation render (a third of its rendering time)."""
+        the dataset renders no segmentation (docs/design.md §6)."""
         return self.distractor_frame
 
 

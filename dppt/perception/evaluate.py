@@ -1,25 +1,17 @@
-"""Evaluating ``f_p`` on real renders of the ``robot`` world (docs/design.md §6, Fig. 7).
+"""Evaluating ``f_p`` on real renders of the ``robot`` world (docs/design.md §6, *Evaluation*).
 
-Not composites: every evaluation image is a render of a scene built by
-:meth:`dppt.sim.tasks.base.Task.make_scene` with the object at a fresh random position in the
-task's region (seeds disjoint from anything the training set used; the training set's base
-positions come from another generator) and, for ``known`` and ``unknown``, 1-4 distractors of that
-family placed physically on the table (≥ 12 cm from the object). Both task regions are covered
-(``grasp`` with the arm tucked away, ``throw`` with the arm raised holding the ball), equally.
+:func:`render_eval_set` renders scenes built by ``Task.make_scene`` (not composites) with the
+object at fresh positions in both task regions (``grasp`` with the arm tucked, ``throw`` with
+the arm raised holding the ball): ``n_fit`` fit images per region without distractors
+(scene seeds from ``FIT_SEED0``) and ``n_eval`` held-out images per region and condition
+(``CONDITIONS``: none, known, unknown, benchmark; seeds from ``HELD_SEED0``, shared by the
+conditions, so their errors are paired).
 
-Read-out. For each task region, a linear map with a bias from the 16 features to the object's
-table position (x, y) is fit on ``n_fit`` ``none`` images and evaluated on ``n_eval`` held-out
-images of each condition; errors of the two regions are pooled for the medians. One read-out per
-region, not one for the whole table, because the camera's perspective is not affine over the
-0.4-1.2 m depth of both regions: even the *true* projected object centre, read out by one affine
-map over both regions, is off by ~1.8 cm median (by ~0.2 cm / ~0.5 cm within the grasp / throw
-region alone). A task's policy only ever sees its own region. The single-read-out figures and
-this geometric reference (``pixel_readout_cm``) are reported too.
-
-The held-out scenes of the three conditions share their seeds, so they have the same object
-positions (and ``known``/``unknown`` the same distractor positions): paired comparisons.
-Reconstruction loss is the MSE of the decoder's 60×60 output against the clean target of the
-same scene (rendered without distractors), per condition.
+:func:`evaluate` fits one linear read-out per region from the 16 features to the object's
+table (x, y) (:mod:`dppt.perception.readout`) and returns the held-out errors in cm (median and
+p90 pooled over regions, per region, per benchmark colour bin; also a single read-out over both
+regions and its geometric reference ``pixel_readout_cm``) and the reconstruction loss against
+the clean target per condition. :func:`feature_figure` and :func:`failure_figure` draw Fig. 7.
 """
 
 from __future__ import annotations

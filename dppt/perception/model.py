@@ -34,12 +34,9 @@ def perception_model(variant: str, protocol: PerceptionProtocol | str = "paper"
     """The training set's and the training's configs of ``variant`` under a protocol, on this
     process's resolved device and precision (:func:`dppt.hardware.resolve`).
 
-    The network (:mod:`dppt.perception.spatial_autoencoder`) starts with a softmax temperature
-    of 0.05 instead of the architecture's default 0.1 (``PerceptionProtocol``): at the quick
-    size one dataset draw learnt nothing at 0.1 (median read-out errors 8-9 cm, feature points
-    parked on static table edges) and 0.56 / 0.53 / 0.67 cm at 0.05; on other draws both
-    learnt. A sharper softmax makes each point follow its filter's strongest response from the
-    start, and the yellow object is one.
+    The network starts with the protocol's softmax temperature
+    (``PerceptionProtocol.initial_temperature``, 0.05) rather than the architecture config's
+    default 0.1 (docs/design.md §6, *Network*; docs/decisions.md, *Spatial autoencoder*).
     """
     if variant not in PERCEPTION_VARIANTS:
         raise ValueError(f"variant must be one of {PERCEPTION_VARIANTS}, got {variant!r}")

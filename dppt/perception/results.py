@@ -1,23 +1,21 @@
-"""One perception trial: train (or load) ``f_p`` of a variant, evaluate it, draw Fig. 7.
+"""One perception trial: train (or load) ``f_p`` of a variant, evaluate it, draw its figures
+(docs/design.md §6).
 
-For each variant (``paper``: the paper's known-distractor dataset; ``robust``: plus the procedural
-family, :mod:`dppt.perception.dataset`) :func:`train_perception` builds (or loads from the cache)
-the training set, trains the spatial autoencoder (or loads the cached checkpoint trained with
-the same config on the same data), evaluates it on real renders (:mod:`dppt.perception.evaluate`)
-and writes under ``out``:
+:func:`train_perception` ``(variant, protocol, out)`` builds (or loads from the cache) the
+variant's training set (``paper``: known distractors; ``robust``: plus the procedural pool,
+:mod:`dppt.perception.dataset`), trains (or loads) the spatial autoencoder with a held-out
+convergence point after every epoch, evaluates it on real renders
+(:mod:`dppt.perception.evaluate`) and writes under ``out``:
 
-* ``<variant>.json`` — metrics with provenance: ``position_error_cm`` (median read-out error per
-  condition ``none``/``known``/``unknown``), ``recon_loss``, ``dataset_seconds``,
-  ``train_seconds``, ``variant``, ``profile``, ``git_commit`` and more (p90 errors, per-task
-  errors, temperature, images/s, machine load, configs, cache flags, the acceptance bars);
-* ``<variant>_features.png`` — Fig. 7: feature points on renders with known and unknown
-  distractors;
-* ``<variant>_benchmark_failures.png`` — the same on the benchmark renders
-  (:mod:`dppt.perception.benchmark`) with the largest read-out errors, worst first (failures
-  above 3 cm first);
-* ``<variant>_dataset.png`` — a few training inputs beside their clean targets (Fig. 4).
+* ``<variant>.json``: :func:`dppt.perception.evaluate.evaluate`'s metrics (read-out errors in
+  cm per condition, reconstruction losses), timings, restarts, the convergence curves, the
+  acceptance ``bars`` (``NONE_BAR_CM``, ``KNOWN_RATIO_BAR``, ``TRAIN_BAR_S``), configs and
+  provenance; returned as a dict;
+* ``<variant>_features.png`` (Fig. 7), ``<variant>_benchmark_failures.png``,
+  ``<variant>_dataset.png`` (Fig. 4), ``<variant>_convergence.png``.
 
 Checkpoints and datasets stay in the cache (``dppt.io.cache_dir()``), never in ``out``.
+:func:`perception_trial` is the stage's trial (the record and the files' bytes).
 """
 
 from __future__ import annotations

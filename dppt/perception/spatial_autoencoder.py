@@ -1,34 +1,17 @@
-"""The perception super-layer: a deep spatial autoencoder (paper Sec. II-A and III-A, design.md §6).
+"""The perception super-layer: a deep spatial autoencoder (paper Sec. II-A, III-A; docs/design.md
+§6, *Network*).
 
-After Finn et al. (2016): convolutional layers whose last response maps are turned into
-probability maps by a spatial softmax with a learned temperature ``alpha``; the expected image
-position of each map is one feature point. With 8 filters in the last layer that gives the 16
-numbers ``f_p(o_t)`` that are the state of the policy. A fully connected decoder (500 → 2000 →
-3600) reconstructs the 60×60 grayscale *clean* image from the points alone, so the points must
-say where the task object is.
+:class:`SpatialAutoencoder` (shape: :class:`SpatialAutoencoderConfig`), after Finn et al.
+(2016): mean-centred RGB images ``[B, 3, 200, 200]`` → four valid-padded conv layers (batch norm
++ ReLU after the first three; 8×8/4 with 16 filters, then 3×3 with 32, 16 and 8) → 8 response
+maps of 43×43 → :func:`spatial_soft_argmax` with a learned temperature α → ``f_p(o)``, 16
+numbers in [-1, 1] ordered ``(x0, y0, x1, y1, ...)`` (x the column, y the row). A fully
+connected decoder (16 → 500 → 2000 → 3600, ReLU, linear output) reconstructs the 60×60
+grayscale *clean* image from the points alone. ``pixel_extent`` maps the points back to input
+pixels. The first three layers are ours, chosen for CPU cost (docs/design.md §6).
 
-Architecture choice (docs/design.md §6 leaves the first three layers to us, for CPU speed). Finn's
-7×7/2×64 → 5×5×32 → 5×5×16 (+ a 5×5×8 fourth layer) on a 200×200 input is ~0.65 GMAC per image
-and takes ~930 ms per forward + backward + Adam step of a batch of 32 on this 2-core Xeon: about
-1 h for 20 epochs of the 5400 paper images, against a 20-minute training budget. We use (valid
-padding; batch norm + ReLU after each of the first three layers; the fourth is linear into the
-spatial softmax)::
-
-    conv 8×8 stride 4, 16 filters  → 49×49   (the first layer of Mnih et al. 2013's DQN)
-    conv 3×3, 32 filters           → 47×47
-    conv 3×3, 16 filters           → 45×45
-    conv 3×3,  8 filters           → 43×43   → spatial soft-argmax → 16 numbers
-
-~29 MMAC per image in the convolutions (+ 8.2 M in the decoder). The final 43×43 maps keep a
-4-pixel grid over the image (the soft-argmax interpolates within it); the stride-4 first layer
-removes most of the cost. Measured (torch 2.13 CPU, 2 threads, fused Adam): ~58 ms per
-forward + backward + step of a batch of 32 (stride-2 first layers with 16-32 filters: 100-170
-ms), so an epoch over the 5400 paper images is ~10 s and the protocol's 20 epochs ~3.5 min (the
-committed paper run, on a busier machine, took about 11 min: ``results/perception``).
-
-bf16 training on the CPU (docs/design.md §6) keeps the last conv layer, the soft-argmax and the
-decoder in float32, and feeds the first layer its inputs as space-to-depth blocks
-(:class:`SpaceToDepthConv2d`).
+bf16 training on the CPU keeps the last conv layer, the soft-argmax and the decoder in float32
+and may feed the first layer its inputs as space-to-depth blocks (:class:`SpaceToDepthConv2d`).
 """
 
 from __future__ import annotations
@@ -75,12 +58,10 @@ class SpaceToDepthConv2d(nn.Conv2d):
 
     A valid ``k×k`` convolution with stride ``s`` (``s`` dividing ``k``) equals a stride-1
     ``(k/s)×(k/s)`` convolution over the image regrouped into ``s×s`` blocks (``s²·C`` channels)
-    with its weights regrouped alike: the same products, summed in another order. bf16 training
-    on the CPU stores its images in that form once (:meth:`to_blocks`), because oneDNN's bf16
-    kernels are slow for the first layer's 8×8 stride-4 window over 3 channels and fast for 2×2
-    over 48: ~7 % more training images/s (2-core Xeon, batch 32). Regrouping every batch instead
-    costs as much as it saves; in float32 the direct form is the faster one. Parameters are the
-    plain convolution's (same ``weight``, ``bias``, checkpoints) and ``forward`` is unchanged.
+    with its weights regrouped alike: the same products, summed in another order. bf16 training on
+    the CPU stores its images in that form once (:meth:`to_blocks`) and calls
+    :meth:`forward_blocks` (docs/design.md §6, *Training*). Parameters are the plain convolution's
+    (same ``weight``, ``bias``, checkpoints) and ``forward`` is unchanged.
     """
 
     @property
@@ -116,19 +97,16 @@ class SpaceToDepthConv2d(nn.Conv2d):
 
 @dataclass(frozen=True)
 class SpatialAutoencoderConfig:
-    """Shape of the spatial autoencoder; defaults are the paper's values (Sec. III-A).
+    """Shape of the spatial autoencoder; defaults are the paper's values where it gives them.
 
-    Paper-given: 200×200 RGB input, four conv layers with 8 filters last (16 features), a
-    learned softmax temperature, decoder FC 500 → 2000 → 60·60 grayscale. Ours (design.md §6): the
-    first three layers' filters, kernels and strides, chosen for CPU speed (module docstring).
-    The smoothness penalty is a training-loss term and lives in
-    :class:`dppt.perception.train.PerceptionTrainConfig`.
+    Paper-given (Sec. III-A): 200×200 RGB input, four conv layers with 8 filters last (16
+    features), a learned softmax temperature, decoder FC 500 → 2000 → 60·60 grayscale. Ours
+    (docs/design.md §6): the first three layers' filters, kernels and strides. The smoothness
+    penalty is a training-loss term (:class:`dppt.perception.train.PerceptionTrainConfig`).
 
-    ``initial_temperature`` (alpha at the start; learned afterwards) is 0.1, not 1: freshly
-    initialised last-layer responses vary by ~2 across a 43×43 map, so with alpha = 1 the
-    softmax is nearly uniform, every point sits at the image centre, gradients to the encoder are
-    tiny and training stalls at the mean image (the synthetic moving-disc test: 12-15 cm read-out
-    error after 10 epochs with alpha = 1 or 0.3, 0.3 cm with 0.1).
+    ``initial_temperature``: α at the start (learned afterwards), > 0. The trained models start at
+    ``PerceptionProtocol.initial_temperature`` (0.05); with α = 1 the initial softmax is nearly
+    uniform and training stalls (docs/design.md §6; docs/decisions.md, *Spatial autoencoder*).
     """
 
     image_size: int = 200

@@ -1,24 +1,18 @@
-"""Training the spatial autoencoder on in-memory tensors (paper Sec. III-A, docs/design.md §6, §10).
+"""Training the spatial autoencoder on in-memory tensors (paper Sec. III-A; docs/design.md §6,
+*Training*, and §10).
 
-Loss = mean squared reconstruction error of the 60×60 clean grayscale target + ``w`` × a
-smoothness penalty on the feature points of consecutive frames of one sequence.
+:func:`train_spatial_autoencoder` minimises the mean squared error between the reconstruction
+and the 60×60 clean grayscale target + ``smoothness_weight`` × :func:`smoothness_penalty` on
+the feature points of consecutive frames of one sequence: by default the first difference
+``||f_{t+1} - f_t||²`` (``"velocity"``, the paper's wording), or Finn et al.'s second difference
+(``"acceleration"``). Frames belong to one sequence when they share a ``sequence_id`` at
+consecutive indices; an epoch shuffles *windows* of ``window`` consecutive frames
+(:func:`epoch_order`), so consecutive frames meet in a batch. A draw whose points miss the
+object after its first epoch is restarted (:func:`missed_object_cm`). Settings:
+:class:`PerceptionTrainConfig`; deterministic given its ``seed``.
 
-Smoothness form. The paper says it penalises "the variability of learned features for
-consecutive training data"; Finn et al.'s ``g_slow`` is the second difference
-``||(f_{t+2} - f_{t+1}) - (f_{t+1} - f_t)||²``, which assumes a constant-velocity object. Our
-default is the paper's wording, the first difference ``||f_{t+1} - f_t||²`` (``"velocity"``):
-the paper's "sequences" are small random displacements of one base image (no motion model to
-keep), while the composited distractors jump between consecutive frames, so a first-difference
-penalty directly punishes points that follow a distractor. ``"acceleration"`` gives Finn's form.
-
-Consecutive frames must meet in one batch for the penalty to exist, so an epoch shuffles
-*windows* of ``window`` consecutive frames of one sequence (window borders shift each epoch)
-instead of single frames. Frames belong to one sequence when they share a ``sequence_id`` and
-have consecutive indices.
-
-Speed (``perception_train_ratio``): batches are gathered with ``index_select``
-into preallocated buffers, the optimizer is fused Adam, and losses are summed as tensors and read
-once per epoch, so the loop adds almost nothing to the bare forward/backward/step.
+Speed figures for ``dppt bench``: :func:`measure_train_ratio` (``perception_train_ratio``) and
+:func:`measure_precision_speedup` (``perception_train_speedup``).
 """
 
 from __future__ import annotations
@@ -175,14 +169,12 @@ CHECK_IMAGES = 512  #: training images the missed-object check encodes
 def missed_object_cm(model: SpatialAutoencoder, images: Tensor, positions: np.ndarray,
                      sequence_ids: np.ndarray) -> float:
     """Whether the feature points found the object, from training images only: the median
-    error (cm) of a linear read-out fitted on the images of even sequences and scored on those
-    of odd ones.
+    error (cm) of a linear read-out fitted on the ``images`` (``[N, 3, 200, 200]``) of even
+    sequences and scored on those of odd ones, against the object ``positions`` (``[N, 2]``, m).
 
-    About one training draw in nine of the paper-profile robust variant never finds the object
-    (seeds 0–8 of two builds of the bf16 kernels: the points settle on other features from the
-    first epoch on, and the held-out read-out error stays at 11–15 cm, chance level, for all 20
-    epochs). After one epoch this check separates them by an order of magnitude: 1.8–2.3 cm
-    for draws that learnt, 23–29 cm for those that did not (docs/design.md §6).
+    A draw that never finds the object scores an order of magnitude above one that does;
+    :func:`train_spatial_autoencoder` restarts a draw above ``config.restart_above_cm``
+    (docs/design.md §6, *Training*).
     """
     features = encode_images(model, images).numpy()
     fit = np.asarray(sequence_ids) % 2 == 0
@@ -223,8 +215,8 @@ def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.
 
     Under ``precision="bf16"`` the forward pass runs in bf16 autocast (float32 master weights;
     the last conv layer, soft-argmax, decoder and loss in float32) on channels-last batches,
-    stored as the first layer's space-to-depth blocks (docs/design.md §6). (Denormals are
-    flushed to zero process-wide by ``import dppt``: a 2.3× speed-up of this loop on this CPU.)
+    stored as the first layer's space-to-depth blocks (docs/design.md §6). Denormals are
+    flushed to zero process-wide by ``import dppt`` (docs/design.md §6).
     """
     config = config or PerceptionTrainConfig()
     _check_data(inputs, targets, sequence_ids, config.model)
