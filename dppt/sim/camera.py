@@ -1,21 +1,19 @@
-"""The overhead camera and the paper's image pipeline (paper Sec. IV-A, docs/design.md §3).
+"""The overhead camera and the paper's image pipeline (paper Sec. IV-A; docs/design.md §3,
+*Camera and image pipeline*).
 
-The paper's camera gives 640x480 frames of which the central 550x350 pixels are cropped and
-resized to 200x200. We render that crop *directly*: the ``overhead`` camera's vertical field of
-view is the crop's (:func:`crop_fovy` of the 50° frame, 37.56°), and it renders 550x350, so its
-focal length and pixel centres are those of the 640x480 frame's central crop and no pixel is
-rendered to be cut away (0.63 of the pixels; the bare render costs 4.6 ms instead of 6.4 ms here).
-The images equal those of the crop-after-render pipeline to within one uint8 level on a few
-pixels in 10⁵ (the GPU-less rasteriser's rounding; ``tests/test_camera.py`` bounds it).
+The paper's camera gives 640x480 frames (``FRAME_W``, ``FRAME_H``, vertical field of view
+``FRAME_FOVY`` = 50°) of which the central 550x350 pixels are cropped and resized to 200x200.
+:class:`Camera` renders that crop directly: the ``overhead`` camera's vertical field of view is
+the crop's (:func:`crop_fovy`, 37.56°) and it renders ``[350, 550, 3]`` uint8 RGB, with the focal
+length and pixel centres of the frame's central crop. :func:`pipeline` then gives the
+observation ``[200, 200, 3]`` float32: bilinear resize (pixel-centre aligned), the ``robot``
+world's seeded Gaussian pixel noise (``noise_std`` on [0, 1] intensities), clipping to [0, 1],
+per-image per-channel mean-centring. :func:`project` maps world points (m) to pixel
+(column, row) of the 200x200 image, for ground truth only.
 
-:func:`pipeline` then does, in one pass on torch tensors: bilinear resize to 200x200
-(pixel-centre aligned), the robot world's seeded Gaussian pixel noise, clipping to [0, 1] and
-per-image, per-channel mean-centring. *Mean-centred* removes the global brightness change of the
-``robot`` world's lighting, which a fixed dataset mean would not.
-
-Renderers are created lazily inside the process that uses them (EGL contexts are not fork-safe)
-and should be closed (``Camera.close`` or use it as a context manager); one still open at
-interpreter exit is closed by :mod:`dppt.sim.lifecycle` before MuJoCo's EGL module is torn down.
+Renderers are created lazily in the process that uses them (EGL contexts are not fork-safe);
+close them (``Camera.close`` or a ``with`` block); :mod:`dppt.sim.lifecycle` closes any left
+open at interpreter exit.
 """
 
 from __future__ import annotations
@@ -127,8 +125,8 @@ class Camera:
         """The scene to draw, without the geoms parked below the floor.
 
         Unused distractors wait at z = -1 m (``Task.place``), where the opaque floor hides them;
-        leaving them out of the scene (group 5, which MuJoCo does not draw by default) changes
-        no pixel and halves the render of a model with 130 procedural distractor geoms.
+        geoms below ``PARKED_BELOW_Z`` are moved to ``HIDDEN_GROUP`` (which MuJoCo does not draw by
+        default) for the update, which changes no pixel and saves their drawing cost.
         """
         parked = data.geom_xpos[:, 2] < PARKED_BELOW_Z
         self.model.geom_group[:] = np.where(parked, HIDDEN_GROUP, self._groups)
