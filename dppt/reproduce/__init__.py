@@ -2,8 +2,8 @@
 
 * :mod:`dppt.reproduce.sweep` — independent trials cached one file each, run in-process, with
   joblib (loky) or on Ray; a re-run or a killed run resumes from the finished trials.
-* :mod:`dppt.reproduce.stages` — the four stages (behaviour, perception, reaching, robot tasks):
-  a protocol's trials and the assembly of their tables and figures.
+* :mod:`dppt.reproduce.stages` — the six stages (behaviour, perception, reaching, robot tasks,
+  regimes, draws): a protocol's trials and the assembly of their tables and figures.
 * :mod:`dppt.reproduce.runner` — :func:`run_stage` (one protocol → its tables, the one path)
   and :func:`reproduce` (every stage, then the reports).
 * :mod:`dppt.reproduce.runs` — where outputs go (``results/`` or ``runs/``), the runs listed.
@@ -11,6 +11,8 @@
   whatever made them) and the banner naming what made them.
 * :mod:`dppt.reproduce.report` — notebook parameters, papermill, HTML export and the index.
 * :mod:`dppt.reproduce.readme` — the README's tables, generated from the committed results.
+* :mod:`~dppt.reproduce.claims`, :mod:`~dppt.reproduce.tables`, :mod:`~dppt.reproduce.verify`
+  — the claims' verdicts, the tables beside the paper's, ``dppt verify``.
 """
 
 from dppt.reproduce.reading import describe_outputs

@@ -1,21 +1,17 @@
-"""The paper's claims (Sec. IV), each with a verdict computed from the measured results.
+"""The paper's claims (Sec. IV), each with a verdict computed from the measured results
+(docs/design.md §8, *Claims table*; §11).
 
 :func:`claims` reads the stage outputs under a results folder (``reaching/``, ``robot_tasks/``,
-``regimes/``) and returns one row per claim, in the paper's order, with the columns
+``regimes/``) and returns one row per claim, in the paper's order, with the columns ``claim``
+(a few words), ``verdict`` (``reproduced``, ``in some regimes``, ``inconclusive``, ``not
+reproduced``, or ``not measured`` when its files are missing), ``regime`` (where it holds,
+with the numbers and 95 % intervals the verdict rests on) and ``evidence`` (the files and
+``#L<line>`` rows that show it, ``; ``-separated, relative to the folder above ``results``).
 
-* ``claim``: the claim, in a few words;
-* ``verdict``: ``reproduced``, ``in some regimes``, ``inconclusive``, ``not reproduced``, or
-  ``not measured`` when the files it needs are missing (a tiny or partial run);
-* ``regime``: where it holds (``all measured``, a named regime, ``none measured``, or the parts
-  whose interval decides nothing), with the numbers and 95 % intervals the verdict rests on;
-* ``evidence``: the files (and rows, as ``#L<line>`` anchors) that show it, ``; ``-separated,
-  relative to the folder above ``results`` (the repository root for the reference run).
-
-Each verdict is a rule on the measured intervals (docs/design.md §11), documented in the
-function that applies it (``claim_*`` below); nothing is typed in by hand. A part of a claim
-*holds* when its 95 % t interval supports the paper's statement, *fails* when it excludes it,
-and is *inconclusive* otherwise; :func:`_verdict` combines the parts. :func:`write_claims`
-writes the table to ``<results>/claims.csv``, which the index and the README show.
+Each verdict is a fixed rule on the measured intervals, documented in the function that applies
+it (``claim_*``): a part of a claim *holds* when its 95 % t interval supports the paper's
+statement, *fails* when it excludes it, and is *inconclusive* otherwise; :func:`_verdict`
+combines the parts. :func:`write_claims` writes ``<results>/claims.csv``.
 """
 
 from __future__ import annotations

@@ -1,20 +1,18 @@
-"""Reading a stage's outputs instead of recomputing them, and the banner that says who made them.
+"""Reading a stage's outputs instead of recomputing them, and the banner that says who made them
+(docs/design.md §9, *Notebooks*).
 
 **The reading rule.** A folder holds a stage's outputs *for a protocol* when its
-``provenance.json`` is that stage's and records that protocol's hash
-(:func:`matching_provenance`), whatever commit, device, precision or CPU made them: the
-committed reference counts on any machine. The notebooks (:func:`dppt.reproduce.stage_results`)
-then read them and run the stage only when they are missing or when asked (``rerun``); a
-changed knob is another protocol, in another folder, so an ablation runs. ``dppt <stage>`` and
-``dppt reproduce`` read only with ``--reuse-outputs``; without it they recompute what the cache
-lacks, so ``make reproduce`` on a fresh clone recomputes everything from the code.
+``provenance.json`` is that stage's and records that protocol (:func:`matching_provenance`),
+whatever commit, device, precision or CPU made them. The notebooks
+(:func:`dppt.reproduce.stage_results`) read such outputs and run the stage only when they are
+missing or ``rerun`` is asked; ``dppt <stage>`` and ``dppt reproduce`` read them only with
+``--reuse-outputs``.
 
 **The banner** (:func:`describe_outputs`, Markdown) names the commit, date, device, precision
-and CPU that made the outputs, then whether this checkout's code (:func:`code_changes`: the
-files of the stage's code that differ from that commit; and the sweep key this checkout gives
-the protocol here, :func:`compare_outputs`) or this machine's hardware
-(:func:`hardware_differences`: device, precision, CPU ISA level) would compute them differently,
-and the commands that regenerate them.
+and CPU that made the outputs; whether this checkout's code would compute them differently
+(:func:`code_changes`, :func:`compare_outputs`: the sweep key this checkout gives the
+protocol) or this machine's hardware would (:func:`hardware_differences`: device, precision,
+CPU ISA level); and the commands that regenerate them (:func:`regenerate_commands`).
 """
 
 from __future__ import annotations
@@ -178,9 +176,8 @@ def compare_outputs(out: str | Path, protocol: Any = None,
     """Compare the stage outputs in ``out`` with what this checkout and machine would compute.
 
     ``protocol`` defaults to the one their provenance records. The sweep key here is computed
-    by planning the protocol and its models' keys, training nothing (about a second at the
-    paper profile); a protocol or plan this checkout refuses leaves it None. ValueError if
-    ``out`` holds no provenance.
+    by planning the protocol and its models' keys, training nothing; a protocol or plan this
+    checkout refuses leaves it None. ValueError if ``out`` holds no provenance.
     """
     out = Path(out)
     provenance = read_json(out / "provenance.json")

@@ -1,43 +1,19 @@
-"""``run_stage`` (one stage's protocol, cached and resumable) and ``reproduce`` (everything).
+"""``run_stage`` (one stage's protocol, cached and resumable) and ``reproduce`` (everything)
+(docs/design.md §9, *Reproduction*).
 
-There is one path from a protocol to its tables: :func:`run_stage` builds the protocol
-(:func:`dppt.protocols.make_protocol`: the profile's sizes and the caller's knobs, validated
-before any work), plans its trials, trains or loads the models they load, runs the unfinished
-trials (:mod:`dppt.reproduce.sweep`), assembles the tables and writes them. The command line's
-stage commands, :func:`reproduce` and the notebooks all go through it.
+- :func:`run_stage`, the one path from a protocol to its tables (command line, notebooks,
+  :func:`reproduce`): build the protocol (:func:`dppt.protocols.make_protocol`), plan its
+  trials, train or load their models, run the unfinished trials (:mod:`dppt.reproduce.sweep`),
+  assemble and write the tables to ``out`` (default :func:`dppt.reproduce.runs.default_out`).
+- :func:`stage_results` (the notebooks'): read the outputs of the protocol asked wherever they
+  were made (:mod:`dppt.reproduce.reading`), run the stage only if they are missing or on
+  ``rerun``; :func:`read_stage` checks them against their provenance (:class:`OutputError`).
+- :func:`reproduce`: validate the whole request (:func:`validate`), run the stages in
+  dependency order, execute each stage's notebook with papermill, export the HTML reports,
+  write the index and the run record; ``reports=True`` needs a checkout.
 
-Where results go (:func:`default_out`): the paper profile with default knobs is the *reference*
-run and writes the committed ``results/<stage>/``; any other protocol writes to the git-ignored
-``runs/<stage>/<protocol hash>/``, with ``config.json`` and ``provenance.json`` beside its
-tables, so an ablation never overwrites a committed result. ``out`` overrides both.
-
-Reading (:mod:`dppt.reproduce.reading`): :func:`stage_results`, which the notebooks call, reads
-a folder that holds the stage's outputs for the protocol asked, whatever commit, device,
-precision or CPU made them, and runs the stage only when they are missing or ``rerun`` is
-asked; :attr:`StageResults.banner` says who made them and whether this checkout or machine
-would compute them differently. :func:`run_stage` and :func:`reproduce` recompute what the
-cache lacks, so a fresh clone's ``make reproduce`` recomputes everything; ``reuse_outputs``
-(``--reuse-outputs``) makes :func:`reproduce` read such outputs instead.
-
-``reproduce`` validates the whole request first (stage names, profile, backend, jobs, every
-stage's knobs and every notebook's parameters) and raises a ValueError naming the bad parameter
-and the allowed values before any work starts or any file is written. It then runs the stages
-in dependency order, executes each stage's notebook with papermill (the notebook *reads* the
-stage's outputs, it does not run the stage again), exports the HTML reports and writes the
-index: ``reports/`` for the reference run, ``runs/reports/<profile>-<hash>/`` otherwise.
-
-Before the first trial, :func:`run_stage` and :func:`reproduce` create the output folders and
-the cache and check that they can be written (:func:`dppt.io.ensure_writable`: a
-:class:`dppt.io.StorageError` naming the folder otherwise), and remove the temp files that
-killed writes left in the output folder. :func:`read_stage` checks what it reads against the
-``outputs`` the provenance lists (each file's SHA-256, each table's rows and columns): a
-missing, truncated or altered output is an :class:`OutputError` naming the file, never a
-partial table.
-
-These default folders are under the workspace (:func:`dppt.io.workspace_root`): the repository
-in a checkout, the current working directory for an installed ``dppt``. The reports need the
-stage notebooks, which only a checkout has: outside one, ``reproduce(reports=True)`` is refused
-before any work (``reports=False`` runs the stages alone).
+Bad input is a ValueError naming the parameter, an unwritable folder a
+:class:`dppt.io.StorageError`, both before any work.
 """
 
 from __future__ import annotations

@@ -1,42 +1,19 @@
-"""The five stages of the reproduction: a protocol's trials, the models they load, the tables.
+"""The six stages of the reproduction: a protocol's trials, the models they load, the tables
+(docs/design.md §9, *Reproduction*).
 
-Each stage turns one protocol (:mod:`dppt.protocols`) into independent trials and assembles
-their results into the stage's tables and figures:
-
-- ``behavior``: one trial per behaviour VAE (:func:`dppt.behavior.results.behavior_trial`) →
-  ``<b>.json``, ``<b>_reconstructions.png``, ``<b>_traversal.png``, ``summary.csv``;
-- ``perception``: one trial per training-set variant
-  (:func:`dppt.perception.results.perception_trial`) → ``<v>.json``, ``<v>_features.png``,
-  ``<v>_dataset.png``, ``summary.csv``;
-- ``reaching``: one trial per (algorithm, variant, reward type, trial)
-  (:func:`dppt.experiments.reaching.run_trial`) plus one for Table I's reference rows →
-  ``curves.csv``, ``evaluation.csv``, ``table1.csv``, ``table1.md``, ``references.csv``,
-  ``targets.csv``, ``fig5.png``, ``fig5_extended.png``;
-- ``robot_tasks``: one trial per (policy search, regime, task, seed, perception variant,
-  training world) (:func:`dppt.experiments.robot_tasks.run`), per data-efficiency run and per
-  diagnosis measurement (:func:`dppt.experiments.robot_diagnostics.diagnose`) → ``curves.csv``,
-  ``evaluation.csv``, ``table2.csv``, ``diagnosis.csv``, ``fig6.png``, ``efficiency.csv``,
-  ``efficiency_summary.csv``, ``efficiency.png``;
-- ``regimes``: one trial per robot cell (task, placement, step size, seed; every budget read
-  from one run) and per reaching cell (training targets, step size, trial)
-  (:mod:`dppt.experiments.regimes`) → ``robot.csv``, ``robot_curves.csv``, ``reaching.csv``,
-  ``robot_heatmap.png``, ``reaching_heatmap.png``, ``reading.md``.
-
-Every stage also writes ``config.json`` (the protocol, its hash and the knobs that differ from
-the paper's) and ``provenance.json`` (commit, protocol, machine, how many trials were cached,
-compute and wall seconds, the *sweep key*: a hash of all trial keys, and ``outputs``: the
-SHA-256 of every file written, and the rows and columns of every table, :func:`manifest`),
-which :func:`dppt.reproduce.runner.read_stage` checks when the outputs are read. Tables are
-assembled from the per-trial results in plan order, so they do not depend on the order in
-which trials finished, on ``jobs`` or on the backend.
-
-A trial's key (:mod:`dppt.reproduce.sweep`) holds its config, the cache keys of the models it
-loads (``Trial.deps``, set by :meth:`Stage.prepare`, which trains or loads those models in the
-driver before trials are dispatched) and a fingerprint of the code it runs (``Trial.code``,
-:func:`dppt.fingerprint.code_fingerprint`): a reaching or robot trial depends on the one
-algorithm module it trains with. Besides the key, a trial carries the content digests of the
-model files it loads (``Trial.models``, :meth:`Stage.model_files`), so a trial computed with a
-model that was later rebuilt with other content is re-run.
+``STAGES`` (:func:`get_stage`) holds one :class:`Stage` per protocol of :mod:`dppt.protocols`:
+``behavior`` (a trial per VAE), ``perception`` (per training-set variant), ``reaching`` (per
+algorithm, variant, reward type and trial, plus Table I's reference rows), ``robot_tasks`` (per
+Table II run, data-efficiency run and diagnosis measurement), ``regimes`` (per robot and
+reaching cell) and ``draws`` (per training draw's layer trials and headline runs). A stage
+plans :class:`~dppt.reproduce.sweep.Trial` objects (:meth:`Stage.plan`), trains or loads the
+models they load in the driver (:meth:`Stage.prepare`, which also fills ``Trial.deps`` and
+``Trial.models``), and assembles the finished trials, in plan order, into a
+:class:`StageOutput` of tables and figures (:meth:`Stage.assemble`), which :meth:`Stage.write`
+writes with ``config.json`` (:func:`write_config`) and, last, ``provenance.json``
+(:func:`write_provenance`: commit, protocol, machine, cache counts, timings, the sweep key
+:func:`sweep_key`, and the :func:`manifest` of every file's SHA-256 and every table's shape).
+A trial's code fingerprint (:func:`trial_code`) covers the one algorithm module it trains with.
 """
 
 from __future__ import annotations

@@ -1,29 +1,19 @@
-"""Resumable sweeps of independent trials, locally (joblib/loky) or on a Ray cluster.
+"""Resumable sweeps of independent trials, in-process, with joblib (loky) or on a Ray cluster
+(docs/design.md §9, *Reproduction*, *Cache, checkpoints*).
 
-A *trial* is a top-level function applied to a frozen, picklable config dataclass (a reaching
-:class:`~dppt.experiments.reaching.TrialConfig`, a robot-task
-:class:`~dppt.experiments.robot_tasks.RunConfig`, a behaviour model to train, ...); its result is
-a pure function of the config. Each finished trial is written at once, atomically, to
+A :class:`Trial` is a top-level function applied to a frozen, picklable config dataclass; its
+result is a pure function of the config. :func:`run_trials` loads every finished trial from
+``<cache>/trials/<stage>/<key>.pkl`` (:func:`trials_dir`) and runs only the others, writing each
+result at once, atomically and with its SHA-256 (:func:`save_trial`), so a re-run skips
+finished work and a killed run resumes with exactly the results of an uninterrupted one. The
+key (:func:`trial_key`) hashes the stage, the config's type and fields, the cache keys of the
+models the trial loads (``Trial.deps``) and its code fingerprint (``Trial.code``). A trial
+file that is unreadable or altered, or whose recorded model digests (``Trial.models``) differ
+from the models' now, is reported and re-run (:func:`load_trial`).
 
-    <cache>/trials/<stage>/<key>.pkl        (cache = dppt.io.cache_dir(), outside git)
-
-where ``key`` is a hash of the stage, the config's type and fields, the cache keys of the
-models the trial loads and a fingerprint of the source code it runs (:func:`trial_key`,
-:mod:`dppt.fingerprint`). A sweep first loads every trial whose file exists and runs only the
-others, so a re-run skips finished work and a run killed at any point (even by SIGKILL: a file
-is either complete or absent) resumes where it stopped and ends with exactly the results of an
-uninterrupted run. A retrained upstream model (new behaviour data, say) or an edit to the code
-a trial runs changes its key, so it runs again. Each trial file is written with its SHA-256
-digest (:func:`dppt.io.write_artefact`) and checked on load: an unreadable (truncated or
-altered) trial file is reported, deleted and re-run. A trial also records the digests of the
-model files it loaded (``Trial.models``); a finished trial whose models' content has changed
-since (a checkpoint found corrupt and rebuilt, say) is re-run.
-
-Backends: in-process when ``jobs == 1``; ``loky`` (joblib's process pool) for ``jobs > 1``;
-``ray`` (``ray.init(address)`` of a running cluster, or a local instance with ``jobs`` CPUs).
-Workers get the rendering and thread settings of :func:`worker_env`; the driver, not the worker,
-writes each result file, so a Ray cluster needs no shared file system for the trial files (its
-nodes do need dppt installed, and train or find the shared models in their own cache).
+Backends (:func:`validate_execution`): in-process when ``jobs == 1``; ``loky`` for
+``jobs > 1``; ``ray`` (a running cluster's address, or a local instance with ``jobs`` CPUs).
+Workers get :func:`worker_env`; the driver writes every result file.
 """
 
 from __future__ import annotations

@@ -1,20 +1,18 @@
 """``dppt verify``: does a reproduction agree with the committed reference, cell by cell?
+(docs/design.md §9, *Verification*)
 
 The *reproduction* (:func:`locate`; default the working tree's ``results/``) is compared with
-the *reference* (:func:`reference_side`; default ``results/`` as committed at git ``HEAD``, read
-with ``git show``, so the ``results/`` that ``make reproduce`` rewrote in place is compared with
-what was committed). Outputs (:data:`OUTPUTS`): Table I, Table II, the regime map (per cell, the
-mean over seeds or trials with its :func:`dppt.stats.t_interval`), the data-efficiency summary,
-the perception and behaviour metrics, and the claims' verdicts.
+the *reference* (:func:`reference_side`; default ``results/`` committed at git ``HEAD``, read
+with ``git show``) on every cell of :data:`OUTPUTS`: Table I, Table II, the regime map, the
+data-efficiency summary, the perception and behaviour metrics, the claims' verdicts.
 
-A cell agrees when ``|reproduction − reference|`` is at most the 95 % half-width of the
-difference of two independent estimates: the cells' half-widths ``(ci_high − ci_low) / 2`` in
-quadrature (:func:`allowed_difference`); a metric without an interval agrees within
-:func:`tolerance`. NaN on both sides agrees; a cell on one side only is *missing* and disagrees.
-Tables are read with plain pandas and each file's SHA-256 is checked against its stage's
-provenance ``outputs``. The reproduction disagrees (:func:`exit_status` 1) when an output has
-fewer than :data:`MIN_AGREEMENT` of its cells agreeing, a verdict changed or an output was
-altered; another machine or precision (:data:`MACHINE_FIELDS`) is said, never a failure.
+A cell agrees when ``|reproduction − reference|`` is at most the cells' 95 % half-widths
+``(ci_high − ci_low) / 2`` in quadrature (:func:`allowed_difference`), or within
+:func:`tolerance` for a metric without an interval; NaN on both sides agrees, a cell on one
+side only disagrees. Each file's SHA-256 is checked against its stage's provenance.
+:func:`exit_status` is 1 when an output has fewer than :data:`MIN_AGREEMENT` of its cells
+agreeing, a verdict changed or an output was altered; another machine or precision
+(:data:`MACHINE_FIELDS`) is reported, never a failure. :func:`run` writes ``verification.json``.
 """
 
 from __future__ import annotations
