@@ -4,18 +4,15 @@
 The network is π'(s) followed by the frozen *grasp* decoder ``g_b``, without perception: the
 state is the 2-D target mapped to [-1, 1]² over ``Reach.region`` (:func:`normalise`). Episodes
 run in the ``sim`` world, rewards in decimetres (docs/design.md §4). One *trial* per
-(algorithm, variant, reward type, trial) (:class:`TrialConfig`, :func:`plan`):
-:func:`run_trial` trains π' by Algorithm 1 on the trial's training targets
-(:func:`trial_targets`: 25 training and 25 novel targets, seeded by ``(seed, trial)`` alone, so
-every algorithm and variant of trial k shares them and its initial policy) and scores the
-deterministic policy μ(s) on both target sets with both rewards; it is a pure function of its
-config. Variants (``faithful``, ``corrected``, ``sb3_contrib``, ``no_behavior``, ``plus``):
-docs/design.md §8. :func:`references` gives the untrained policy and the decoder's ceiling.
-
-Tables: :func:`table1` (each policy under the reward it was trained with, Student-t 95 %
-intervals over trials, the paper's value beside the faithful rows); :func:`write_outputs` writes
-``curves.csv``, ``evaluation.csv``, ``table1.csv``, ``table1.md``, ``references.csv``,
-``targets.csv``, ``fig5.png``, ``fig5_extended.png`` and ``provenance.json``.
+(algorithm, variant, reward type, trial) (:class:`TrialConfig`, :func:`plan`): :func:`run_trial`,
+a pure function of its config, trains π' by Algorithm 1 on the trial's training targets
+(:func:`trial_targets`: 25 training and 25 novel targets seeded by ``(seed, trial)`` alone, so
+every algorithm and variant of trial k shares them and its initial policy) and scores μ(s) on
+both target sets with both rewards. Variants: docs/design.md §8. :func:`references`: the
+untrained policy and the decoder's ceiling. :func:`table1`: each policy under the reward it was
+trained with, t 95 % intervals over trials, the paper's value beside the faithful rows.
+:func:`write_outputs` writes ``curves.csv``, ``evaluation.csv``, ``table1.csv``, ``table1.md``,
+``references.csv``, ``targets.csv``, ``fig5.png``, ``fig5_extended.png``, ``provenance.json``.
 """
 
 from __future__ import annotations

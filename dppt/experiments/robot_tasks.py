@@ -2,20 +2,17 @@
 docs/design.md §8, *Robot tasks*).
 
 The full network maps one overhead image to a 2 s trajectory: ``f_p`` (frozen) → ``π'``
-(16 feature points → 5-D action, trained here by the run's policy search) → ``g_b`` (the task's
-VAE decoder, frozen). One *run* per (policy search, regime, task, seed, perception variant,
+(16 feature points → 5-D action, trained by the run's policy search) → ``g_b`` (the task's VAE
+decoder, frozen). One *run* per (policy search, regime, task, seed, perception variant,
 training world) (:class:`RunConfig`, :func:`plan`; :func:`efficiency_plan` for the
 data-efficiency runs): :func:`run` trains π' for ``n_iterations`` × ``n_attempts`` attempts on
-the scenes of :func:`training_stream` and scores μ(s) on ``n_eval`` evaluation scenes per
-distractor condition (``CONDITIONS``: none, known, unknown and the held-out benchmark), the
-same scenes for every run of a seed (:func:`eval_seeds`). States come from the observation
-store (:mod:`dppt.experiments.observations`). Regimes: ``whole_region`` or ``paper``
-(``RobotTasksProtocol.paper_placement``). ``trained_in = sim`` trains with the nominal world
-and clean camera and evaluates unchanged in ``robot``.
-
-Tables: :func:`table2` (mean over attempts and seeds with its t 95 % interval over seeds; the
-paper's ``PAPER_TABLE2`` beside the paper configuration), :func:`efficiency`,
-:func:`attempts_to_paper`; figures :func:`fig6`, :func:`efficiency_figure`.
+the scenes of :func:`training_stream` and scores μ(s) on ``n_eval`` scenes per distractor
+condition (``CONDITIONS``), the same for every run of a seed (:func:`eval_seeds`); states come
+from :mod:`dppt.experiments.observations`. Regimes: ``whole_region`` or ``paper``
+(``RobotTasksProtocol.paper_placement``). ``trained_in = sim`` trains with the nominal world and
+clean camera and evaluates unchanged in ``robot``. Tables: :func:`table2` (mean over attempts
+and seeds, t 95 % interval over seeds, ``PAPER_TABLE2`` beside the paper configuration),
+:func:`efficiency`, :func:`attempts_to_paper`; figures :func:`fig6`, :func:`efficiency_figure`.
 """
 
 from __future__ import annotations

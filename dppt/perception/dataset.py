@@ -1,21 +1,20 @@
 """The perception training set: base renders expanded by displacement and distractors (paper
 Sec. III-A; docs/design.md §6, *Training set*).
 
-:func:`build_dataset` ``(DatasetConfig)`` renders (or loads from the cache) a
-:class:`PerceptionDataset` of ``n_base × n_variants`` images (paper: 50 × 108 = 5400):
+:func:`build_dataset` ``(DatasetConfig)`` renders (or loads from the cache, keyed by the config,
+``GENERATOR_VERSION``, the scene file and the ``robot`` world) a :class:`PerceptionDataset` of
+``n_base × n_variants`` images (paper: 50 × 108 = 5400):
 
 - ``n_base`` object positions seen by the ``robot`` camera, a Latin hypercube per base group
   (``BASE_GROUPS``: the grasp region with the tucked arm; the throw region with variants
   alternating between the raised throwing arm and the tucked arm);
 - each variant a re-render with the object moved along a random walk in image pixels
   (``shift_step_px`` steps inside ``max_shift_px``) and 1-4 distractors placed by the rule of
-  ``Task.make_scene``: ``known`` bodies, or for ``robust`` also procedural objects, some
-  coloured as decoys (``decoy_fraction``, ``decoy_bins``);
+  ``Task.make_scene``: ``known`` bodies, or for ``robust`` also procedural objects, some of
+  them decoys (``decoy_fraction``, ``decoy_bins``);
 - inputs: the uint8 200×200 resized frame plus its noise seed (:meth:`PerceptionDataset.inputs`
-  applies the camera's noise and centring); targets: the clean frame, area-averaged to 60×60
-  luma in [0, 1]; ``sequence_ids``: one sequence per base image (the smoothness penalty's).
-
-The cache key hashes the config, ``GENERATOR_VERSION``, the scene file and the ``robot`` world.
+  applies the camera's noise and centring); targets: the clean frame area-averaged to 60×60 luma
+  in [0, 1]; ``sequence_ids``: one sequence per base image.
 """
 
 from __future__ import annotations

@@ -1,20 +1,15 @@
 """One perception trial: train (or load) ``f_p`` of a variant, evaluate it, draw its figures
 (docs/design.md §6).
 
-:func:`train_perception` ``(variant, protocol, out)`` builds (or loads from the cache) the
-variant's training set (``paper``: known distractors; ``robust``: plus the procedural pool,
-:mod:`dppt.perception.dataset`), trains (or loads) the spatial autoencoder with a held-out
-convergence point after every epoch, evaluates it on real renders
-(:mod:`dppt.perception.evaluate`) and writes under ``out``:
-
-* ``<variant>.json``: :func:`dppt.perception.evaluate.evaluate`'s metrics (read-out errors in
-  cm per condition, reconstruction losses), timings, restarts, the convergence curves, the
-  acceptance ``bars`` (``NONE_BAR_CM``, ``KNOWN_RATIO_BAR``, ``TRAIN_BAR_S``), configs and
-  provenance; returned as a dict;
-* ``<variant>_features.png`` (Fig. 7), ``<variant>_benchmark_failures.png``,
-  ``<variant>_dataset.png`` (Fig. 4), ``<variant>_convergence.png``.
-
-Checkpoints and datasets stay in the cache (``dppt.io.cache_dir()``), never in ``out``.
+:func:`train_perception` ``(variant, protocol, out)`` builds (or loads) the variant's training
+set (``paper``: known distractors; ``robust``: plus the procedural pool), trains (or loads) the
+spatial autoencoder with a held-out convergence point after every epoch, evaluates it on real
+renders (:mod:`dppt.perception.evaluate`) and writes under ``out``: ``<variant>.json`` (the
+evaluation's metrics, read-out errors in cm; reconstruction losses, timings, restarts,
+convergence curves, the acceptance ``bars`` ``NONE_BAR_CM``, ``KNOWN_RATIO_BAR``,
+``TRAIN_BAR_S``, configs and provenance; also returned), ``<variant>_features.png`` (Fig. 7),
+``<variant>_benchmark_failures.png``, ``<variant>_dataset.png`` (Fig. 4) and
+``<variant>_convergence.png``. Checkpoints and datasets stay in the cache, never in ``out``.
 :func:`perception_trial` is the stage's trial (the record and the files' bytes).
 """
 
