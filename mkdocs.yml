@@ -66,5 +66,5 @@ nav:
       - Glossary: glossary.md
       - Library API: api.md
       - Design notes: design.md
-      # the maintainer adds docs/decisions.md here once it exists
+      - Decisions and tuning history: decisions.md
   - Changelog: changelog.md

@@ -1,25 +1,16 @@
-"""Notebooks → executed notebooks → self-contained HTML reports, and the ``reports/index.html``.
+"""Notebooks → executed notebooks → self-contained HTML reports, and ``reports/index.html``
+(docs/design.md §9).
 
-Each stage has a notebook in ``notebooks/`` (kept in git without outputs by nbstripout) whose
-first code cell, tagged ``parameters``, declares its papermill parameters: ``profile``,
-``results_dir``, ``jobs``, ``backend`` and every knob of its stage's protocol
-(:mod:`dppt.protocols`), each ``None`` by default (the profile's value)::
-
-    profile: str = "paper"  # tiny, quick or paper
-    max_kl: Optional[float] = None  # TRPO's KL step size (None: the profile's)
-
-:func:`check_parameters` validates values against the protocol dataclass (a wrong name or type
-is a ValueError naming the parameter and what is allowed) before a kernel starts, and the
-notebook's setup cell (:func:`dppt.reproduce.notebook_stage`) checks them again inside the
-kernel, including a parameter papermill injected that the notebook does not declare, before any
-work.
-:func:`execute_notebook` runs a notebook with papermill into ``reports/<name>.ipynb`` and
-:func:`export_html` turns it into ``reports/<name>.html`` with the code hidden and every image
-embedded (nbconvert's own ``lab`` template). :func:`write_index` renders
-``templates/index.html.j2`` (jinja2, autoescaped): one page that opens with the claims table
-(:mod:`dppt.reproduce.claims`) and the regime map, then both tables beside the paper's values
-(``DataFrame.to_html``), every figure (linked relative to the page, or embedded), the readings
-(Markdown by mistune), links to the reports and provenance.
+Each stage has a notebook in ``notebooks/`` (kept in git without outputs) whose first code cell,
+tagged ``parameters``, declares its papermill parameters: ``profile``, ``results_dir``,
+``jobs``, ``backend`` and every knob of its stage's protocol, each ``None`` by default (the
+profile's value). :func:`check_parameters` validates them against the protocol dataclass
+before a kernel starts (a wrong name or type is a ValueError naming what is allowed).
+:func:`execute_notebook` runs a notebook with papermill into ``reports/<name>.ipynb``;
+:func:`export_html` turns it into ``reports/<name>.html`` (nbconvert's ``lab`` template, code
+hidden, images embedded). :func:`write_index` renders ``templates/index.html.j2`` (jinja2,
+autoescaped): the claims table, the regime map, both tables beside the paper's values
+(``DataFrame.to_html``), the figures, the readings (Markdown by mistune) and the provenance.
 """
 
 from __future__ import annotations
