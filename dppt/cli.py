@@ -34,8 +34,8 @@ STAGE_COMMANDS: dict[str, tuple[str, str, dict[str, Any]]] = {
     "train-behavior": ("behavior", "train and evaluate the behaviour VAEs", {}),
     "train-perception": ("perception", "build the perception datasets, train and evaluate the "
                                        "spatial autoencoders", {}),
-    "reaching": ("reaching", "simulated reaching: Fig. 5 and Table I", {}),
-    "robot-tasks": ("robot_tasks", "grasping and throwing: Fig. 6, Table II and the diagnosis",
+    "reaching": ("reaching", "simulated reaching: Fig. 6 and Table I", {}),
+    "robot-tasks": ("robot_tasks", "grasping and throwing: Fig. 7, Table II and the diagnosis",
                     {}),
     "robot-diagnostics": ("robot_tasks", "which layer limits the robot tasks (the diagnosis "
                                          "part of robot-tasks)", {"parts": ("diagnosis",)}),
@@ -102,9 +102,9 @@ def _print_stage(stage: str, output: Any) -> None:
     elif stage == "perception":
         print(output.tables["summary"].to_string(index=False, float_format="%.2f"))
     elif stage == "reaching":
-        from dppt.experiments.reaching import table1_markdown
+        from dppt.reproduce.stages import table1_text
 
-        print(table1_markdown(output.tables["table1"], output.tables["references"]))
+        print(table1_text(output.tables))
     elif stage in ("regimes", "draws"):
         print((output.out / "reading.md").read_text())
     else:

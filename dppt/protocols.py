@@ -99,14 +99,14 @@ class PerceptionProtocol:
 
 @dataclass(frozen=True)
 class ReachingProtocol:
-    """Simulated reaching (paper Sec. IV-B): Fig. 5 and Table I."""
+    """Simulated reaching (paper Sec. IV-B): Fig. 6 and Table I."""
 
     profile: str = knob("paper", "the profile whose sizes (and models) are the defaults",
                         PROFILE_NAMES)
     algorithms: tuple[str, ...] = knob(REACHING_ALGORITHMS, "policy-search algorithms",
                                        REACHING_ALGORITHMS)
     variants: tuple[str, ...] = knob(REACHING_VARIANTS, "algorithm variants", REACHING_VARIANTS)
-    reward_types: tuple[str, ...] = knob(REWARD_TYPES, "training rewards (Fig. 5's panels)",
+    reward_types: tuple[str, ...] = knob(REWARD_TYPES, "training rewards (Fig. 6's panels)",
                                          REWARD_TYPES)
     trials: int = knob(10, "independent trials (paper: 3; the first 3 are the paper's protocol)")
     n_iterations: int = knob(15, "policy-search iterations (paper: 15)")
@@ -129,7 +129,7 @@ class ReachingProtocol:
 
 @dataclass(frozen=True)
 class RobotTasksProtocol:
-    """Grasping and ball throwing on the robot (paper Sec. IV-C): Fig. 6, Table II, diagnosis."""
+    """Grasping and ball throwing on the robot (paper Sec. IV-C): Fig. 7, Table II, diagnosis."""
 
     profile: str = knob("paper", "the profile whose sizes (and models) are the defaults",
                         PROFILE_NAMES)

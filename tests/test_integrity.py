@@ -290,7 +290,8 @@ def test_provenance_lists_every_output_with_its_digest_and_shape(clean):
     provenance = json.loads((out / "provenance.json").read_text())
     listed = provenance["outputs"]
     written = {p.name for p in out.iterdir()} - {"provenance.json"}
-    assert set(listed) == written and {"table1.csv", "fig5.png", "config.json"} <= written
+    assert set(listed) == written
+    assert {"table1.csv", "fig6_reaching_curves.png", "config.json"} <= written
     assert all(listed[n]["sha256"] == file_digest(out / n) for n in listed)
     stage = read_stage("reaching", out)
     table = stage.tables["table1"]
@@ -441,7 +442,7 @@ def slow(path):
             f.flush()
             time.sleep(0.01)
 
-atomic_write(Path(sys.argv[1]) / "fig5_extended.png", slow)
+atomic_write(Path(sys.argv[1]) / "fig6_reaching_curves_all_variants.png", slow)
 """
 
 
@@ -455,10 +456,11 @@ def test_no_temp_file_survives_a_killed_write(clean, copy):
                             env=env(out.parent / "unused"))
     try:
         deadline = time.monotonic() + 60
-        while not [p for p in out.glob(".fig5_extended.png.*.png") if p.stat().st_size]:
+        pattern = ".fig6_reaching_curves_all_variants.png.*.png"
+        while not [p for p in out.glob(pattern) if p.stat().st_size]:
             assert proc.poll() is None and time.monotonic() < deadline
             time.sleep(0.02)
-        (tmp,) = out.glob(".fig5_extended.png.*.png")
+        (tmp,) = out.glob(".fig6_reaching_curves_all_variants.png.*.png")
         assert TEMP_PATTERN.match(tmp.name)
         # a write in progress is never taken for a stale one
         assert remove_stale_temporaries(out) == [] and tmp.exists()

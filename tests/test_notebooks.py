@@ -36,10 +36,10 @@ COMMON = {"profile": ("str", "paper"), "results_dir": ("Optional[str]", None),
 #: tagged cells each notebook has (the outputs a reader and the HTML reports look for)
 TAGS = {
     "behavior_models": ["parameters", "behavior_summary", "kl_per_dim", "figures", "provenance"],
-    "perception": ["parameters", "perception_summary", "error_by_task", "fig7", "dataset",
+    "perception": ["parameters", "perception_summary", "error_by_task", "fig8", "dataset",
                    "convergence", "benchmark", "provenance"],
-    "reaching": ["parameters", "table1", "fig5", "fig5_extended", "distance", "provenance"],
-    "robot_tasks": ["parameters", "table2", "fig6", "success", "diagnosis", "efficiency",
+    "reaching": ["parameters", "table1", "fig6", "fig6_all_variants", "distance", "provenance"],
+    "robot_tasks": ["parameters", "table2", "fig7", "success", "diagnosis", "efficiency",
                     "provenance"],
     "regimes": ["parameters", "robot_map", "robot_curves", "reaching_map", "reading",
                 "provenance"],

@@ -200,7 +200,7 @@ def test_train_perception_tiny_writes_the_documented_json(tmp_path, cache, capsy
     assert saved["n_train_images"] == protocol.n_base * protocol.n_variants
     assert saved["eval_config"]["n_fit"] == protocol.n_fit
     assert saved["recon_loss"]["none"] > 0
-    assert (out / "paper_features.png").stat().st_size > 1000
+    assert (out / "fig8_feature_points_paper.png").stat().st_size > 1000
     assert (out / "paper_dataset.png").stat().st_size > 1000
     assert not list(out.glob("*.pt")) and not list(out.glob("*.npz"))  # caches stay in cache
     assert not (record["dataset_cached"] or record["train_cached"])
@@ -225,7 +225,7 @@ def test_train_perception_tiny_writes_the_documented_json(tmp_path, cache, capsy
     assert f"wrote {stage_out}" in capsys.readouterr().out
     staged = json.loads((stage_out / "paper.json").read_text())
     assert staged["position_error_cm"] == record["position_error_cm"] and staged["train_cached"]
-    assert {"paper_features.png", "paper_dataset.png", "summary.csv", "config.json",
+    assert {"fig8_feature_points_paper.png", "paper_dataset.png", "summary.csv", "config.json",
             "provenance.json", "benchmark.json"} <= {p.name for p in stage_out.iterdir()}
     bench = json.loads((stage_out / "benchmark.json").read_text())
     assert bench == {"paper": staged["distractors"]}  # {variant: {condition: figures}}

@@ -11,15 +11,13 @@ import pytest
 from dppt.behavior.model import behavior_model
 from dppt.cli import main
 from dppt.experiments import reaching
-from dppt.experiments.reaching import (
+from dppt.experiments.reach_episodes import (
     NOVEL_MIN_DISTANCE,
     ReachEpisodes,
-    TrialConfig,
     normalise,
-    plan,
-    run_trial,
     trial_targets,
 )
+from dppt.experiments.reaching import TrialConfig, plan, run_trial
 from dppt.policy import GaussianMLPPolicy
 from dppt.protocols import make_protocol, protocol_hash
 from dppt.reproduce import run_stage
@@ -55,10 +53,11 @@ def tiny_run(tmp_path_factory):
 def test_protocol_writes_the_documented_columns(tiny_run):
     out, result = tiny_run
     names = {"curves.csv", "evaluation.csv", "table1.csv", "table1.md", "provenance.json",
-             "references.csv", "targets.csv", "fig5.png", "fig5_extended.png", "config.json"}
+             "references.csv", "targets.csv", "fig6_reaching_curves.png",
+             "fig6_reaching_curves_all_variants.png", "config.json"}
     assert names <= {p.name for p in out.iterdir()}
     assert result.out == out
-    assert set(result.tables) == {"table1", "curves", "evaluation", "references"}
+    assert set(result.tables) == {"table1", "curves", "evaluation", "references", "targets"}
     curves = pd.read_csv(out / "curves.csv")
     assert {"algorithm", "variant", "reward_type", "trial", "iteration", "mean_reward",
             "episodes", "velocity_clipped", "position_clipped"} <= set(curves.columns)
@@ -304,7 +303,8 @@ def test_cli_runs_the_protocol(tmp_path, capsys):
                  "--out", str(out), "--no-progress"]) == 0
     table = pd.read_csv(out / "table1.csv")
     assert set(table.algorithm) == {"trpo"} and set(table.reward_type) == {"continuous"}
-    assert (out / "fig5.png").exists() and not (out / "fig5_extended.png").exists()
+    assert (out / "fig6_reaching_curves.png").exists()
+    assert not (out / "fig6_reaching_curves_all_variants.png").exists()
     config = json.loads((out / "config.json").read_text())
     assert config["protocol"]["max_kl"] == 0.02 and config["changed"]["max_kl"] == 0.02
     printed = capsys.readouterr().out

@@ -10,6 +10,7 @@ import pytest
 
 from dppt.experiments import reaching, regimes
 from dppt.experiments import robot_tasks as rt
+from dppt.experiments.reach_episodes import ReachEpisodes, trial_targets
 from dppt.protocols import PLACEMENTS, make_protocol
 from dppt.reproduce import run_stage
 from dppt.sim.tasks import PLACEMENTS as TASK_PLACEMENTS
@@ -111,8 +112,7 @@ def test_training_targets_knob_reaches_the_trials():
     assert not np.allclose(novel["one"].mean_reward, novel["default"].mean_reward)
     assert set(one.tables["curves"].iteration) == set(default.tables["curves"].iteration)
     # one distinct target: every episode of an iteration runs it
-    episodes = reaching.ReachEpisodes(None, reaching.trial_targets(0, 0, 4)[0][:1],
-                                      "continuous", lambda a: a)
+    episodes = ReachEpisodes(None, trial_targets(0, 0, 4)[0][:1], "continuous", lambda a: a)
     assert set(episodes.order(4, np.random.default_rng(0))) == {0}
     with pytest.raises(ValueError, match=r"training_targets must be between 1 and n_targets"):
         reaching.plan(make_protocol("reaching", "tiny", training_targets=5))

@@ -363,17 +363,17 @@ def test_robot_tasks_assembly_and_table2_beside_the_paper(tmp_path):
     index = write_index(tmp_path / "results", tmp_path / "reports").read_text()
     assert "ball throwing" in index and "1.58" in index and "0.61" in index
     assert "1.00 [1.00, 1.00]" in index  # ours, with the interval over 2 seeds
-    assert '<img src="../results/robot_tasks/fig6.png"' in index
+    assert '<img src="../results/robot_tasks/fig7_robot_curves.png"' in index
 
 
 # ------------------------------------------------------------------- notebooks and reports
 #: tagged output cells every executed notebook must show: tag -> mime type
 EXPECTED_OUTPUTS = {
     "behavior_models": {"behavior_summary": "text/html", "figures": "image/png"},
-    "perception": {"perception_summary": "text/html", "fig7": "image/png",
+    "perception": {"perception_summary": "text/html", "fig8": "image/png",
                    "dataset": "image/png"},
-    "reaching": {"table1": "text/html", "fig5": "image/png", "distance": "text/html"},
-    "robot_tasks": {"table2": "text/html", "fig6": "image/png", "success": "text/html",
+    "reaching": {"table1": "text/html", "fig6": "image/png", "distance": "text/html"},
+    "robot_tasks": {"table2": "text/html", "fig7": "image/png", "success": "text/html",
                     "diagnosis": "text/html"},
     "regimes": {"robot_map": "image/png", "reaching_map": "image/png",
                 "reading": "text/markdown"},

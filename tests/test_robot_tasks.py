@@ -103,7 +103,7 @@ def test_tiny_protocol_writes_documented_columns_and_is_reproducible(cache, tmp_
     evaluation = pd.read_csv(tmp_path / "a" / "evaluation.csv")
     seeds = evaluation.groupby("distractors").scene_seed.apply(list)
     assert seeds["benchmark"] == seeds["none"] == seeds["unknown"]
-    assert (tmp_path / "a" / "fig6.png").stat().st_size > 1000
+    assert (tmp_path / "a" / "fig7_robot_curves.png").stat().st_size > 1000
     assert not (tmp_path / "a" / "diagnosis.csv").exists()  # parts = table2 only
     first, second = (tmp_path / d / "table2.csv" for d in "ab")
     assert first.read_text() == second.read_text()

@@ -12,13 +12,12 @@ use perception draw ``d`` and behaviour draw ``d`` together.
 - :func:`layer_protocols`: the behaviour and perception protocols of each draw;
 - :func:`seed_table`, :func:`spread`: per cell the draws x seeds table of seed means and its
   two-way decomposition (:func:`dppt.stats.crossed_components`);
-- :func:`figure`, :func:`reading`, :func:`write_outputs`.
+- :func:`reading`, generated from the numbers (the figure: :mod:`dppt.experiments.figures`).
 """
 
 from __future__ import annotations
 
 from dataclasses import replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -27,7 +26,6 @@ import pandas as pd
 from dppt.behavior.model import behavior_model
 from dppt.experiments import robot_tasks
 from dppt.experiments.robot_tasks import PAPER_TABLE2, RunConfig, RunResult
-from dppt.io import atomic_write
 from dppt.protocols import (
     DRAW_SEED_STRIDE,
     BehaviorProtocol,
@@ -171,62 +169,6 @@ def layers_table(records: list[dict[str, Any]]) -> pd.DataFrame:
     return pd.DataFrame(rows).sort_values(["layer", "draw"], kind="stable").reset_index(drop=True)
 
 
-def figure(runs: pd.DataFrame, table: pd.DataFrame, path: Path,
-           distractors: str = "none") -> Path:
-    """Per task and regime: each draw's mean and t interval over seeds (one colour per draw)
-    for each policy search, beside the interval over draws and seeds (black); the paper's
-    Table II value dashed."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    draws = per_draw(runs)
-    draws, table = (f[f.distractors == distractors] for f in (draws, table))
-    tasks, regimes = list(dict.fromkeys(table.task)), list(dict.fromkeys(table.regime))
-    searches = list(dict.fromkeys(table.policy_search))
-    n_draws = int(draws.draw.max()) + 1
-    fig, axes = plt.subplots(len(tasks), len(regimes), figsize=(3.4 * len(regimes) + 0.6,
-                                                                2.6 * len(tasks) + 0.5),
-                             squeeze=False, constrained_layout=True)
-    colours = plt.cm.viridis(np.linspace(0.1, 0.8, n_draws))
-    for i, task in enumerate(tasks):
-        for j, regime in enumerate(regimes):
-            ax = axes[i, j]
-            for k, search in enumerate(searches):
-                mine = draws[(draws.task == task) & (draws.regime == regime)
-                             & (draws.policy_search == search)].sort_values("draw")
-                for _, d in mine.iterrows():
-                    x = k + 0.12 * (d.draw - (n_draws - 1) / 2) - 0.12
-                    ax.errorbar(x, d.mean_reward, yerr=[[d.mean_reward - d.ci_low],
-                                                        [d.ci_high - d.mean_reward]],
-                                fmt="o", ms=4, color=colours[int(d.draw)], capsize=2,
-                                label=f"draw {int(d.draw)}" if k == 0 else None)
-                c = table[(table.task == task) & (table.regime == regime)
-                          & (table.policy_search == search)]
-                if len(c):
-                    c = c.iloc[0]
-                    x = k + 0.12 * (n_draws + 1) / 2
-                    ax.errorbar(x, c.mean_reward, yerr=[[c.mean_reward - c.ci_low],
-                                                        [c.ci_high - c.mean_reward]],
-                                fmt="s", ms=5, color="black", capsize=3,
-                                label="over draws and seeds" if k == 0 else None)
-            paper = PAPER_TABLE2[task][0] if distractors == "none" else np.nan
-            if np.isfinite(paper):
-                ax.axhline(paper, color="red", ls="--", lw=1, label="paper (TRPO)")
-            ax.set_xticks(range(len(searches)), searches, fontsize=8)
-            ax.set_title(f"{TASK_LABELS.get(task, task)}, {REGIME_LABELS.get(regime, regime)}",
-                         fontsize=9)
-            ax.set_ylabel("mean reward", fontsize=8)
-            ax.tick_params(labelsize=7)
-    axes[0, 0].legend(fontsize=6, loc="lower right")
-    fig.suptitle(f"Table II ({distractors} distractors) on {n_draws} training draws of f_p and "
-                 "g_b: t 95 % intervals over seeds, and over draws and seeds", fontsize=9)
-    atomic_write(path, lambda p: fig.savefig(p, dpi=120))
-    plt.close(fig)
-    return path
-
-
 def _interval(low: float, high: float) -> str:
     return f"[{low:.2f}, {high:.2f}]"
 
@@ -268,17 +210,5 @@ def reading(table: pd.DataFrame, layers: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_outputs(out: Path, tables: dict[str, pd.DataFrame]) -> list[Path]:
-    """``draws.png`` and ``reading.md`` of the stage's tables (the CSVs are written by it)."""
-    out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    if len(tables.get("spread", [])):
-        paths.append(figure(tables["runs"], tables["spread"], out / "draws.png"))
-    text = reading(tables.get("spread", pd.DataFrame()), tables.get("layers", pd.DataFrame()))
-    paths.append(atomic_write(out / "reading.md", lambda p: p.write_text(text)))
-    return paths
-
-
-__all__ = ["CELL", "DETECTION_P", "draw_of", "figure", "layer_protocols", "layers_table",
-           "per_draw", "reading", "run_configs", "runs_table", "seed_table", "spread",
-           "write_outputs"]
+__all__ = ["CELL", "DETECTION_P", "draw_of", "layer_protocols", "layers_table", "per_draw",
+           "reading", "run_configs", "runs_table", "seed_table", "spread"]

@@ -1,18 +1,19 @@
-"""The simulated reaching experiment: Fig. 5 and Table I of the paper (Sec. IV-B; docs/design.md
+"""The simulated reaching experiment: Fig. 6 and Table I of the paper (Sec. IV-B; docs/design.md
 §8, *Reaching*).
 
 The network is π'(s) followed by the frozen *grasp* decoder ``g_b``, without perception: the
-state is the 2-D target mapped to [-1, 1]² over ``Reach.region`` (:func:`normalise`). Episodes
-run in the ``sim`` world, rewards in decimetres (docs/design.md §4). One *trial* per
+state is the 2-D target mapped to [-1, 1]² over ``Reach.region``. Episodes
+(:mod:`dppt.experiments.reach_episodes`) run in the ``sim`` world, rewards in decimetres
+(docs/design.md §4). One *trial* per
 (algorithm, variant, reward type, trial) (:class:`TrialConfig`, :func:`plan`): :func:`run_trial`,
 a pure function of its config, trains π' by Algorithm 1 on the trial's training targets
-(:func:`trial_targets`: 25 training and 25 novel targets seeded by ``(seed, trial)`` alone, so
-every algorithm and variant of trial k shares them and its initial policy) and scores μ(s) on
+(25 training and 25 novel targets seeded by ``(seed, trial)`` alone, so every algorithm and
+variant of trial k shares them and its initial policy) and scores μ(s) on
 both target sets with both rewards. Variants: docs/design.md §8. :func:`references`: the
 untrained policy and the decoder's ceiling. :func:`table1`: each policy under the reward it was
-trained with, t 95 % intervals over trials, the paper's value beside the faithful rows.
-:func:`write_outputs` writes ``curves.csv``, ``evaluation.csv``, ``table1.csv``, ``table1.md``,
-``references.csv``, ``targets.csv``, ``fig5.png``, ``fig5_extended.png``, ``provenance.json``.
+trained with, t 95 % intervals over trials, the paper's value beside the faithful rows. The
+stage (:class:`dppt.reproduce.stages.ReachingStage`) writes them with the paper's Fig. 6
+(:mod:`dppt.experiments.figures`).
 """
 
 from __future__ import annotations
@@ -22,7 +23,6 @@ import importlib.util
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -31,8 +31,7 @@ import pandas as pd
 from dppt.algos import CORRECTED, make_algorithm, train_policy
 from dppt.behavior.model import BehaviorModel, behavior_model, load_behavior
 from dppt.behavior.vae import decode
-from dppt.io import atomic_write, write_csv, write_json
-from dppt.network import evaluate as evaluate_policy
+from dppt.experiments.reach_episodes import ReachEpisodes, evaluate, trial_targets
 from dppt.policy import GaussianMLPPolicy
 from dppt.protocols import (
     PAPER_ALGORITHMS,
@@ -43,8 +42,8 @@ from dppt.protocols import (
 )
 from dppt.sim import arm
 from dppt.sim.tasks import make_task
-from dppt.sim.tasks.base import TABLE_Z, Outcome, Scene, Task
-from dppt.sim.tasks.reach import REWARD_TYPES, Reach, discretise
+from dppt.sim.tasks.base import TABLE_Z, Scene, Task
+from dppt.sim.tasks.reach import REWARD_TYPES, discretise
 from dppt.stats import t_interval
 from dppt.threads import torch_threads
 
@@ -59,7 +58,6 @@ VARIANT_ALGORITHMS: dict[str, tuple[str, ...]] = {
     "plus": PLUS_ALGORITHMS,
 }
 TARGET_SETS = ("training", "novel")
-NOVEL_MIN_DISTANCE = 0.01  #: m; novel targets keep this far from every training target
 #: paper Table I (design.md §8): (training continuous, training discrete, novel cont., novel disc.)
 PAPER_TABLE1: dict[str, tuple[float, float, float, float]] = {
     "trpo": (0.57, 0.50, 0.55, 0.50),
@@ -150,140 +148,12 @@ def plan(protocol: ReachingProtocol) -> list[TrialConfig]:
             for a, v in pairs for r in p.reward_types for trial in range(p.trials)]
 
 
-# ------------------------------------------------------------------------------ targets, states
+# --------------------------------------------------------------------------------------- trials
 def trial_seed(seed: int, trial: int) -> int:
     """The seed of trial ``trial`` (policy init, episode order, action noise, algorithm RNG)."""
     return int(np.random.SeedSequence([int(seed), int(trial)]).generate_state(1)[0])
 
 
-def trial_targets(seed: int, trial: int, n_targets: int = 25) -> tuple[np.ndarray, np.ndarray]:
-    """The trial's training and novel targets ``[n, 3]`` (m, on the table), disjoint."""
-    rng = np.random.default_rng([int(seed), int(trial), 0x7EAC])
-    x0, x1, y0, y1 = Reach.region
-
-    def draw() -> np.ndarray:
-        return np.array([rng.uniform(x0, x1), rng.uniform(y0, y1), TABLE_Z])
-
-    training = np.stack([draw() for _ in range(n_targets)])
-    novel: list[np.ndarray] = []
-    while len(novel) < n_targets:
-        p = draw()
-        if np.min(np.linalg.norm(training[:, :2] - p[:2], axis=1)) >= NOVEL_MIN_DISTANCE:
-            novel.append(p)
-    return training, np.stack(novel)
-
-
-def normalise(targets: np.ndarray) -> np.ndarray:
-    """Table (x, y) of targets ``[n, >=2]`` → states in [-1, 1]² over ``Reach.region``."""
-    x0, x1, y0, y1 = Reach.region
-    lo, hi = np.array([x0, y0]), np.array([x1, y1])
-    return 2.0 * (np.asarray(targets, dtype=np.float64)[:, :2] - lo) / (hi - lo) - 1.0
-
-
-# ------------------------------------------------------------------------------------- episodes
-class ReachEpisodes:
-    """Reaching as a batched :class:`dppt.algos.train.Episodes` source over fixed targets.
-
-    ``reset(n, rng)`` picks ``n`` targets: consecutive random permutations of all of them (with
-    n = number of targets: each target once); ``step(actions)`` maps the actions to trajectories
-    (``to_trajectory``: g_b, or the scaled identity of the ablation), executes them in one batch
-    and returns the ``reward_type`` reward. Every step is logged for the learning curves.
-    """
-
-    state_dim = 2
-
-    def __init__(self, task: Task, targets: np.ndarray, reward_type: str,
-                 to_trajectory: Callable[[np.ndarray], np.ndarray]) -> None:
-        if reward_type not in REWARD_TYPES:
-            raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {reward_type!r}")
-        self.task, self.reward_type, self.to_trajectory = task, reward_type, to_trajectory
-        self.targets = np.asarray(targets, dtype=np.float64)
-        self.states = normalise(self.targets)
-        self.scenes = [Scene(i, t) for i, t in enumerate(self.targets)]
-        self.log: list[dict[str, Any]] = []
-        self._picked: np.ndarray | None = None
-
-    def order(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        k = len(self.targets)
-        return np.concatenate([rng.permutation(k) for _ in range(-(-n // k))])[:n]
-
-    def select(self, indices: np.ndarray) -> np.ndarray:
-        """Set up episodes on the targets ``indices``; return their states."""
-        self._picked = np.asarray(indices, dtype=int)
-        return self.states[self._picked].copy()
-
-    def reset(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        return self.select(self.order(n, rng))
-
-    def observe(self, indices: np.ndarray) -> np.ndarray:
-        """Set up one episode per target index (:func:`dppt.network.evaluate`)."""
-        return self.select(indices)
-
-    def execute(self, actions: np.ndarray) -> Outcome:
-        """Run the selected episodes without logging them (:func:`dppt.network.evaluate`)."""
-        return self.run(self._picked, actions)
-
-    def run(self, indices: np.ndarray, actions: np.ndarray) -> Outcome:
-        """Execute ``to_trajectory(actions)`` on the targets ``indices`` (not logged)."""
-        u = self.to_trajectory(np.asarray(actions, dtype=np.float64))
-        return self.task.execute(u, [self.scenes[i] for i in indices])
-
-    def step(self, actions: np.ndarray) -> np.ndarray:
-        if self._picked is None:
-            raise ValueError("call reset(n, rng) before step(actions)")
-        out = self.run(self._picked, actions)
-        self.log.append({"continuous": out.extra["continuous"], "discrete": out.extra["discrete"],
-                         "velocity_clipped": out.velocity_clipped,
-                         "position_clipped": out.position_clipped})
-        self._picked = None
-        return out.extra[self.reward_type].copy()
-
-    def curves(self, n_episodes: int) -> pd.DataFrame:
-        """Per-iteration statistics of the logged (stochastic) episodes, ``n_episodes`` each."""
-        rows: list[dict[str, Any]] = []
-        done = 0
-        for entry in self.log:
-            iteration = done // n_episodes
-            if iteration == len(rows):
-                rows.append({"iteration": iteration, "continuous": [], "discrete": [],
-                             "velocity_clipped": 0, "position_clipped": 0})
-            row = rows[iteration]
-            for key in ("continuous", "discrete"):
-                row[key].extend(entry[key])
-            row["velocity_clipped"] += entry["velocity_clipped"]
-            row["position_clipped"] += entry["position_clipped"]
-            done += len(entry["continuous"])
-        records = []
-        for row in rows:
-            r = np.asarray(row[self.reward_type])
-            records.append({
-                "iteration": row["iteration"],
-                "episodes": (row["iteration"] + 1) * n_episodes,
-                "mean_reward": r.mean(), "std_reward": r.std(),
-                "mean_continuous": np.mean(row["continuous"]),
-                "mean_discrete": np.mean(row["discrete"]),
-                "velocity_clipped": row["velocity_clipped"],
-                "position_clipped": row["position_clipped"]})
-        return pd.DataFrame.from_records(records)
-
-
-def evaluate(act: Callable[[np.ndarray], np.ndarray], episodes: ReachEpisodes) -> pd.DataFrame:
-    """The deterministic policy ``act`` (e.g. μ(s)) once on every target of ``episodes``.
-
-    One row per target: ``target``, ``x``, ``y``, ``distance_cm``, ``continuous``, ``discrete``,
-    and the batch's clipping counts.
-    """
-    indices = np.arange(len(episodes.targets))
-    out = evaluate_policy(act, episodes, indices)
-    distance = np.linalg.norm(out.tool_final[:, :2] - episodes.targets[:, :2], axis=1)
-    return pd.DataFrame({"target": indices, "x": episodes.targets[:, 0],
-                         "y": episodes.targets[:, 1], "distance_cm": 100 * distance,
-                         "continuous": out.extra["continuous"], "discrete": out.extra["discrete"],
-                         "velocity_clipped": out.velocity_clipped,
-                         "position_clipped": out.position_clipped})
-
-
-# --------------------------------------------------------------------------------------- trials
 @functools.cache
 def _task() -> Task:
     """One reach task per process (model compile + rollout thread pool)."""
@@ -319,7 +189,7 @@ def run_trial(config: TrialConfig) -> TrialResult:
 
     A pure function of ``config``: torch runs on one thread (the policy networks are tiny, and
     float sums then do not depend on the thread count); MuJoCo stays batched and multi-threaded.
-    Returns the trial's Fig. 5 curves and Table I evaluation rows (:class:`TrialResult`).
+    Returns the trial's Fig. 6 curves and Table I evaluation rows (:class:`TrialResult`).
     """
     start = time.perf_counter()
     c = config
@@ -462,80 +332,6 @@ def table1(evaluation: pd.DataFrame) -> pd.DataFrame:
     return ordered(pd.DataFrame.from_records(rows), keys)
 
 
-def table1_markdown(table: pd.DataFrame, refs: pd.DataFrame | None = None) -> str:
-    """Table I in the paper's layout (rows: algorithm/variant; columns: targets x reward).
-
-    ``refs`` (from :func:`references`) adds the reference rows, mean over trials.
-    """
-    main = table[table.eval_reward == table.reward_type]
-    columns = [(t, r) for t in TARGET_SETS for r in REWARD_TYPES]
-    lines = ["| algorithm | variant | " + " | ".join(f"{t} {r}" for t, r in columns) + " |",
-             "|---|---|" + "---|" * len(columns)]
-    for (algorithm, variant), frame in main.groupby(["algorithm", "variant"], sort=False):
-        cells = []
-        for t, r in columns:
-            hit = frame[(frame.targets == t) & (frame.reward_type == r)]
-            cells.append("" if hit.empty else
-                         "{:.2f} [{:.2f}, {:.2f}]".format(*hit.iloc[0][
-                             ["mean_reward", "ci_low", "ci_high"]]))
-        lines.append(f"| {algorithm} | {variant} | " + " | ".join(cells) + " |")
-        if variant == "faithful" and algorithm in PAPER_TABLE1:
-            paper = [f"{paper_value(algorithm, t, r):.2f}" for t, r in columns]
-            lines.append(f"| {algorithm} | paper | " + " | ".join(paper) + " |")
-    if refs is not None and len(refs):
-        means = refs.groupby(["reference", "targets", "eval_reward"]).mean_reward.mean()
-        for reference in ("initial_policy", "decoder_ceiling"):
-            cells = [f"{means[reference, t, r]:.2f}" for t, r in columns]
-            lines.append(f"| (reference) | {reference} | " + " | ".join(cells) + " |")
-    n = sorted(main.n_trials.unique().tolist())
-    return ("Table I: deterministic policy (mean action) after training, mean reward over "
-            f"targets, mean over {n} trials [t 95 % interval]; each policy scored with "
-            "the reward it was trained with. References: initial_policy = g_b(0) on every "
-            "target (the untrained mean); decoder_ceiling = best of the prior samples per "
-            "target (behaviour coverage).\n\n" + "\n".join(lines) + "\n")
-
-
-STYLES = {"faithful": "-", "corrected": "--", "sb3_contrib": ":", "no_behavior": "-.",
-          "plus": "-"}
-COLOURS = {"trpo": "tab:blue", "vpg": "tab:green", "reps": "tab:orange", "cem": "tab:red",
-           "trpo_replay": "tab:purple", "more": "tab:brown"}
-
-
-def fig5(curves: pd.DataFrame, path: str | Path, variants: Sequence[str] = VARIANTS) -> Path:
-    """Fig. 5: mean reward of the stochastic episodes per iteration, mean ± 95 % band."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    data = curves[curves.variant.isin(variants)]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharex=True)
-    for ax, reward_type in zip(axes, REWARD_TYPES, strict=True):
-        panel = data[data.reward_type == reward_type]
-        for (algorithm, variant), frame in ordered(panel, ["algorithm", "variant"]).groupby(
-                ["algorithm", "variant"], sort=False):
-            pivot = frame.pivot(index="iteration", columns="trial", values="mean_reward")
-            mean = pivot.mean(axis=1)
-            band = np.array([t_interval(row) for row in pivot.to_numpy()])
-            x = pivot.index.to_numpy() + 1
-            label = algorithm.upper() + ("" if variant == "faithful" else f" ({variant})")
-            ax.plot(x, mean, STYLES[variant], color=COLOURS[algorithm], label=label)
-            ax.fill_between(x, band[:, 0], band[:, 1], color=COLOURS[algorithm], alpha=0.12)
-        n_trials, n_episodes = panel.trial.nunique(), panel.episodes.min()
-        ax.set(title=f"{reward_type} reward ({n_trials} trials, mean ± t 95 %)",
-               xlabel=f"iteration ({n_episodes} episodes each)", ylabel="average reward")
-        ax.xaxis.get_major_locator().set_params(integer=True)
-        ax.grid(alpha=0.3)
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 4), frameon=False)
-    rows = -(-len(labels) // 4)  # legend rows under the axes, each about 6 % of the height
-    fig.tight_layout(rect=(0, 0.06 * rows, 1, 1))
-    path = Path(path)
-    atomic_write(path, lambda p: fig.savefig(p, dpi=120))
-    plt.close(fig)
-    return path
-
-
 # ------------------------------------------------------------------------------------- protocol
 def peers_missing() -> str | None:
     """Why the ``sb3_contrib`` peer cannot run here, or None if it can."""
@@ -546,25 +342,3 @@ def peers_missing() -> str | None:
                 "'.[peers]')")
     return None
 
-
-def write_outputs(out: str | Path, result: dict[str, Any], provenance: bool = True
-                  ) -> list[Path]:
-    """Write the CSVs, Table I markdown, figures and (``provenance``) the provenance, last
-    (each atomically). The stage runner writes the provenance itself, with the files' digests
-    (:func:`dppt.reproduce.stages.write_provenance`)."""
-    out = Path(out)
-    paths = [write_csv(out / "curves.csv", result["curves"]),
-             write_csv(out / "evaluation.csv", result["evaluation"]),
-             write_csv(out / "table1.csv", result["table1"]),
-             write_csv(out / "references.csv", result["references"]),
-             write_csv(out / "targets.csv", result["targets"])]
-    text = table1_markdown(result["table1"], result["references"])
-    paths.append(atomic_write(out / "table1.md", lambda p: p.write_text(text)))
-    variants = set(result["curves"].variant)
-    if "faithful" in variants:  # the paper's figure
-        paths.append(fig5(result["curves"], out / "fig5.png", ("faithful",)))
-    if variants != {"faithful"}:
-        paths.append(fig5(result["curves"], out / "fig5_extended.png", VARIANTS))
-    if provenance:
-        paths.append(write_json(out / "provenance.json", result["provenance"]))
-    return paths

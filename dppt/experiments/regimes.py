@@ -10,15 +10,14 @@
   training targets × step size × trial, scored on the trial's training and novel targets.
 
 All other sizes are the ``robot_tasks`` and ``reaching`` protocols' of the same profile.
-:func:`write_outputs` writes ``robot.csv`` (``ROBOT_COLUMNS``), ``robot_curves.csv``,
-``reaching.csv`` (``REACHING_COLUMNS``), ``robot_heatmap.png``, ``reaching_heatmap.png`` and
-``reading.md`` (:func:`reading`, generated from the numbers).
+Tables: ``robot.csv`` (``ROBOT_COLUMNS``), ``robot_curves.csv``, ``reaching.csv``
+(``REACHING_COLUMNS``); :func:`reading` is generated from them; the heatmaps are drawn by
+:mod:`dppt.experiments.figures`.
 """
 
 from __future__ import annotations
 
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -26,7 +25,6 @@ import pandas as pd
 from dppt.behavior.model import behavior_model
 from dppt.experiments import reaching
 from dppt.experiments.robot_tasks import PAPER_TABLE2, RunConfig, RunResult
-from dppt.io import atomic_write
 from dppt.protocols import RegimesProtocol, make_protocol
 from dppt.sim.tasks import TASKS as TASK_CLASSES
 from dppt.stats import t_interval
@@ -135,97 +133,6 @@ def _side(cell: pd.Series, paper: float) -> str:
             else "across")
 
 
-# --------------------------------------------------------------------------------- figures
-def _heatmap(ax, values: np.ndarray, lows: np.ndarray, highs: np.ndarray, rows: list[str],
-             columns: list[str], paper: float, title: str, vmin: float, vmax: float):
-    """One annotated heatmap panel (mean and t half-width per cell), outlined in red (and in
-    bold) where the cell's interval lies above the paper's value."""
-    from matplotlib.patches import Rectangle
-
-    image = ax.imshow(values, cmap="viridis", vmin=vmin, vmax=vmax, aspect="auto")
-    for i in range(values.shape[0]):
-        for j in range(values.shape[1]):
-            v, low, high = values[i, j], lows[i, j], highs[i, j]
-            if np.isnan(v):
-                continue
-            half = "" if np.isnan(low) else f"\n±{(high - low) / 2:.2f}"
-            ax.text(j, i, f"{v:.2f}{half}", ha="center", va="center", fontsize=7,
-                    color="black" if v > vmin + 0.6 * (vmax - vmin) else "white",
-                    fontweight="bold" if low > paper else "normal")
-            if low > paper:
-                ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, edgecolor="red",
-                                       lw=2))
-    ax.set_xticks(range(len(columns)), columns, fontsize=8)
-    ax.set_yticks(range(len(rows)), rows, fontsize=8)
-    ax.set_title(title, fontsize=9)
-    return image
-
-
-def robot_heatmap(robot: pd.DataFrame, path: Path) -> Path:
-    """Mean reward (seed mean ± t half-width) per placement x budget, one panel per task and
-    step size; red outline: the interval lies above the paper's Table II value (marked on the
-    colour bar)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    table = cells(robot)
-    tasks, kls = list(dict.fromkeys(table.task)), sorted(set(table.max_kl))
-    placements = [p for p in PLACEMENT_LABELS if p in set(table.placement)]
-    budgets = sorted(set(table.attempts))
-    fig, axes = plt.subplots(len(tasks), len(kls), figsize=(3.2 * len(kls) + 1.8,
-                                                            2.4 * len(tasks) + 0.4),
-                             squeeze=False, constrained_layout=True)
-    for i, task in enumerate(tasks):
-        for j, kl in enumerate(kls):
-            frame = table[(table.task == task) & (table.max_kl == kl)]
-            grids = [frame.pivot(index="placement", columns="attempts", values=v)
-                     .reindex(index=placements, columns=budgets).to_numpy(dtype=float)
-                     for v in ("mean_reward", "ci_low", "ci_high")]
-            image = _heatmap(axes[i, j], *grids,
-                             [PLACEMENT_LABELS[p] for p in placements], [str(b) for b in budgets],
-                             PAPER_ROBOT[task], f"{TASK_LABELS[task]}, KL {kl:g}", -1.0, 2.0)
-            axes[i, j].set_xlabel("attempts", fontsize=8)
-            if j:
-                axes[i, j].set_yticklabels([])
-        bar = fig.colorbar(image, ax=axes[i].tolist(), fraction=0.04)
-        bar.ax.axhline(PAPER_ROBOT[task], color="red", lw=2)
-        bar.set_label(f"mean reward (paper: {PAPER_ROBOT[task]:.2f})", fontsize=8)
-    seeds = int(table.seeds.min())
-    fig.suptitle("Regime map: full network, robot world, no distractors (deterministic policy; "
-                 f"mean ± t 95 % over {seeds} seeds)", fontsize=9)
-    atomic_write(path, lambda p: fig.savefig(p, dpi=100, format="png"))
-    plt.close(fig)
-    return path
-
-
-def reaching_heatmap(table: pd.DataFrame, path: Path) -> Path:
-    """Table I's TRPO, novel targets, continuous: trial mean ± t half-width per distinct
-    training targets x step size; red outline: the interval lies above the paper's 0.55."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    cell = reaching_cells(table)
-    grid, lows, highs = (cell.pivot(index="n_targets", columns="max_kl", values=v)
-                         for v in ("mean_reward", "ci_low", "ci_high"))
-    fig, ax = plt.subplots(figsize=(4.2, 3.0))
-    image = _heatmap(ax, grid.to_numpy(dtype=float), lows.to_numpy(dtype=float),
-                     highs.to_numpy(dtype=float), [str(k) for k in grid.index],
-                     [f"KL {kl:g}" for kl in grid.columns], PAPER_REACHING,
-                     "Reaching (Table I TRPO), novel targets, continuous", -0.5, 1.0)
-    ax.set_ylabel("distinct training targets", fontsize=8)
-    bar = fig.colorbar(image, ax=ax)
-    bar.ax.axhline(PAPER_REACHING, color="red", lw=2)
-    bar.set_label(f"mean reward (paper: {PAPER_REACHING:.2f})", fontsize=8)
-    fig.tight_layout()
-    atomic_write(path, lambda p: fig.savefig(p, dpi=100, format="png"))
-    plt.close(fig)
-    return path
-
-
 # --------------------------------------------------------------------------------- reading
 def _ci(cell: pd.Series) -> str:
     if np.isnan(cell.ci_low):
@@ -272,20 +179,5 @@ def reading(robot: pd.DataFrame | None, reach: pd.DataFrame | None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_outputs(out: Path, tables: dict[str, pd.DataFrame]) -> list[Path]:
-    """The figures and ``reading.md`` of the stage's tables (the CSVs are written by it)."""
-    out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    robot, reach = tables.get("robot"), tables.get("reaching")
-    if robot is not None and len(robot):
-        paths.append(robot_heatmap(robot, out / "robot_heatmap.png"))
-    if reach is not None and len(reach):
-        paths.append(reaching_heatmap(reach, out / "reaching_heatmap.png"))
-    text = reading(robot, reach)
-    paths.append(atomic_write(out / "reading.md", lambda p: p.write_text(text)))
-    return paths
-
-
 __all__ = ["REACHING_COLUMNS", "ROBOT_COLUMNS", "cells", "reaching_cells", "reaching_table",
-           "reaching_trials", "reading", "robot_curves", "robot_runs", "robot_table",
-           "write_outputs"]
+           "reaching_trials", "reading", "robot_curves", "robot_runs", "robot_table"]

@@ -1,4 +1,4 @@
-"""Grasping and ball throwing in the ``robot`` world: Fig. 6 and Table II (paper Sec. IV-C;
+"""Grasping and ball throwing in the ``robot`` world: Fig. 7 and Table II (paper Sec. IV-C;
 docs/design.md §8, *Robot tasks*).
 
 The full network maps one overhead image to a 2 s trajectory: ``f_p`` (frozen) → ``π'``
@@ -12,7 +12,7 @@ from :mod:`dppt.experiments.observations`. Regimes: ``whole_region`` or ``paper`
 (``RobotTasksProtocol.paper_placement``). ``trained_in = sim`` trains with the nominal world and
 clean camera and evaluates unchanged in ``robot``. Tables: :func:`table2` (mean over attempts
 and seeds, t 95 % interval over seeds, ``PAPER_TABLE2`` beside the paper configuration),
-:func:`efficiency`, :func:`attempts_to_paper`; figures :func:`fig6`, :func:`efficiency_figure`.
+:func:`efficiency`, :func:`attempts_to_paper`; the figures: :mod:`dppt.experiments.figures`.
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ import time
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -325,82 +324,3 @@ def attempts_to_paper(curve: pd.DataFrame) -> pd.DataFrame:
                      "final_ci_high": at["final"][1], "max_attempts": mean.index.max()})
     return pd.DataFrame(rows)
 
-
-def _search_label(search: str) -> str:
-    return "faithful TRPO" if search == "trpo" else search
-
-
-SEARCH_COLOURS = {"trpo": "tab:blue", "trpo_replay": "tab:purple", "more": "tab:brown"}
-
-
-def _task_panels(tasks: list[str], sharey: bool = False) -> tuple[Any, Any]:
-    """A figure with one panel per task (Agg backend)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(tasks), figsize=(5.2 * len(tasks), 3.6), squeeze=False,
-                             sharey=sharey)
-    return fig, axes[0]
-
-
-def _save_panels(fig: Any, axes: Any, path: Path) -> Path:
-    import matplotlib.pyplot as plt
-
-    from dppt.io import atomic_write
-
-    for ax in axes:
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.tight_layout()
-    atomic_write(path, lambda p: fig.savefig(p, dpi=100, format="png"))
-    plt.close(fig)
-    return path
-
-
-def efficiency_figure(curve: pd.DataFrame, path: Path) -> Path:
-    """Data efficiency: μ(s)'s reward against attempts on the whole region (mean and min-max
-    over seeds), the paper's Table II score as a dashed line, and where each search reaches it."""
-    tasks = list(dict.fromkeys(curve.task))
-    fig, axes = _task_panels(tasks)
-    for ax, task in zip(axes, tasks, strict=True):
-        target = PAPER_TABLE2[task][0]
-        for search, frame in curve[curve.task == task].groupby("policy_search", sort=False):
-            stats = frame.groupby("attempts")["mean_reward"].agg(["mean", "min", "max"])
-            colour = SEARCH_COLOURS.get(search)
-            ax.plot(stats.index, stats["mean"], "-o", ms=3, color=colour,
-                    label=_search_label(search))
-            ax.fill_between(stats.index, stats["min"], stats["max"], alpha=0.15, color=colour)
-            reached = stats.index[stats["mean"].to_numpy() >= target]
-            if len(reached):
-                ax.axvline(reached.min(), color=colour, lw=0.8, ls=":")
-        ax.axhline(target, color="k", ls="--", lw=1, label=f"paper's Table II ({target})")
-        ax.axvline(180, color="grey", lw=0.6)
-        ax.set(title=f"{task}: whole region, no distractors", xlabel="attempts on the robot",
-               ylabel="reward of μ(s) (fresh scenes)")
-    return _save_panels(fig, axes, path)
-
-
-def fig6(curves: pd.DataFrame, path: Path, attempts_per_iteration: int = 12) -> Path:
-    """Fig. 6: reward of the stochastic policy against attempts (mean ± min-max band over
-    seeds), one panel per task, one line per policy search and placement regime (solid: the
-    whole region; dashed: the paper's regime)."""
-    main = curves[(curves.perception_variant == "paper") & (curves.trained_in == "robot")]
-    tasks = list(dict.fromkeys(main.task))
-    fig, axes = _task_panels(tasks, sharey=True)
-    for ax, task in zip(axes, tasks, strict=True):
-        panel = main[main.task == task]
-        for (search, regime), frame in panel.groupby(["policy_search", "regime"], sort=False):
-            stats = frame.groupby("iteration")["mean_reward"].agg(["mean", "min", "max"])
-            attempts = (stats.index + 1) * attempts_per_iteration
-            style = "-o" if regime == "whole_region" else "--s"
-            colour = SEARCH_COLOURS.get(search)
-            where = "whole region" if regime == "whole_region" else "paper regime"
-            ax.plot(attempts, stats["mean"], style, ms=3, color=colour,
-                    label=f"{_search_label(search)}, {where}")
-            ax.fill_between(attempts, stats["min"], stats["max"], alpha=0.12, color=colour)
-        ax.set(title=f"Fig. 6, {task}: training on the robot (band: min-max over seeds)",
-               xlabel="attempts", ylabel="mean reward (stochastic policy)")
-        ax.title.set_fontsize(9)
-    return _save_panels(fig, axes, path)

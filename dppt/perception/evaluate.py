@@ -11,7 +11,7 @@ conditions, so their errors are paired).
 table (x, y) (:mod:`dppt.perception.readout`) and returns the held-out errors in cm (median and
 p90 pooled over regions, per region, per benchmark colour bin; also a single read-out over both
 regions and its geometric reference ``pixel_readout_cm``) and the reconstruction loss against
-the clean target per condition. :func:`feature_figure` and :func:`failure_figure` draw Fig. 7.
+the clean target per condition. :func:`feature_figure` and :func:`failure_figure` draw Fig. 8.
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ class EvalConfig:
 
     n_fit: int = 150  #: ``none`` images per region to fit the read-out
     n_eval: int = 100  #: held-out images per region and condition
-    n_figure: int = 2  #: images per region and distractor condition in the Fig. 7 figure
+    n_figure: int = 2  #: images per region and distractor condition in the Fig. 8 figure
     ridge: float = 1e-4
     seed: int = 0
 
@@ -224,7 +224,7 @@ def region_readout(model: SpatialAutoencoder, eval_set: EvalSet, name: str):
 
 def feature_figure(model: SpatialAutoencoder, eval_set: EvalSet, path: str | Path,
                    title: str = "") -> Path:
-    """Fig. 7: feature points on held-out renders with known (top) and unknown (bottom)
+    """Fig. 8: feature points on held-out renders with known (top) and unknown (bottom)
     distractors, both task regions; each panel's title gives its read-out error."""
     import matplotlib
 
@@ -250,7 +250,7 @@ def feature_figure(model: SpatialAutoencoder, eval_set: EvalSet, path: str | Pat
 
 def failure_figure(model: SpatialAutoencoder, eval_set: EvalSet, errors_cm: Sequence[float],
                    path: str | Path, title: str = "", n: int = 8) -> Path:
-    """Fig. 7 on the benchmark: feature points on the ``n`` benchmark renders with the largest
+    """Fig. 8 on the benchmark: feature points on the ``n`` benchmark renders with the largest
     read-out errors, both regions, worst first; each panel gives its region, colour bin and
     error. The failures (errors above 3 cm) come first; where there are fewer than ``n``, the
     panels after them are the largest errors below 3 cm (the title says how many failed).

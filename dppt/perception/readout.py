@@ -1,11 +1,11 @@
-"""Evaluation read-outs of the perception features (paper Fig. 7, docs/design.md §6).
+"""Evaluation read-outs of the perception features (paper Fig. 8, docs/design.md §6).
 
 How well do the 16 numbers ``f_p`` locate the object? A linear map with a bias from the features
 to the object's 2-D table position is fit by (lightly ridge-regularised) least squares on one set
 of images and its error, in cm, is measured on another. Linear on purpose: the policy layers
 see the features directly, so information that needs a deep decoder to extract does not count.
 
-Also: feature points drawn on the input image, as in the paper's Fig. 7.
+Also: feature points drawn on the input image, as in the paper's Fig. 8.
 """
 
 from __future__ import annotations
@@ -138,7 +138,7 @@ def draw_feature_points(ax: Axes, image: Any, features: Any,
 def feature_points_figure(images: Sequence[Any], features: Sequence[Any],
                           extent: tuple[float, float] = (0.0, 199.0),
                           titles: Sequence[str] | None = None, ncols: int = 4) -> Figure:
-    """A grid of images with their feature points (paper Fig. 7); returns the Figure."""
+    """A grid of images with their feature points (paper Fig. 8); returns the Figure."""
     import matplotlib.pyplot as plt
 
     if len(images) != len(features) or len(images) == 0:

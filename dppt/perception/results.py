@@ -7,7 +7,8 @@ spatial autoencoder with a held-out convergence point after every epoch, evaluat
 renders (:mod:`dppt.perception.evaluate`) and writes under ``out``: ``<variant>.json`` (the
 evaluation's metrics, read-out errors in cm; reconstruction losses, timings, restarts,
 convergence curves, the acceptance ``bars`` ``NONE_BAR_CM``, ``KNOWN_RATIO_BAR``,
-``TRAIN_BAR_S``, configs and provenance; also returned), ``<variant>_features.png`` (Fig. 7),
+``TRAIN_BAR_S``, configs and provenance; also returned),
+``fig8_feature_points_<variant>.png`` (the paper's Fig. 8),
 ``<variant>_benchmark_failures.png``, ``<variant>_dataset.png`` (Fig. 4) and
 ``<variant>_convergence.png``. Checkpoints and datasets stay in the cache, never in ``out``.
 :func:`perception_trial` is the stage's trial (the record and the files' bytes).
@@ -187,7 +188,7 @@ def train_perception(variant: str, protocol: PerceptionProtocol, out: str | Path
         "errors_cm": {c: [round(e, 3) for e in v] for c, v in errors.items()},
     }
     record = _rounded(record)
-    feature_figure(model, eval_set, out / f"{variant}_features.png",
+    feature_figure(model, eval_set, out / f"fig8_feature_points_{variant}.png",
                    title=f"{variant} dataset: feature points (known: top, unknown: bottom)")
     failure_figure(model, eval_set, errors[BENCHMARK], out / f"{variant}_benchmark_failures.png",
                    title=f"{variant}: held-out benchmark, largest read-out errors first")

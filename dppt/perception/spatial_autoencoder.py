@@ -149,7 +149,7 @@ class SpatialAutoencoderConfig:
         """Input-image pixel centres of the last map's first and last cell.
 
         Feature coordinate -1 maps to the first value and +1 to the second (same for rows and
-        columns); used to draw feature points on the input image (Fig. 7).
+        columns); used to draw feature points on the input image (Fig. 8).
         """
         centre, jump = 0.0, 1
         for k, s in zip(self.conv_kernels, self.conv_strides, strict=True):

@@ -207,7 +207,7 @@ def _label(src: Sources, regime: str, task: str) -> str:
 
 # ------------------------------------------------------------------------------------ claims
 def claim_trpo_fastest(src: Sources) -> dict[str, str]:
-    """Sec. IV-B, the reaching learning curves (paper Fig. 6, our ``fig5.png``): TRPO learns
+    """Sec. IV-B, the reaching learning curves (the paper's Fig. 6): TRPO learns
     fastest of TRPO, REPS, CEM and VPG.
 
     Rule, on ``reaching/curves.csv``, faithful variant: per reward type, an algorithm's area is
@@ -243,7 +243,8 @@ def claim_trpo_fastest(src: Sources) -> dict[str, str]:
     verdict = _verdict(s for _, s in parts)
     return _row(claim, verdict, f"{_where(verdict, parts)} (faithful variant, mean reward over "
                 f"the curve; {'; '.join(notes)})",
-                [src.evidence("reaching", "curves.csv"), src.evidence("reaching", "fig5.png")])
+                [src.evidence("reaching", "curves.csv"),
+                 src.evidence("reaching", "fig6_reaching_curves.png")])
 
 
 def claim_table1_trpo(src: Sources) -> dict[str, str]:

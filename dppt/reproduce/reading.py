@@ -32,7 +32,8 @@ from dppt.reproduce.runs import default_out, read_json, relative
 from dppt.reproduce.stages import get_stage, sweep_key
 
 #: code that assembles every stage's tables from its trials (not part of any trial key)
-ASSEMBLY_MODULES = ("dppt.reproduce.stages", "dppt.reproduce.sweep")
+ASSEMBLY_MODULES = ("dppt.reproduce.stages", "dppt.reproduce.sweep", "dppt.reproduce.tables",
+                    "dppt.experiments.figures")
 #: the command-line command of each stage (``dppt <command>``)
 COMMANDS = {"behavior": "train-behavior", "perception": "train-perception",
             "reaching": "reaching", "robot_tasks": "robot-tasks", "regimes": "regimes",

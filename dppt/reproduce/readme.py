@@ -35,6 +35,7 @@ from dppt.reproduce.tables import (
     behavior_summary,
     diagnosis_summary,
     efficiency_summary,
+    markdown,
     perception_summary,
     regimes_reaching_summary,
     regimes_robot_summary,
@@ -105,24 +106,6 @@ MARKER = re.compile(r"(<!-- dppt:(\w+) -->\n)(.*?)(<!-- /dppt:\2 -->)", re.S)
 
 
 #: shorter column labels for the wide tables
-SHORT = {"training targets": "training", "novel targets": "novel", "continuous": "cont.",
-         "discrete": "disc."}
-
-
-def markdown(frame: pd.DataFrame) -> str:
-    """A DataFrame of strings (index and possibly two-level columns) as a Markdown table."""
-    columns = [" ".join(SHORT.get(str(p), str(p)) for p in c if str(p))
-               if isinstance(c, tuple) else str(c) for c in frame.columns]
-    index_name = " / ".join(str(n) for n in frame.index.names if n) or ""
-    rows = [[index_name, *columns], ["---"] * (len(columns) + 1)]
-    for label, values in zip(frame.index, frame.itertuples(index=False), strict=True):
-        label = " · ".join(str(p) for p in label if str(p)) if isinstance(label, tuple) \
-            else str(label)
-        rows.append([label, *("" if pd.isna(v) else str(v) for v in values)])
-    return "\n".join("| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |"
-                     for row in rows) + "\n"
-
-
 def block(name: str, stage_dirs: Mapping[str, Path], base: str = "") -> str:
     """One generated block, from the CSVs of its stage (links relative to ``base``)."""
     stage, files, view = BLOCKS[name]
@@ -195,4 +178,4 @@ def update_readme(path: Path | None = None, stage_dirs: Mapping[str, Path] | Non
 
 
 __all__ = ["BLOCKS", "block", "claims_summary", "draws_summary", "evidence_links", "link_base",
-           "markdown", "pages", "render", "update_readme"]
+           "pages", "render", "update_readme"]

@@ -22,7 +22,7 @@ import importlib.util
 import json
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -76,7 +76,6 @@ class StageOutput:
     tables: dict[str, pd.DataFrame]
     provenance: dict[str, Any]
     files: dict[str, bytes] = field(default_factory=dict)
-    payload: Any = None  #: stage-specific (e.g. the frames reaching's writer takes)
     sweep: SweepResult | None = None  #: the trials behind it (set by ``run_stage``)
     out: Path | None = None  #: where it was written (set by ``run_stage``)
     protocol: Any = None  #: the protocol it ran
@@ -154,17 +153,24 @@ class Stage:
         paths.append(write_provenance(out, output, paths))
         return paths
 
+    def drawn(self, output: StageOutput) -> dict[str, Callable[[Path], Path]]:
+        """The files drawn from the stage's tables (figures, readings): ``{file name: writer}``,
+        each writer given the file's path. None by default."""
+        return {}
+
     def write_files(self, output: StageOutput, out: Path) -> list[Path]:
-        """Write every output but ``provenance.json`` (each atomically); returns the paths."""
+        """Write every output but ``provenance.json`` (each atomically): ``files``, a CSV per
+        table, the :meth:`drawn` files and ``config.json``; returns the paths."""
         paths = [atomic_write(out / name, lambda p, d=data: p.write_bytes(d))
                  for name, data in output.files.items()]
         paths += [write_csv(out / f"{name}.csv", table) for name, table in output.tables.items()]
+        paths += [draw(out / name) for name, draw in self.drawn(output).items()]
         paths.append(write_config(out, output.protocol, self.name))
         return paths
 
     def expected_files(self, output: StageOutput) -> list[str]:
-        return [*output.files, *(f"{n}.csv" for n in output.tables), "config.json",
-                "provenance.json"]
+        return [*output.files, *(f"{n}.csv" for n in output.tables), *self.drawn(output),
+                "config.json", "provenance.json"]
 
 
 def write_config(out: Path, protocol: Any, stage: str) -> Path:
@@ -337,7 +343,7 @@ class PerceptionStage(Stage):
 class ReachingStage(Stage):
     """Reaching: the protocol's trials plus its reference rows, assembled into Table I."""
 
-    name, title, notebook = "reaching", "Simulated reaching: Fig. 5 and Table I", "reaching"
+    name, title, notebook = "reaching", "Simulated reaching: Fig. 6 and Table I", "reaching"
     modules = ("dppt.experiments.reaching",)
 
     def plan(self, protocol) -> list[Trial]:
@@ -394,7 +400,7 @@ class ReachingStage(Stage):
             name = f"{config.algorithm}/{config.variant}"
             seconds[name] = round(seconds.get(name, 0.0) + s, 3)
         provenance = {
-            "experiment": "reaching (paper Sec. IV-B, Fig. 5, Table I)",
+            "experiment": "reaching (paper Sec. IV-B, Fig. 6, Table I)",
             **base_provenance(self, protocol, sweep),
             "sizes": {"trials": ref_config.trials, "n_iterations": first.n_iterations,
                       "n_episodes": first.n_episodes, "n_targets": first.n_targets},
@@ -412,28 +418,42 @@ class ReachingStage(Stage):
             "paper_table1": reaching.PAPER_TABLE1,
             "ceiling_samples": ref_config.n_samples,
         }
-        payload = {"curves": curves, "evaluation": evaluation, "table1": table,
-                   "references": refs, "provenance": provenance,
-                   "targets": reaching.targets_frame(first.seed, ref_config.trials,
-                                                     first.n_targets)}
-        return StageOutput(self.name, {"table1": table, "curves": curves,
-                                       "evaluation": evaluation, "references": refs},
-                           provenance, payload=payload, protocol=protocol)
+        targets = reaching.targets_frame(first.seed, ref_config.trials, first.n_targets)
+        return StageOutput(self.name, {"curves": curves, "evaluation": evaluation,
+                                       "table1": table, "references": refs,
+                                       "targets": targets}, provenance, protocol=protocol)
 
-    def write_files(self, output: StageOutput, out: Path) -> list[Path]:
-        from dppt.experiments.reaching import write_outputs
+    def drawn(self, output: StageOutput) -> dict[str, Callable[[Path], Path]]:
+        from dppt.experiments import figures
+        from dppt.experiments.reaching import VARIANTS
 
-        config = write_config(out, output.protocol, self.name)
-        return [config, *write_outputs(out, output.payload, provenance=False)]
+        curves, text = output.tables["curves"], table1_text(output.tables)
+        files = {"table1.md": text_writer(text)}
+        variants = set(curves.variant)
+        if "faithful" in variants:  # the paper's figure
+            files[figures.REACHING_CURVES_PNG] = lambda p: figures.fig6_reaching_curves(
+                curves, p, ("faithful",))
+        if variants != {"faithful"}:
+            files[figures.REACHING_CURVES_ALL_PNG] = lambda p: figures.fig6_reaching_curves(
+                curves, p, VARIANTS)
+        return files
 
-    def expected_files(self, output: StageOutput) -> list[str]:
-        return ["curves.csv", "evaluation.csv", "table1.csv", "table1.md", "references.csv",
-                "targets.csv", "config.json", "provenance.json"]
+
+def table1_text(tables: dict[str, pd.DataFrame]) -> str:
+    """``table1.md``: Table I beside the paper's values (the README's view), with its caption."""
+    from dppt.reproduce.tables import markdown, table1_beside_paper
+
+    n = sorted(tables["table1"].n_trials.unique().tolist())
+    return ("Table I: the deterministic policy (mean action) after training, mean reward over "
+            f"the targets, mean [t 95 % interval] over {n} trials; each policy scored with the "
+            "reward it was trained with. References: the initial policy g_b(0) on every target, "
+            "and the decoder's ceiling (the best prior sample per target).\n\n"
+            + markdown(table1_beside_paper(tables["table1"], tables["references"])))
 
 
 # ------------------------------------------------------------------------------ robot tasks
 class RobotTasksStage(Stage):
-    name, title, notebook = "robot_tasks", "Grasping and throwing: Fig. 6 and Table II", \
+    name, title, notebook = "robot_tasks", "Grasping and throwing: Fig. 7 and Table II", \
         "robot_tasks"
     modules = ("dppt.experiments.robot_tasks", "dppt.perception.model")
 
@@ -545,7 +565,7 @@ class RobotTasksStage(Stage):
             tables["diagnosis"] = pd.concat(diagnoses, ignore_index=True)
         configs = [r.config for r in every]
         provenance = {
-            "experiment": "robot tasks (paper Sec. IV-C, Fig. 6, Table II)",
+            "experiment": "robot tasks (paper Sec. IV-C, Fig. 7, Table II)",
             **base_provenance(self, protocol, sweep), **extra,
             "seeds": sorted({c.seed for c in configs}),
             "runs": [{**asdict(c), "behavior": c.behavior_model.behavior} for c in configs],
@@ -553,25 +573,19 @@ class RobotTasksStage(Stage):
             "duration_seconds": observed_duration(sweep, extra),
             "paper_table2": robot_tasks.PAPER_TABLE2,
         }
-        return StageOutput(self.name, tables, provenance, payload=tables.get("curves"),
-                           protocol=protocol)
+        return StageOutput(self.name, tables, provenance, protocol=protocol)
 
-    def write_files(self, output: StageOutput, out: Path) -> list[Path]:
-        from dppt.experiments.robot_tasks import efficiency_figure, fig6
+    def drawn(self, output: StageOutput) -> dict[str, Callable[[Path], Path]]:
+        from dppt.experiments import figures
 
-        paths = [write_csv(out / f"{n}.csv", table) for n, table in output.tables.items()]
-        if output.payload is not None:
-            paths.append(fig6(output.payload, out / "fig6.png", output.protocol.n_attempts))
-        if "efficiency" in output.tables:
-            paths.append(efficiency_figure(output.tables["efficiency"], out / "efficiency.png"))
-        paths.append(write_config(out, output.protocol, self.name))
-        return paths
-
-    def expected_files(self, output: StageOutput) -> list[str]:
-        return [*(f"{n}.csv" for n in output.tables),
-                *(["fig6.png"] if output.payload is not None else []),
-                *(["efficiency.png"] if "efficiency" in output.tables else []),
-                "config.json", "provenance.json"]
+        tables, files = output.tables, {}
+        if "curves" in tables:
+            files[figures.ROBOT_CURVES_PNG] = lambda p: figures.fig7_robot_curves(
+                tables["curves"], p, output.protocol.n_attempts)
+        if "efficiency" in tables:
+            files[figures.EFFICIENCY_PNG] = lambda p: figures.efficiency_curves(
+                tables["efficiency"], p)
+        return files
 
 
 def observed_duration(sweep: SweepResult, extra: dict[str, Any]) -> float:
@@ -617,19 +631,16 @@ class RegimesStage(RobotTasksStage):
         }
         return StageOutput(self.name, tables, provenance, protocol=protocol)
 
-    def write_files(self, output: StageOutput, out: Path) -> list[Path]:
-        from dppt.experiments.regimes import write_outputs
+    def drawn(self, output: StageOutput) -> dict[str, Callable[[Path], Path]]:
+        from dppt.experiments import figures, regimes
 
-        paths = [write_csv(out / f"{n}.csv", table) for n, table in output.tables.items()]
-        paths += write_outputs(out, output.tables)
-        paths.append(write_config(out, output.protocol, self.name))
-        return paths
-
-    def expected_files(self, output: StageOutput) -> list[str]:
-        figures = {"robot": "robot_heatmap.png", "reaching": "reaching_heatmap.png"}
-        return [*(f"{n}.csv" for n in output.tables),
-                *(figures[n] for n in output.tables if n in figures), "reading.md",
-                "config.json", "provenance.json"]
+        robot, reach = output.tables.get("robot"), output.tables.get("reaching")
+        files = {}
+        if robot is not None and len(robot):
+            files[figures.ROBOT_HEATMAP_PNG] = lambda p: figures.robot_heatmap(robot, p)
+        if reach is not None and len(reach):
+            files[figures.REACHING_HEATMAP_PNG] = lambda p: figures.reaching_heatmap(reach, p)
+        return {**files, "reading.md": text_writer(regimes.reading(robot, reach))}
 
 
 # ------------------------------------------------------------------------------ model draws
@@ -717,18 +728,20 @@ class DrawsStage(RobotTasksStage):
                       "duration_seconds": observed_duration(sweep, extra)}
         return StageOutput(self.name, tables, provenance, protocol=protocol)
 
-    def write_files(self, output: StageOutput, out: Path) -> list[Path]:
-        from dppt.experiments.draws import write_outputs
+    def drawn(self, output: StageOutput) -> dict[str, Callable[[Path], Path]]:
+        from dppt.experiments import draws, figures
 
-        paths = [write_csv(out / f"{n}.csv", table) for n, table in output.tables.items()]
-        paths += write_outputs(out, output.tables)
-        paths.append(write_config(out, output.protocol, self.name))
-        return paths
+        tables, files = output.tables, {}
+        if len(tables["spread"]):
+            files[figures.DRAWS_PNG] = lambda p: figures.draws_figure(tables["runs"],
+                                                                      tables["spread"], p)
+        return {**files, "reading.md": text_writer(draws.reading(tables["spread"],
+                                                                    tables["layers"]))}
 
-    def expected_files(self, output: StageOutput) -> list[str]:
-        return [*(f"{n}.csv" for n in output.tables),
-                *(["draws.png"] if len(output.tables["spread"]) else []), "reading.md",
-                "config.json", "provenance.json"]
+
+def text_writer(text: str) -> Callable[[Path], Path]:
+    """A :meth:`Stage.drawn` writer of a generated text (a reading, a Markdown table)."""
+    return lambda path: atomic_write(path, lambda p: p.write_text(text))
 
 
 def _is_run(trial: Trial) -> bool:

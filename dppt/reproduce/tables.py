@@ -229,3 +229,21 @@ def regimes_reaching_summary(reach: pd.DataFrame) -> pd.DataFrame:
                                              name=f"training targets (paper novel: "
                                                   f"{PAPER_REACHING:.2f})"),
                         columns=columns)
+
+
+SHORT = {"training targets": "training", "novel targets": "novel", "continuous": "cont.",
+         "discrete": "disc."}
+
+
+def markdown(frame: pd.DataFrame) -> str:
+    """A DataFrame of strings (index and possibly two-level columns) as a Markdown table."""
+    columns = [" ".join(SHORT.get(str(p), str(p)) for p in c if str(p))
+               if isinstance(c, tuple) else str(c) for c in frame.columns]
+    index_name = " / ".join(str(n) for n in frame.index.names if n) or ""
+    rows = [[index_name, *columns], ["---"] * (len(columns) + 1)]
+    for label, values in zip(frame.index, frame.itertuples(index=False), strict=True):
+        label = " · ".join(str(p) for p in label if str(p)) if isinstance(label, tuple) \
+            else str(label)
+        rows.append([label, *("" if pd.isna(v) else str(v) for v in values)])
+    return "\n".join("| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |"
+                     for row in rows) + "\n"
