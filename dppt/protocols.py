@@ -24,6 +24,8 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any
 
+from dppt.seeding import DRAW_SEED_STRIDE
+
 #: names the protocols select from (the modules that implement them import these)
 BEHAVIORS = ("grasp", "throw")
 PERCEPTION_VARIANTS = ("paper", "robust")
@@ -215,13 +217,10 @@ PROTOCOLS: dict[str, type] = {"behavior": BehaviorProtocol, "perception": Percep
                               "reaching": ReachingProtocol, "robot_tasks": RobotTasksProtocol,
                               "regimes": RegimesProtocol, "draws": DrawsProtocol}
 
-#: a training draw ``d`` trains from seed ``seed + DRAW_SEED_STRIDE * d`` (the perception
-#: model's restarts step by 1000 from there: ``dppt.perception.train.RESTART_SEED_STRIDE``)
-DRAW_SEED_STRIDE = 100_000
-
 
 def training_seed(seed: int, draw: int) -> int:
-    """The networks' seed of training draw ``draw`` of a protocol with ``seed``."""
+    """The networks' seed of training draw ``draw`` of a protocol with ``seed``:
+    ``seed + DRAW_SEED_STRIDE * draw`` (:mod:`dppt.seeding`)."""
     return seed + DRAW_SEED_STRIDE * draw
 
 #: the one profile registry: per profile and stage, the sizes that differ from the paper's

@@ -11,8 +11,8 @@ from dppt.io import REPO_ROOT
 
 #: layers, lowest first: a module may import its own layer and those below
 LAYERS = (
-    ("dppt", "dppt.io", "dppt.threads", "dppt.fingerprint", "dppt.stats", "dppt.protocols",
-     "dppt.checkpoint"),
+    ("dppt", "dppt.seeding", "dppt.io", "dppt.threads", "dppt.fingerprint", "dppt.stats",
+     "dppt.protocols", "dppt.checkpoint"),
     ("dppt.sim",),
     ("dppt.behavior", "dppt.perception", "dppt.policy"),
     ("dppt.algos",),

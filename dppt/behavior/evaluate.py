@@ -17,6 +17,7 @@ import torch
 
 from dppt.behavior.dataset import TrajectoryDataset, outcomes_of
 from dppt.behavior.vae import TrajectoryVAE, decode, kl_per_dim, reconstruct
+from dppt.seeding import THROW_REWARD_STREAM
 from dppt.sim import arm
 from dppt.sim.tasks import Grasp, Throw, make_task
 from dppt.sim.tasks.base import PARK, TABLE_Z, Scene
@@ -68,7 +69,7 @@ def acting_points(behavior: str, trajectories: np.ndarray, world: str = "sim") -
 def throw_rewards(trajectories: np.ndarray, seed: int = 0) -> np.ndarray:
     """The throw task's reward of each trajectory in ``sim``, each against its own object placed
     uniformly at random in the region (seeded): +2 hit, +1 landed within 20 cm, -1 otherwise."""
-    rng = np.random.default_rng([seed, 2017])
+    rng = np.random.default_rng([seed, THROW_REWARD_STREAM])
     x0, x1, y0, y1 = Throw.region
     n = len(trajectories)
     objects = np.column_stack([rng.uniform(x0, x1, n), rng.uniform(y0, y1, n),

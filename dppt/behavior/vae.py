@@ -26,6 +26,7 @@ from torch import nn
 from tqdm.auto import trange
 
 from dppt.hardware import Hardware
+from dppt.seeding import VAE_NOISE_SEED_OFFSET
 from dppt.sim import arm
 from dppt.threads import torch_threads
 
@@ -139,7 +140,7 @@ def train_vae(trajectories: np.ndarray, config: VAEConfig | None = None,
     model.train()
     # one thread: deterministic, and no oversubscription on a busy 2-core machine
     with torch_threads(1), torch.random.fork_rng(devices=[]):
-        torch.manual_seed(c.seed + 1)  # the reparameterisation noise
+        torch.manual_seed(c.seed + VAE_NOISE_SEED_OFFSET)  # the reparameterisation noise
         for _ in trange(c.epochs, desc="trajectory VAE", disable=not progress, unit="epoch"):
             order = torch.randperm(len(u), generator=gen).to(hw.device)
             sums = torch.zeros(3, device=hw.device)

@@ -43,21 +43,18 @@ from dppt.io import (
 from dppt.network import perceive
 from dppt.perception import benchmark
 from dppt.perception.model import load_perception, model_key, perception_model
+from dppt.seeding import TRAINING_SCENES_STREAM, pixel_noise_seed
 from dppt.sim.camera import finish, resize_uint8
 from dppt.sim.tasks import make_task
 from dppt.sim.tasks.base import Scene, Task
 from dppt.threads import torch_threads
 
-#: salt of the training scene streams (:func:`training_batch`)
-SCENE_STREAM = 0x5CE4E
 #: bump when the layout of a store entry changes (part of every key)
 STORE_FORMAT = 1
 #: the modules whose code fixes an image: the tasks' scenes and cameras, the benchmark objects
 RENDER_MODULES = ("dppt.sim.tasks", "dppt.perception.benchmark")
 #: an environment variable that moves the store out of the cache (``dppt bench``'s cold store)
 STORE_ENV = "DPPT_OBSERVATION_STORE"
-#: the robot world's pixel-noise seed of a scene (as ``Task.observe`` draws it)
-NOISE_SEED_FACTOR = 104729
 
 
 @dataclass(frozen=True)
@@ -85,8 +82,8 @@ def training_batch(task: str, world: str, placement: str, seed: int, iteration: 
                    condition: str = "none") -> Batch:
     """The ``n`` training scenes of ``iteration`` of a run of ``seed``: a stream of their own
     per (task, placement, condition, seed, iteration), the same in both worlds."""
-    rng = np.random.default_rng([SCENE_STREAM, _crc(task), _crc(placement), _crc(condition),
-                                 int(seed), int(iteration)])
+    rng = np.random.default_rng([TRAINING_SCENES_STREAM, _crc(task), _crc(placement),
+                                 _crc(condition), int(seed), int(iteration)])
     seeds = rng.integers(0, 2**31 - 1, n)
     return Batch(task, world, placement, condition, tuple(int(s) for s in seeds))
 
@@ -169,7 +166,7 @@ def network_inputs(batch: Batch, task: Task, images: np.ndarray) -> np.ndarray:
     as ``Task.observe`` does) and mean-centring; ``[n, 200, 200, 3]`` float32."""
     p = task.world.p
     noise = p.image_noise_std if p else 0.0
-    return np.stack([finish(image, noise, seed * NOISE_SEED_FACTOR + 1)
+    return np.stack([finish(image, noise, pixel_noise_seed(seed))
                      for image, seed in zip(images, batch.seeds, strict=True)])
 
 
@@ -338,7 +335,7 @@ def fill_needs(pairs: Sequence[tuple[Batch, tuple[str, str]]]
     return needs
 
 
-__all__ = ["Batch", "FillJob", "Observer", "RENDER_MODULES", "SCENE_STREAM", "entry_path",
+__all__ = ["Batch", "FillJob", "Observer", "RENDER_MODULES", "entry_path",
            "fill_needs", "frozen_perception", "missing", "perception_key", "plan_fill",
            "render_code", "run_fill", "shared_task", "store_entries", "training_batch",
            "usage"]

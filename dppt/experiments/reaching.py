@@ -44,6 +44,7 @@ from dppt.protocols import (
     REACHING_VARIANTS,
     ReachingProtocol,
 )
+from dppt.seeding import REACH_REFERENCES_STREAM, REACH_TARGETS_STREAM
 from dppt.sim import arm
 from dppt.sim.tasks import make_task
 from dppt.sim.tasks.base import TABLE_Z, Outcome, Scene, Task
@@ -161,7 +162,7 @@ def trial_seed(seed: int, trial: int) -> int:
 
 def trial_targets(seed: int, trial: int, n_targets: int = 25) -> tuple[np.ndarray, np.ndarray]:
     """The trial's training and novel targets ``[n, 3]`` (m, on the table), disjoint."""
-    rng = np.random.default_rng([int(seed), int(trial), 0x7EAC])
+    rng = np.random.default_rng([int(seed), int(trial), REACH_TARGETS_STREAM])
     x0, x1, y0, y1 = Reach.region
 
     def draw() -> np.ndarray:
@@ -380,7 +381,7 @@ def references(seed: int, trials: int, n_targets: int, behavior: BehaviorModel,
     config = TrialConfig("trpo", "faithful", "continuous", 0, seed, n_targets=n_targets,
                          behavior=behavior)
     to_trajectory, task = trajectory_map(config), _task()
-    rng = np.random.default_rng([seed, 0xCE11])
+    rng = np.random.default_rng([seed, REACH_REFERENCES_STREAM])
     with torch_threads(1):
         latent = rng.standard_normal((n_samples, behavior.vae.latent_dim))
         prior = task.execute(to_trajectory(latent),

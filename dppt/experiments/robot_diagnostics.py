@@ -29,13 +29,13 @@ from dppt.behavior.vae import decode
 from dppt.network import evaluate
 from dppt.policy import GaussianMLPPolicy
 from dppt.protocols import RobotTasksProtocol
+from dppt.seeding import DIAGNOSIS_SCENE_SEED
 from dppt.sim.tasks import TASKS, make_task
 from dppt.sim.tasks.base import PARK, Scene, Task
 from dppt.sim.tasks.grasp import GRASP_HEIGHT
 from dppt.threads import torch_threads
 
 MEASURES = ("behaviour_ceiling", "oracle_trpo")
-SCENE_SEED = 500  #: diagnosis scenes are seeded apart from training and Table II scenes
 
 
 @dataclass(frozen=True)
@@ -89,6 +89,11 @@ def _acted_points(task: Task, u: np.ndarray) -> np.ndarray:
     return out.extra["tool_at_close"] if task.name == "grasp" else out.extra["landing"][:, :2]
 
 
+def _diagnosis_scenes(task: Task, n: int) -> list[Scene]:
+    """The ``n`` diagnosis scenes: seeded apart from training and Table II scenes."""
+    return task.make_scenes(range(DIAGNOSIS_SCENE_SEED, DIAGNOSIS_SCENE_SEED + n))
+
+
 def behaviour_ceiling(config: DiagnosisConfig) -> list[dict]:
     """The best prior sample per scene, chosen from robot and from sim executions."""
     c = config
@@ -97,7 +102,7 @@ def behaviour_ceiling(config: DiagnosisConfig) -> list[dict]:
     with torch_threads(1):
         u = decode(vae, np.random.default_rng(c.seed).standard_normal((c.n_prior,
                                                                         vae.config.latent_dim)))
-    scenes = robot.make_scenes(range(SCENE_SEED, SCENE_SEED + c.n_eval))
+    scenes = _diagnosis_scenes(robot, c.n_eval)
     aims = _aim_points(robot, scenes)
     rows = []
     for chooser in (robot, sim):
@@ -148,8 +153,7 @@ def oracle_trpo(config: DiagnosisConfig) -> list[dict]:
         policy = GaussianMLPPolicy(2, vae.config.latent_dim, init_std=c.init_std, seed=seed)
         trpo = make_algorithm("trpo", policy, max_kl=c.max_kl, baseline=c.baseline)
         record, policy = train_policy(episodes, trpo, c.n_iterations, c.n_attempts, seed=seed)
-        out = evaluate(policy.mean_action, episodes,
-                       task.make_scenes(range(SCENE_SEED, SCENE_SEED + c.n_eval)))
+        out = evaluate(policy.mean_action, episodes, _diagnosis_scenes(task, c.n_eval))
     task.close()
     return [{"layer": "policy search",
              "detail": f"TRPO on the true object position, {c.n_iterations} x {c.n_attempts} "

@@ -45,6 +45,7 @@ from dppt.network import DeepPredictivePolicy, evaluate
 from dppt.perception import benchmark
 from dppt.policy import GaussianMLPPolicy
 from dppt.protocols import ROBOT_TASKS, PerceptionProtocol, RobotTasksProtocol
+from dppt.seeding import EVAL_SEED_OFFSET, EVAL_SEED_STRIDE
 from dppt.sim.tasks import DISTRACTOR_FAMILIES
 from dppt.sim.tasks import TASKS as TASK_CLASSES
 from dppt.sim.tasks.base import Scene, Task
@@ -54,7 +55,6 @@ from dppt.threads import torch_threads
 TASKS = ROBOT_TASKS
 #: Table II's distractor conditions: none / known / unknown and the held-out benchmark
 CONDITIONS = (*DISTRACTOR_FAMILIES, benchmark.FAMILY)
-EVAL_SEED_OFFSET = 1_000_003
 #: paper Table II (docs/design.md §8): mean reward with no / known / unknown distractors
 PAPER_TABLE2 = {"throw": (1.58, 1.58, 0.83), "grasp": (1.13, 1.11, 0.61)}
 
@@ -146,7 +146,7 @@ class RunResult:
 def eval_seeds(config: RunConfig) -> np.ndarray:
     """The evaluation scenes' seeds of a run: the same for every run of a seed (every task,
     placement, condition and budget), apart from every training scene."""
-    return EVAL_SEED_OFFSET + 1000 * config.seed + np.arange(config.n_eval)
+    return EVAL_SEED_OFFSET + EVAL_SEED_STRIDE * config.seed + np.arange(config.n_eval)
 
 
 def training_stream(config: RunConfig) -> Callable[[int, int], Batch]:

@@ -2,7 +2,7 @@
 paper; docs/design.md §6, *Held-out distractor benchmark*).
 
 - **Objects** (:func:`benchmark_objects`): ``N_OBJECTS`` procedural objects (``bench_<i>``)
-  from ``BENCHMARK_SEED`` on their own stream ``BENCHMARK_STREAM``, 1-3 primitives each;
+  from ``BENCHMARK_SEED`` on their own stream ``BENCHMARK_STREAM`` (:mod:`dppt.seeding`);
   object ``i`` has colour bin :func:`colour_bin` ``(i)`` (``COLOUR_BINS[i % 4]``: ``object_hue``,
   ``near_hue``, ``table``, ``other``; :func:`dppt.perception.dataset.bin_colour`).
 - **Scenes** (:func:`benchmark_scene`): for a held-out scene seed, the object where the ``none``
@@ -30,11 +30,10 @@ from dppt.perception.dataset import (
     robust_pool,
     sample_distractors,
 )
+from dppt.seeding import BENCHMARK_SEED, BENCHMARK_STREAM
 from dppt.sim.tasks import make_task
 from dppt.sim.tasks.base import Scene, Task
 
-BENCHMARK_SEED = 20_170_924  #: the benchmark's objects and placements (no training set uses it)
-BENCHMARK_STREAM = 0xBE7C4  #: its random stream (the robust pool uses ``ROBUST_STREAM``)
 N_OBJECTS = 40  #: 10 per colour bin
 PREFIX = "bench"
 FAMILY = "benchmark"  #: the distractor condition's name (beside none / known / unknown)

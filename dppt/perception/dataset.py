@@ -46,6 +46,13 @@ from dppt.io import (
     verify_digest,
     write_artefact,
 )
+from dppt.seeding import (
+    DATASET_BASES_STREAM,
+    DATASET_DISTRACTOR_STREAM,
+    DATASET_NOISE_STREAM,
+    DATASET_WALK_STREAM,
+    ROBUST_POOL_STREAM,
+)
 from dppt.sim.camera import finish, project, resize_uint8
 from dppt.sim.tasks import TASKS, make_task
 from dppt.sim.tasks.base import TABLE_Z, Scene, Task
@@ -278,7 +285,6 @@ def _part(rng: np.random.Generator, kind: str) -> dict[str, Any]:
 
 
 ColourFn = Callable[[np.random.Generator, int], list[float]]
-ROBUST_STREAM = 0x0B1EC7  #: random stream of the robust training pool (with the dataset seed)
 
 
 def robust_colours(n: int, decoy_fraction: float, avoid: np.ndarray,
@@ -296,7 +302,7 @@ def robust_colours(n: int, decoy_fraction: float, avoid: np.ndarray,
 
 
 def procedural_objects(n: int, seed: int, colour: ColourFn, prefix: str = "robust",
-                       stream: int = ROBUST_STREAM) -> list[dict[str, Any]]:
+                       stream: int = ROBUST_POOL_STREAM) -> list[dict[str, Any]]:
     """``n`` random distractor descriptions (JSON-able), deterministic in ``(seed, stream)``:
     1-3 primitives each, stacked or side by side; ``colour(rng, i)`` colours object ``i``."""
     rng = np.random.default_rng([int(seed), int(stream)])
@@ -475,7 +481,7 @@ def base_positions(config: DatasetConfig) -> list[tuple[str, str, np.ndarray]]:
     ``n_base`` is split as evenly as possible over ``config.base_groups`` (earlier groups get
     the remainder); within a group the positions are a Latin hypercube of the region.
     """
-    rng = np.random.default_rng([config.seed, 0xBA5E])
+    rng = np.random.default_rng([config.seed, DATASET_BASES_STREAM])
     out: list[tuple[str, str, np.ndarray]] = []
     n_groups = len(config.base_groups)
     counts = [config.n_base // n_groups + (g < config.n_base % n_groups)
@@ -524,7 +530,8 @@ def displacement_path(rng: np.random.Generator, n: int, max_px: float,
 def _variant_rngs(config: DatasetConfig, base: int, variant: int) -> list[np.random.Generator]:
     """Independent streams for distractors and noise: the robust variant shares the paper
     variant's displacements and noise seeds, only the distractors differ."""
-    return [np.random.default_rng([config.seed, base, variant, stream]) for stream in (1, 2)]
+    return [np.random.default_rng([config.seed, base, variant, stream])
+            for stream in (DATASET_DISTRACTOR_STREAM, DATASET_NOISE_STREAM)]
 
 
 def _choose_names(config: DatasetConfig, renderer: VariantRenderer,
@@ -602,7 +609,7 @@ def render_dataset(config: DatasetConfig, progress: bool = True) -> PerceptionDa
     with VariantRenderer(config) as renderer:
         for b, (region, posture, base) in enumerate(base_positions(config)):
             inverse = np.linalg.inv(renderer.pixel_jacobian(region, base))
-            path = displacement_path(np.random.default_rng([config.seed, b, 0xD15]),
+            path = displacement_path(np.random.default_rng([config.seed, b, DATASET_WALK_STREAM]),
                                      config.n_variants, config.max_shift_px, config.shift_step_px)
             for v in range(config.n_variants):
                 i = b * config.n_variants + v

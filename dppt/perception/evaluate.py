@@ -3,9 +3,9 @@
 :func:`render_eval_set` renders scenes built by ``Task.make_scene`` (not composites) with the
 object at fresh positions in both task regions (``grasp`` with the arm tucked, ``throw`` with
 the arm raised holding the ball): ``n_fit`` fit images per region without distractors
-(scene seeds from ``FIT_SEED0``) and ``n_eval`` held-out images per region and condition
-(``CONDITIONS``: none, known, unknown, benchmark; seeds from ``HELD_SEED0``, shared by the
-conditions, so their errors are paired).
+(scene seeds from ``READOUT_FIT_SEED0``) and ``n_eval`` held-out images per region and
+condition (``CONDITIONS``: none, known, unknown, benchmark; seeds from ``READOUT_HELD_SEED0``,
+shared by the conditions, so their errors are paired; :mod:`dppt.seeding`).
 
 :func:`evaluate` fits one linear read-out per region from the 16 features to the object's
 table (x, y) (:mod:`dppt.perception.readout`) and returns the held-out errors in cm (median and
@@ -31,14 +31,13 @@ from dppt.perception import benchmark
 from dppt.perception.dataset import COLOUR_BINS, REGION_TASKS, target_image
 from dppt.perception.readout import feature_points_figure, fit_readout
 from dppt.perception.spatial_autoencoder import SpatialAutoencoder, encode_images
+from dppt.seeding import READOUT_FIT_SEED0, READOUT_HELD_SEED0, READOUT_SEED_STRIDE
 from dppt.sim.camera import crop_resize
 from dppt.sim.tasks import DISTRACTOR_FAMILIES, Scene, Task, make_task
 
 #: ("none", "known", "unknown", "benchmark"): the task's distractor families and the held-out
 #: benchmark (:mod:`dppt.perception.benchmark`)
 CONDITIONS = (*DISTRACTOR_FAMILIES, benchmark.FAMILY)
-FIT_SEED0 = 500_000  #: scene seeds of the read-out fit images (+ 10 000 × eval seed)
-HELD_SEED0 = 700_000  #: scene seeds of the held-out images
 
 
 @dataclass(frozen=True)
@@ -107,8 +106,8 @@ def render_eval_set(config: EvalConfig | None = None, progress: bool = True) -> 
     fit, held = {}, {}
     total = len(REGION_TASKS) * (config.n_fit + len(CONDITIONS) * config.n_eval)
     bar = tqdm(total=total, desc="perception eval renders", unit="img", disable=not progress)
-    fit0 = FIT_SEED0 + 10_000 * config.seed
-    held0 = HELD_SEED0 + 10_000 * config.seed
+    fit0 = READOUT_FIT_SEED0 + READOUT_SEED_STRIDE * config.seed
+    held0 = READOUT_HELD_SEED0 + READOUT_SEED_STRIDE * config.seed
     seeds = range(held0, held0 + config.n_eval)
     for name in REGION_TASKS:
         task = make_task(name, "robot")

@@ -34,6 +34,7 @@ from dppt.perception.spatial_autoencoder import (
     SpatialAutoencoderConfig,
     encode_images,
 )
+from dppt.seeding import RESTART_SEED_STRIDE
 
 SMOOTHNESS_FORMS = ("velocity", "acceleration", "none")
 
@@ -162,7 +163,6 @@ def _optimizer(model: SpatialAutoencoder, lr: float, weight_decay: float) -> tor
     return torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay, fused=True)
 
 
-RESTART_SEED_STRIDE = 1000  #: restart k trains from seed + 1000·k
 CHECK_IMAGES = 512  #: training images the missed-object check encodes
 
 
@@ -204,8 +204,8 @@ def train_spatial_autoencoder(inputs: Tensor, targets: Tensor, sequence_ids: np.
         positions: ``[N, 2]`` object positions (m). With them (and at least 512 images, so
             that half of them fit a read-out), a draw that missed the object after its first
             epoch (:func:`missed_object_cm` above ``config.restart_above_cm``) is restarted
-            from seed ``config.seed + 1000·k``, at most ``config.max_restarts`` times; a draw
-            that passes trains on exactly as without the check.
+            from seed ``config.seed + RESTART_SEED_STRIDE·k``, at most ``config.max_restarts``
+            times; a draw that passes trains on exactly as without the check.
 
     Returns:
         The model in eval mode and a history dict with per-epoch ``loss``, ``recon_loss`` and

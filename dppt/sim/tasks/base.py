@@ -20,6 +20,7 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
+from dppt.seeding import EXECUTION_NOISE_STREAM, SCENE_LAYOUT_STREAM, pixel_noise_seed
 from dppt.sim import arm
 from dppt.sim.camera import Camera, pipeline, project
 from dppt.sim.execution import STATE_FIELDS, Executor, Schedule
@@ -140,7 +141,7 @@ class Task:
     def make_scene(self, seed: int, distractors: str = "none") -> Scene:
         """The scene of episode ``seed``: object placement and 1-4 distractors (if any)."""
         check_choice("distractors", distractors, DISTRACTOR_FAMILIES)
-        rng = np.random.default_rng([int(seed), 7919])
+        rng = np.random.default_rng([int(seed), SCENE_LAYOUT_STREAM])
         obj = self.sample_object(rng)
         placed: list[tuple[str, tuple[float, float]]] = []
         if distractors != "none":
@@ -200,7 +201,7 @@ class Task:
         rgb = self.render(scene)
         p = self.world.p
         image = pipeline(rgb, noise_std=p.image_noise_std if p else 0.0,
-                         seed=scene.seed * 104729 + 1 if seed is None else seed)
+                         seed=pixel_noise_seed(scene.seed) if seed is None else seed)
         centre = self.object_start(scene) + np.array([0.0, 0.0, 0.045])
         return Observation(image, self.object_start(scene).copy(),
                            project(self.model, self._data, centre))
@@ -241,7 +242,7 @@ class Task:
         seeds = [s.seed for s in scenes] if noise_seeds is None else list(noise_seeds)
         p = self.world.p
         if p is not None and p.execution_noise_std > 0:
-            noise = np.stack([np.random.default_rng([int(s), 15485863]).normal(
+            noise = np.stack([np.random.default_rng([int(s), EXECUTION_NOISE_STREAM]).normal(
                 0.0, p.execution_noise_std, u.shape[1:]) for s in seeds])
             u = u + noise
         safe, report = arm.safety_layer(u, self.home)
