@@ -12,21 +12,24 @@ import numpy as np
 import pytest
 
 from dppt.perception.dataset import (
-    COLOUR_EXCLUSION,
     DatasetConfig,
     VariantRenderer,
     build_dataset,
     composite,
-    excluded_colours,
     finish_input,
-    procedural_objects,
     render_dataset,
     resized_uint8,
-    robust_colours,
     target_image,
 )
 from dppt.perception.model import perception_model
+from dppt.perception.objects import (
+    COLOUR_EXCLUSION,
+    excluded_colours,
+    procedural_objects,
+    robust_colours,
+)
 from dppt.protocols import make_protocol
+from dppt.seeding import ROBUST_POOL_STREAM
 from dppt.sim.tasks.base import Scene
 
 TINY = DatasetConfig(n_base=3, n_variants=3)
@@ -130,7 +133,7 @@ def test_dataset_cache_is_reused_for_the_same_config_and_rebuilt_for_another(cac
 def test_robust_family_is_disjoint_from_unknown_and_renders(renderer):
     avoid = excluded_colours()
     assert len(avoid) >= 6  # four unknown bodies (six geoms) and the object
-    objects = procedural_objects(64, 0, robust_colours(64, 0.0, avoid))
+    objects = procedural_objects(64, 0, robust_colours(64, 0.0, avoid), stream=ROBUST_POOL_STREAM)
     colours = [p["rgba"][:3] for o in objects for p in o["parts"]]
     colours += [p["texture"]["rgb2"] for o in objects for p in o["parts"] if "texture" in p]
     gaps = np.linalg.norm(np.array(colours)[:, None] - avoid[None], axis=-1)

@@ -4,7 +4,7 @@ paper; docs/design.md §6, *Held-out distractor benchmark*).
 - **Objects** (:func:`benchmark_objects`): ``N_OBJECTS`` procedural objects (``bench_<i>``)
   from ``BENCHMARK_SEED`` on their own stream ``BENCHMARK_STREAM`` (:mod:`dppt.seeding`);
   object ``i`` has colour bin :func:`colour_bin` ``(i)`` (``COLOUR_BINS[i % 4]``: ``object_hue``,
-  ``near_hue``, ``table``, ``other``; :func:`dppt.perception.dataset.bin_colour`).
+  ``near_hue``, ``table``, ``other``; :func:`dppt.perception.objects.bin_colour`).
 - **Scenes** (:func:`benchmark_scene`): for a held-out scene seed, the object where the ``none``
   scene of that seed puts it (errors paired with the other conditions) and 1-4 objects of bin
   ``seed % 4`` placed by the rule of ``Task.make_scene``, in both task regions.
@@ -21,15 +21,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from dppt.perception.dataset import (
-    COLOUR_BINS,
-    DatasetConfig,
-    bin_colour,
-    procedural_model,
-    procedural_objects,
-    robust_pool,
-    sample_distractors,
-)
+from dppt.perception.dataset import DatasetConfig, robust_pool, sample_distractors
+from dppt.perception.objects import COLOUR_BINS, bin_colour, procedural_model, procedural_objects
 from dppt.seeding import BENCHMARK_SEED, BENCHMARK_STREAM
 from dppt.sim.tasks import make_task
 from dppt.sim.tasks.base import Scene, Task

@@ -3,31 +3,23 @@ Sec. III-A; docs/design.md §6, *Training set*).
 
 :func:`build_dataset` ``(DatasetConfig)`` renders (or loads from the cache) a
 :class:`PerceptionDataset` of ``n_base × n_variants`` images (paper: 50 × 108 = 5400):
-
-- ``n_base`` object positions seen by the ``robot`` camera, a Latin hypercube per base group
-  (``BASE_GROUPS``: the grasp region with the tucked arm; the throw region with variants
-  alternating between the raised throwing arm and the tucked arm);
-- each variant a re-render with the object moved along a random walk in image pixels
-  (``shift_step_px`` steps inside ``max_shift_px``) and 1-4 distractors placed by the rule of
-  ``Task.make_scene``: ``known`` bodies, or for ``robust`` also procedural objects, some
-  coloured as decoys (``decoy_fraction``, ``decoy_bins``);
-- inputs: the uint8 200×200 resized frame plus its noise seed (:meth:`PerceptionDataset.inputs`
-  applies the camera's noise and centring); targets: the clean frame, area-averaged to 60×60
-  luma in [0, 1]; ``sequence_ids``: one sequence per base image (the smoothness penalty's).
-
-The cache key hashes the config, ``GENERATOR_VERSION``, the scene file and the ``robot`` world.
+``n_base`` object positions seen by the ``robot`` camera (a Latin hypercube per base group,
+``BASE_GROUPS``), each variant a re-render with the object moved along a random walk in image
+pixels and 1-4 distractors placed by the rule of ``Task.make_scene``: ``known`` bodies, or for
+``robust`` also the procedural objects of :func:`robust_pool` (:mod:`dppt.perception.objects`).
+Inputs: the uint8 200×200 resized frame plus its noise seed (:meth:`PerceptionDataset.inputs`
+applies the camera's noise and centring); targets: the clean frame, area-averaged to 60×60 luma
+in [0, 1]; ``sequence_ids``: one sequence per base image (the smoothness penalty's). The cache
+key hashes the config, ``GENERATOR_VERSION``, the code, the scene file and the ``robot`` world.
 """
 
 from __future__ import annotations
 
-import colorsys
 import dataclasses
 import hashlib
 import json
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +38,13 @@ from dppt.io import (
     verify_digest,
     write_artefact,
 )
+from dppt.perception.objects import (
+    COLOUR_BINS,
+    excluded_colours,
+    procedural_model,
+    procedural_objects,
+    robust_colours,
+)
 from dppt.seeding import (
     DATASET_BASES_STREAM,
     DATASET_DISTRACTOR_STREAM,
@@ -56,28 +55,21 @@ from dppt.seeding import (
 from dppt.sim.camera import finish, project, resize_uint8
 from dppt.sim.tasks import TASKS, make_task
 from dppt.sim.tasks.base import TABLE_Z, Scene, Task
-from dppt.sim.worlds import WorldConfig, load_model, perturb, scene_xml_path
+from dppt.sim.worlds import WorldConfig, scene_xml_path
 
 VARIANTS = ("paper", "robust")
 REGION_TASKS = ("grasp", "throw")  #: the tasks whose object regions the perception model covers
 BOTH = "both"  #: posture of a base group whose variants alternate between the two arm postures
 #: (object region, arm posture) of the base images: the grasp region with the arm tucked away (the
 #: raised throwing arm would hide it); the throw region alternately with the raised arm (as the
-#: throw task sees it) and the tucked arm (module docstring)
+#: throw task sees it) and the tucked arm
 BASE_GROUPS = (("grasp", "grasp"), ("throw", BOTH))
 TARGET_SIZE = 60
 LUMA = (0.299, 0.587, 0.114)  #: ITU-R 601 grayscale weights
 DISTRACTOR_AREA = (0.3, 1.6, -0.4, 0.7)  #: as Task.make_scene: where distractors may stand
 MIN_OBJECT_GAP, MIN_DISTRACTOR_GAP = 0.12, 0.10  #: m, as Task.make_scene
 OBJECT_CENTRE_HEIGHT = 0.045  #: the object's centre above its base (as Task.observe)
-COLOUR_EXCLUSION = 0.2  #: robust colours stay this far (RGB) from unknown/object colours
-TEXTURED_FRACTION = 0.3
 GENERATOR_VERSION = 2  #: bump when a code change alters the generated images
-PRIMITIVES = ("box", "sphere", "cylinder", "capsule", "ellipsoid")
-_GEOM_TYPES = {"box": mujoco.mjtGeom.mjGEOM_BOX, "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
-               "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
-               "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
-               "ellipsoid": mujoco.mjtGeom.mjGEOM_ELLIPSOID}
 
 
 @dataclass(frozen=True)
@@ -182,212 +174,19 @@ def composite(clean: np.ndarray, distractor_frame: np.ndarray, mask: np.ndarray)
     return np.where(mask[..., None], distractor_frame, clean)
 
 
-# ---------------------------------------------------------------- procedural distractors
-def _geom_colour(model: mujoco.MjModel, geom: int) -> np.ndarray:
-    mat = model.geom_matid[geom]
-    return (model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[geom])[:3].astype(np.float64)
-
-
-def excluded_colours(model: mujoco.MjModel | None = None) -> np.ndarray:
-    """RGB colours the robust family must avoid: every ``unknown_*`` geom and the task object."""
-    model = model if model is not None else load_model("robot")
-    body_names = [model.body(model.geom_bodyid[g]).name for g in range(model.ngeom)]
-    keep = [g for g, b in enumerate(body_names) if b.startswith("unknown_") or b == "object"]
-    return np.stack([_geom_colour(model, g) for g in keep])
-
-
-def _random_colour(rng: np.random.Generator, avoid: np.ndarray) -> list[float]:
-    for _ in range(1000):
-        rgb = np.array(colorsys.hsv_to_rgb(rng.uniform(), rng.uniform(0.0, 1.0),
-                                           rng.uniform(0.25, 1.0)))
-        if np.linalg.norm(avoid - rgb, axis=1).min() > COLOUR_EXCLUSION:
-            return [float(c) for c in rgb]
-    raise RuntimeError("could not sample a colour outside the excluded set")
-
-
-def material_rgb(name: str, model: mujoco.MjModel | None = None) -> np.ndarray:
-    """RGB of a material of the scene (``pikachu``: the object's yellow, ``table``)."""
-    model = model if model is not None else load_model("robot")
-    return model.mat_rgba[model.material(name).id][:3].astype(np.float64)
-
-
-def hue_degrees(rgb: np.ndarray) -> float:
-    return 360.0 * colorsys.rgb_to_hsv(*np.asarray(rgb, float))[0]
-
-
-def hue_distance(a: float, b: float) -> float:
-    """Angular distance of two hues (degrees, 0-180)."""
-    d = abs(a - b) % 360.0
-    return min(d, 360.0 - d)
-
-
-#: the colour families of decoys and of the benchmark
-COLOUR_BINS = ("object_hue", "near_hue", "table", "other")
-OBJECT_HUE_HALF_WIDTH = 15.0  #: degrees: ``object_hue`` colours lie within this of the yellow
-NEAR_HUE_HALF_WIDTH = 45.0  #: degrees: ``near_hue`` colours lie 15-45° from the yellow
-TABLE_COLOUR_HALF_WIDTH = 0.08  #: ``table`` colours: each RGB channel within this of the table
-
-
-def bin_colour(rng: np.random.Generator, colour_bin: str) -> list[float]:
-    """A random colour of a colour family.
-
-    ``object_hue``: hue within ±15° of the object's yellow, saturation 0.6-1, value 0.7-1;
-    ``near_hue``: the same but 15-45° from the yellow (ambers, oranges, limes);
-    ``table``: every RGB channel within ±0.08 of the table's; ``other``: any hue at least 45°
-    from the yellow, saturation 0-1, value 0.25-1.
-    """
-    yellow = hue_degrees(material_rgb("pikachu"))
-    if colour_bin in ("object_hue", "near_hue"):
-        if colour_bin == "object_hue":
-            hue = yellow + rng.uniform(-OBJECT_HUE_HALF_WIDTH, OBJECT_HUE_HALF_WIDTH)
-        else:
-            hue = yellow + rng.choice([-1.0, 1.0]) * rng.uniform(OBJECT_HUE_HALF_WIDTH,
-                                                                 NEAR_HUE_HALF_WIDTH)
-        rgb = colorsys.hsv_to_rgb((hue % 360.0) / 360.0, rng.uniform(0.6, 1.0),
-                                  rng.uniform(0.7, 1.0))
-    elif colour_bin == "table":
-        rgb = np.clip(material_rgb("table") + rng.uniform(-1, 1, 3) * TABLE_COLOUR_HALF_WIDTH,
-                      0.0, 1.0)
-    elif colour_bin == "other":
-        hue = yellow + rng.uniform(NEAR_HUE_HALF_WIDTH, 360.0 - NEAR_HUE_HALF_WIDTH)
-        rgb = colorsys.hsv_to_rgb((hue % 360.0) / 360.0, rng.uniform(0.0, 1.0),
-                                  rng.uniform(0.25, 1.0))
-    else:
-        raise ValueError(f"colour_bin must be one of {COLOUR_BINS}, got {colour_bin!r}")
-    return [float(c) for c in rgb]
-
-
-def _part(rng: np.random.Generator, kind: str) -> dict[str, Any]:
-    """One primitive: size (MuJoCo convention), quat, half height, footprint radius."""
-    u = rng.uniform
-    quat = [1.0, 0.0, 0.0, 0.0]
-    if kind == "box":
-        size = [u(0.01, 0.045), u(0.01, 0.045), u(0.01, 0.045)]
-        half, foot = size[2], float(np.hypot(size[0], size[1]))
-    elif kind == "sphere":
-        size = [u(0.012, 0.04)]
-        half = foot = size[0]
-    elif kind == "cylinder":
-        size = [u(0.01, 0.035), u(0.01, 0.05)]
-        half, foot = size[1], size[0]
-    elif kind == "capsule":
-        size = [u(0.008, 0.025), u(0.01, 0.04)]
-        if rng.uniform() < 0.5:  # lying down
-            quat = [float(np.sqrt(0.5)), 0.0, float(np.sqrt(0.5)), 0.0]  # 90° about y
-            half, foot = size[0], size[0] + size[1]
-        else:
-            half, foot = size[0] + size[1], size[0]
-    else:  # ellipsoid
-        size = [u(0.01, 0.045), u(0.01, 0.045), u(0.01, 0.045)]
-        half, foot = size[2], max(size[0], size[1])
-    return {"type": kind, "size": [float(s) for s in size], "quat": quat,
-            "half": float(half), "foot": float(foot)}
-
-
-ColourFn = Callable[[np.random.Generator, int], list[float]]
-
-
-def robust_colours(n: int, decoy_fraction: float, avoid: np.ndarray,
-                   decoy_bins: tuple[str, ...] = ("object_hue", "table")) -> ColourFn:
-    """Colours of the robust pool: its first ``round(decoy_fraction * n)`` objects are decoys
-    (colour bins ``decoy_bins`` in turn), the others stay ``COLOUR_EXCLUSION`` away from the
-    object's and the ``unknown`` family's colours."""
-    n_decoys = round(decoy_fraction * n)
-
-    def colour(rng: np.random.Generator, i: int) -> list[float]:
-        if i < n_decoys:
-            return bin_colour(rng, decoy_bins[i % len(decoy_bins)])
-        return _random_colour(rng, avoid)
-    return colour
-
-
-def procedural_objects(n: int, seed: int, colour: ColourFn, prefix: str = "robust",
-                       stream: int = ROBUST_POOL_STREAM) -> list[dict[str, Any]]:
-    """``n`` random distractor descriptions (JSON-able), deterministic in ``(seed, stream)``:
-    1-3 primitives each, stacked or side by side; ``colour(rng, i)`` colours object ``i``."""
-    rng = np.random.default_rng([int(seed), int(stream)])
-    objects = []
-    for i in range(n):
-        parts, base_colour = [], colour(rng, i)
-        same_colour = rng.uniform() < 0.6
-        top = 0.0
-        for j in range(int(rng.integers(1, 4))):
-            part = _part(rng, str(rng.choice(PRIMITIVES)))
-            if j == 0 or rng.uniform() < 0.5:  # first part, or beside the previous: on the table
-                if j:
-                    angle = rng.uniform(0, 2 * np.pi)
-                    r = parts[-1]["foot"] + part["foot"]
-                    xy = [parts[-1]["pos"][0] + r * np.cos(angle),
-                          parts[-1]["pos"][1] + r * np.sin(angle)]
-                else:
-                    xy = [0.0, 0.0]
-                z = part["half"]
-            else:  # stacked on top of the previous part
-                xy = [parts[-1]["pos"][0] + rng.uniform(-0.01, 0.01),
-                      parts[-1]["pos"][1] + rng.uniform(-0.01, 0.01)]
-                z = top + part["half"]
-            part["pos"] = [float(xy[0]), float(xy[1]), float(z)]
-            part["rgba"] = [*(base_colour if same_colour else colour(rng, i)), 1.0]
-            if rng.uniform() < TEXTURED_FRACTION:
-                part["texture"] = {"builtin": str(rng.choice(["checker", "gradient"])),
-                                   "rgb2": colour(rng, i)}
-            top = max(top, z + part["half"])
-            parts.append(part)
-        objects.append({"name": f"{prefix}_{i}", "yaw": float(rng.uniform(0, 2 * np.pi)),
-                        "parts": parts})
-    return objects
-
-
+# ------------------------------------------------------------------------------ robust pool
 def robust_pool(config: DatasetConfig) -> list[dict[str, Any]]:
-    """The robust variant's procedural distractors (``robust_<i>``)."""
+    """The robust variant's procedural distractors (``robust_<i>``, :mod:`dppt.perception.objects`)
+    from the dataset seed on the pool's own stream."""
     return procedural_objects(config.n_procedural, config.seed,
                               robust_colours(config.n_procedural, config.decoy_fraction,
-                                             excluded_colours(), config.decoy_bins))
+                                             excluded_colours(), config.decoy_bins),
+                              stream=ROBUST_POOL_STREAM)
 
 
 def robust_model(config: DatasetConfig) -> mujoco.MjModel:
     """The ``robot`` world with the robust pool's mocap bodies added (via MjSpec)."""
-    return _copy(_procedural_model(json.dumps(robust_pool(config))))
-
-
-def procedural_model(objects: list[dict[str, Any]]) -> mujoco.MjModel:
-    """The perturbed ``robot`` world with visual-only mocap bodies for ``objects`` appended
-    (parked at z = -1; the original bodies, geoms and joints keep their ids)."""
-    return _copy(_procedural_model(json.dumps(objects)))
-
-
-@lru_cache(maxsize=4)
-def _procedural_model(objects_json: str) -> mujoco.MjModel:
-    spec = mujoco.MjSpec.from_file(scene_xml_path())
-    world = WorldConfig("robot")
-    for obj in json.loads(objects_json):
-        quat = [np.cos(obj["yaw"] / 2), 0.0, 0.0, np.sin(obj["yaw"] / 2)]
-        body = spec.worldbody.add_body(name=obj["name"], mocap=True, pos=[0.0, 0.0, -1.0],
-                                       quat=quat)
-        for j, part in enumerate(obj["parts"]):
-            size = part["size"] + [0.0] * (3 - len(part["size"]))
-            geom = body.add_geom(type=_GEOM_TYPES[part["type"]], size=size, pos=part["pos"],
-                                 quat=part["quat"], rgba=part["rgba"], contype=0,
-                                 conaffinity=0, group=1)
-            if "texture" in part:
-                name = f"{obj['name']}_{j}"
-                tex = part["texture"]
-                spec.add_texture(name=name, type=mujoco.mjtTexture.mjTEXTURE_CUBE,
-                                 builtin=getattr(mujoco.mjtBuiltin,
-                                                 f"mjBUILTIN_{tex['builtin'].upper()}"),
-                                 rgb1=part["rgba"][:3], rgb2=tex["rgb2"], width=32, height=32)
-                mat = spec.add_material(name=name, rgba=[1.0, 1.0, 1.0, 1.0])
-                mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = name
-                geom.material = name
-    model = spec.compile()
-    perturb(model, world.p)
-    return model
-
-
-def _copy(model: mujoco.MjModel) -> mujoco.MjModel:
-    import copy
-
-    return copy.copy(model)
+    return procedural_model(robust_pool(config))
 
 
 # -------------------------------------------------------------------------------- renderer
@@ -672,5 +471,5 @@ def build_dataset(config: DatasetConfig | None = None, progress: bool = True,
 
 __all__ = ["DatasetConfig", "Frames", "PerceptionDataset", "REGION_TASKS", "VARIANTS",
            "VariantRenderer", "base_positions", "build_dataset", "composite", "dataset_path",
-           "excluded_colours", "finish_input", "procedural_objects", "render_dataset",
-           "resized_uint8", "robust_model", "sample_distractors", "target_image"]
+           "finish_input", "render_dataset", "resized_uint8", "robust_model", "robust_pool",
+           "sample_distractors", "target_image"]
