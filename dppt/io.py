@@ -430,10 +430,11 @@ def write_csv(path: str | Path, frame: Any) -> Path:
 def git_commit() -> str:
     """The current git commit (with ``+dirty`` if tracked code has changes), or ``unknown``.
 
-    Changes under ``results/`` and ``reports/`` and to the README's tables do not count: a
-    reproduction rewrites them itself, and its last records would otherwise call their own
-    commit dirty. An installed ``dppt`` (not a checkout) gives ``dppt==<version>``: git is not
-    asked, since the folder around ``site-packages`` may be the user's own repository.
+    Changes under ``results/`` and ``reports/``, to ``README.md`` and to the Markdown pages
+    directly in ``docs/`` do not count: a reproduction rewrites them itself, and its
+    last records would otherwise call their own commit dirty. An installed ``dppt`` (not a
+    checkout) gives ``dppt==<version>``: git is not asked, since the folder around
+    ``site-packages`` may be the user's own repository.
     """
     if not in_checkout():
         from dppt import __version__
@@ -444,7 +445,7 @@ def git_commit() -> str:
                              text=True, check=True).stdout.strip()
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
                                 ".", ":(exclude)results", ":(exclude)reports",
-                                ":(exclude)README.md"],
+                                ":(exclude)README.md", ":(exclude,glob)docs/*.md"],
                                cwd=REPO_ROOT, capture_output=True, text=True).stdout.strip()
         return sha + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
