@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from dppt.network import evaluate as evaluate_policy
+from dppt.seeding import REACH_TARGETS_STREAM
 from dppt.sim.tasks.base import TABLE_Z, Outcome, Scene, Task
 from dppt.sim.tasks.reach import REWARD_TYPES, Reach
 
@@ -26,7 +27,7 @@ NOVEL_MIN_DISTANCE = 0.01  #: m; novel targets keep this far from every training
 
 def trial_targets(seed: int, trial: int, n_targets: int = 25) -> tuple[np.ndarray, np.ndarray]:
     """The trial's training and novel targets ``[n, 3]`` (m, on the table), disjoint."""
-    rng = np.random.default_rng([int(seed), int(trial), 0x7EAC])
+    rng = np.random.default_rng([int(seed), int(trial), REACH_TARGETS_STREAM])
     x0, x1, y0, y1 = Reach.region
 
     def draw() -> np.ndarray:

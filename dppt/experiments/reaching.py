@@ -40,6 +40,7 @@ from dppt.protocols import (
     REACHING_VARIANTS,
     ReachingProtocol,
 )
+from dppt.seeding import REACH_REFERENCES_STREAM
 from dppt.sim import arm
 from dppt.sim.tasks import make_task
 from dppt.sim.tasks.base import TABLE_Z, Scene, Task
@@ -247,7 +248,7 @@ def references(seed: int, trials: int, n_targets: int, behavior: BehaviorModel,
     config = TrialConfig("trpo", "faithful", "continuous", 0, seed, n_targets=n_targets,
                          behavior=behavior)
     to_trajectory, task = trajectory_map(config), _task()
-    rng = np.random.default_rng([seed, 0xCE11])
+    rng = np.random.default_rng([seed, REACH_REFERENCES_STREAM])
     with torch_threads(1):
         latent = rng.standard_normal((n_samples, behavior.vae.latent_dim))
         prior = task.execute(to_trajectory(latent),
