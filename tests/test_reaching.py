@@ -2,6 +2,7 @@
 the stage runner: outputs, evaluation, seeds, caching and errors."""
 
 import json
+import re
 import shutil
 
 import numpy as np
@@ -95,7 +96,10 @@ def test_protocol_writes_the_documented_columns(tiny_run):
     assert prov["profile"] == "tiny" and prov["sizes"]["trials"] == 2
     assert prov["behavior"]["checkpoint"].startswith("vae-grasp-")
     assert prov["protocol"]["algorithms"] == ["trpo", "cem"]
-    assert "| trpo | paper | 0.57 | 0.50 | 0.55 | 0.50 |" in (out / "table1.md").read_text()
+    # table1.md: the README's view, the paper's value beside each of ours
+    cell = r" \| -?\d\.\d\d \[-?\d\.\d\d, -?\d\.\d\d\] \| "
+    paper = cell.join(["0.57", "0.50", "0.55", "0.50"])
+    assert re.search(r"\| TRPO" + cell + paper + r" \|", (out / "table1.md").read_text())
 
     # config.json: the protocol that ran, its hash and what differs from the paper's
     config = json.loads((out / "config.json").read_text())
@@ -308,4 +312,4 @@ def test_cli_runs_the_protocol(tmp_path, capsys):
     config = json.loads((out / "config.json").read_text())
     assert config["protocol"]["max_kl"] == 0.02 and config["changed"]["max_kl"] == 0.02
     printed = capsys.readouterr().out
-    assert "| trpo | faithful |" in printed and f"wrote {out}" in printed
+    assert "| TRPO | " in printed and f"wrote {out}" in printed
