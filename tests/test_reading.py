@@ -29,6 +29,7 @@ from dppt.reproduce.reading import (
     describe_outputs,
     hardware_differences,
     matching_provenance,
+    same_code,
 )
 
 COMMITTED = REPO_ROOT / "results" / "behavior"
@@ -246,6 +247,26 @@ def test_code_changes_name_the_stage_files_changed_since_the_commit():
     if subprocess.run(["git", "diff", "--quiet", "HEAD", "--", *files], cwd=REPO_ROOT).returncode:
         pytest.skip("those files have uncommitted changes")
     assert code_changes(head, ["dppt.fingerprint"]) == []
+
+
+def test_a_prose_edit_is_no_code_change(tmp_path):
+    """Docstrings, comments and layout are not code; a constant, a name or a statement is."""
+    old = 'def f(x):\n    """Old words."""\n    return x + 1  # one\n'
+    path = tmp_path / "m.py"
+    for same in ('def f(x):\n    """New words,\n    two lines."""\n\n    return x + 1\n',
+                 '"""A module docstring."""\n'
+                 'def f(x):\n    return (x +\n            1)  # other\n'):
+        path.write_text(same)
+        assert same_code(old, path)
+    for other in ('def f(x):\n    """Old words."""\n    return x + 2\n',
+                  'def f(y):\n    """Old words."""\n    return y + 1\n',
+                  'def f(x):\n    """Old words."""\n    print(x)\n    return x + 1\n',
+                  'def f(x):\n    "Old words."\n    "a string statement is code"\n'
+                  '    return x + 1\n'):
+        path.write_text(other)
+        assert not same_code(old, path)
+    assert not same_code(None, path) and not same_code("def (:", path)
+    assert not same_code(old, tmp_path / "missing.py")
 
 
 # ------------------------------------------------------------- notebooks and command line

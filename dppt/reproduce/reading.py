@@ -17,6 +17,7 @@ CPU ISA level); and the commands that regenerate them (:func:`regenerate_command
 
 from __future__ import annotations
 
+import ast
 import importlib.util
 import subprocess
 import warnings
@@ -113,8 +114,9 @@ def _git(*args: str) -> str | None:
 
 def code_changes(commit: str, modules: Iterable[str]) -> list[str] | None:
     """The files of ``modules``' code (:func:`module_files`, and the tables' assembly,
-    :data:`ASSEMBLY_MODULES` themselves) that differ between ``commit`` and this checkout's
-    working tree.
+    :data:`ASSEMBLY_MODULES` themselves) whose code differs between ``commit`` and this
+    checkout's working tree: an edit of docstrings, comments or layout alone is no change
+    (:func:`same_code`), as for the trial keys (:mod:`dppt.fingerprint`).
 
     None when that cannot be told: no checkout (an installed ``dppt``), no git, or a commit
     this clone does not have. A ``+dirty`` commit is compared with its base commit.
@@ -124,7 +126,33 @@ def code_changes(commit: str, modules: Iterable[str]) -> list[str] | None:
         return None
     files = sorted({*module_files(modules), *module_files(ASSEMBLY_MODULES, False)})
     changed = _git("diff", "--name-only", sha, "--", *files)
-    return None if changed is None else sorted(changed.split())
+    if changed is None:
+        return None
+    return sorted(f for f in changed.split()
+                  if not (f.endswith(".py") and same_code(_git("show", f"{sha}:{f}"),
+                                                          REPO_ROOT / f)))
+
+
+def _code_tree(source: str) -> str:
+    """A module's syntax tree without its docstrings, dumped (comments are not in the tree)."""
+    tree = ast.parse(source)
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if (isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef)
+                and body and isinstance(body[0], ast.Expr)
+                and isinstance(body[0].value, ast.Constant)
+                and isinstance(body[0].value.value, str)):
+            node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree)
+
+
+def same_code(old: str | None, path: Path) -> bool:
+    """Whether the source ``old`` and the file ``path`` hold the same code: the same syntax
+    tree once docstrings are dropped. False when either side is missing or does not parse."""
+    try:
+        return old is not None and _code_tree(old) == _code_tree(path.read_text())
+    except (OSError, SyntaxError, ValueError):
+        return False
 
 
 @dataclass
@@ -304,4 +332,5 @@ def describe_outputs(out: str | Path, ran: bool = False, comparison: Comparison 
 
 
 __all__ = ["Comparison", "compare_outputs", "describe_outputs", "hardware_differences",
-           "hardware_here", "matching_provenance", "module_files", "regenerate_commands"]
+           "hardware_here", "matching_provenance", "module_files", "regenerate_commands",
+           "same_code"]
