@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from dppt.fingerprint import closure
+from dppt.fingerprint import _docstring_nodes, closure
 from dppt.io import REPO_ROOT, in_checkout, machine
 from dppt.protocols import changed_knobs, make_protocol, protocol_hash
 from dppt.reproduce.runs import default_out, read_json, relative
@@ -136,12 +136,10 @@ def code_changes(commit: str, modules: Iterable[str]) -> list[str] | None:
 def _code_tree(source: str) -> str:
     """A module's syntax tree without its docstrings, dumped (comments are not in the tree)."""
     tree = ast.parse(source)
+    docstrings = {id(d) for d in _docstring_nodes(tree)}
     for node in ast.walk(tree):
         body = getattr(node, "body", None)
-        if (isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef)
-                and body and isinstance(body[0], ast.Expr)
-                and isinstance(body[0].value, ast.Constant)
-                and isinstance(body[0].value.value, str)):
+        if isinstance(body, list) and body and id(body[0]) in docstrings:
             node.body = body[1:] or [ast.Pass()]
     return ast.dump(tree)
 
