@@ -32,7 +32,7 @@ from dppt.algos.benchmarks import policy_forward_backward_ms, trpo_update_ms
 from dppt.experiments import observations, robot_tasks
 from dppt.hardware import resolve
 from dppt.io import git_commit, machine, workspace_root
-from dppt.perception.train import measure_precision_speedup, measure_train_ratio
+from dppt.perception.speed import measure_precision_speedup, measure_train_ratio
 from dppt.protocols import make_protocol
 from dppt.sim import arm
 from dppt.sim.camera import CAMERA, FRAME_FOVY, FRAME_H, FRAME_W, HEIGHT, WIDTH

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from dppt.perception import benchmark
-from dppt.perception.dataset import DatasetConfig, VariantRenderer, robust_pool
+from dppt.perception.dataset import DatasetConfig
+from dppt.perception.frames import VariantRenderer, robust_pool
 from dppt.perception.model import perception_model
 from dppt.perception.objects import COLOUR_BINS, hue_degrees, hue_distance, material_rgb
 from dppt.protocols import PROFILE_NAMES

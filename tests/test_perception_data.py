@@ -11,13 +11,11 @@ import json
 import numpy as np
 import pytest
 
-from dppt.perception.dataset import (
-    DatasetConfig,
+from dppt.perception.dataset import DatasetConfig, build_dataset, render_dataset
+from dppt.perception.frames import (
     VariantRenderer,
-    build_dataset,
     composite,
     finish_input,
-    render_dataset,
     resized_uint8,
     target_image,
 )

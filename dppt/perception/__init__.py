@@ -15,11 +15,8 @@ from dppt.perception.spatial_autoencoder import (
     encode_images,
     spatial_soft_argmax,
 )
-from dppt.perception.train import (
-    PerceptionTrainConfig,
-    measure_train_ratio,
-    train_spatial_autoencoder,
-)
+from dppt.perception.speed import measure_train_ratio
+from dppt.perception.train import PerceptionTrainConfig, train_spatial_autoencoder
 
 __all__ = [
     "LinearReadout", "PerceptionTrainConfig", "SpatialAutoencoder", "SpatialAutoencoderConfig",

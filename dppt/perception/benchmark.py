@@ -21,7 +21,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from dppt.perception.dataset import DatasetConfig, robust_pool, sample_distractors
+from dppt.perception.dataset import DatasetConfig, sample_distractors
+from dppt.perception.frames import robust_pool
 from dppt.perception.objects import COLOUR_BINS, bin_colour, procedural_model, procedural_objects
 from dppt.seeding import BENCHMARK_SEED, BENCHMARK_STREAM
 from dppt.sim.tasks import make_task

@@ -28,7 +28,7 @@ from tqdm.auto import tqdm
 
 from dppt.io import atomic_write
 from dppt.perception import benchmark
-from dppt.perception.dataset import REGION_TASKS, target_image
+from dppt.perception.frames import REGION_TASKS, target_image
 from dppt.perception.objects import COLOUR_BINS
 from dppt.perception.readout import feature_points_figure, fit_readout
 from dppt.perception.spatial_autoencoder import SpatialAutoencoder, encode_images
