@@ -188,10 +188,12 @@ def _runs(args: argparse.Namespace) -> int:
 
 
 def _verify(args: argparse.Namespace) -> int:
-    from dppt.reproduce.verify import exit_status, format_report, run
+    from dppt.analysis.verify import exit_status, format_report
+    from dppt.reproduce.report import verify_reproduction
 
     try:
-        record, written = run(args.dir, args.reference, args.out, args.min_agreement)
+        record, written = verify_reproduction(args.dir, args.reference, args.out,
+                                              args.min_agreement)
     except ValueError as err:  # nothing to compare, or a bad threshold: before any file
         print(f"dppt verify: error: {err}", file=sys.stderr)
         return 2
@@ -284,7 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="where to write the record (default: DIR's verification.json)")
     ver.add_argument("--min-agreement", type=float, default=None, metavar="X",
                      help="the share of an output's cells that must agree, in [0, 1] "
-                          "(default 0.9, dppt.reproduce.verify.MIN_AGREEMENT)")
+                          "(default 0.9, dppt.analysis.verify.MIN_AGREEMENT)")
     ver.set_defaults(func=_verify)
     bench = sub.add_parser("bench", help="speed and sim-to-robot gap benchmarks")
     bench.add_argument("--quick", action="store_true", help="smaller batches")

@@ -132,7 +132,7 @@ def test_a_plus_algorithm_edit_reruns_its_own_trials_only(package_copy, original
 
 def test_a_report_edit_changes_no_key(package_copy, original_keys):
     with edited(package_copy, "dppt/reproduce/report.py", "EDITED = 1"), \
-            edited(package_copy, "dppt/reproduce/tables.py", "EDITED = 1"):
+            edited(package_copy, "dppt/analysis/tables.py", "EDITED = 1"):
         assert keys_of(package_copy) == original_keys
 
 

@@ -8,8 +8,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from dppt.io import REPO_ROOT
-from dppt.reproduce.claims import (
+from dppt.analysis.claims import (
     CLAIMS,
     COLUMNS,
     VERDICTS,
@@ -18,6 +17,7 @@ from dppt.reproduce.claims import (
     results_root,
     write_claims,
 )
+from dppt.io import REPO_ROOT
 
 TASKS = ("grasp", "throw")
 
@@ -262,7 +262,44 @@ def test_robot_tasks_learn(tmp_path):
     table2(tmp_path, conditions({"grasp": 1.05, "throw": 1.6}), half=0.1)  # grasp [0.95, 1.15]
     row = verdict(tmp_path, 2)
     assert row.verdict == "inconclusive"
-    assert row.regime.startswith("inconclusive (whole region: grasping 1.05 [0.95, 1.15]")
+    assert row.regime.startswith("inconclusive (whole region, over 3 seeds: "
+                                 "grasping 1.05 [0.95, 1.15]")
+
+
+def draw_runs(results: Path, means: dict[tuple, list[float]], seeds: int = 4,
+              spread: float = 0.02) -> None:
+    """``draws/runs.csv``: per ``(regime, task, distractors)`` the faithful-TRPO runs of each
+    draw at that draw's mean ``± spread`` over ``seeds`` seeds (a best plus search's rows at 9,
+    which the rules must ignore)."""
+    offsets = [spread * (1 - 2 * (s % 2)) for s in range(seeds)]
+    write(results, "draws", "runs.csv", [
+        {"draw": d, "task": task, "regime": regime, "policy_search": search,
+         "distractors": distractors, "seed": s, "success_rate": 0.5,
+         "mean_reward": (m + offsets[s]) if search == "trpo" else 9.0}
+        for (regime, task, distractors), per_draw in means.items()
+        for d, m in enumerate(per_draw) for s in range(seeds) for search in ("trpo", "more")])
+
+
+def test_intervals_span_the_layer_draws(tmp_path):
+    """Where the model-draw study ran a cell, the verdict rests on the interval over draws and
+    seeds: three draws far apart make Table II's narrow seed interval inconclusive."""
+    table2(tmp_path, conditions({"grasp": 1.2, "throw": 1.6}, known={"grasp": 1.2, "throw": 1.6}))
+    assert verdict(tmp_path, 2).verdict == "reproduced"
+    assert verdict(tmp_path, 3).verdict == "reproduced"
+    apart, close = [0.6, 1.2, 1.8], [1.58, 1.6, 1.62]
+    draw_runs(tmp_path, {("whole_region", "grasp", "none"): apart,
+                         ("whole_region", "grasp", "known"): [m + 0.5 for m in apart],
+                         ("whole_region", "throw", "none"): close,
+                         ("whole_region", "throw", "known"): close})
+    row = verdict(tmp_path, 2)
+    assert row.verdict == "inconclusive", row.regime
+    assert "over 3 draws × 4 seeds" in row.regime and "grasping 1.20 [" in row.regime
+    assert "draws/runs.csv" in row.evidence
+    row = verdict(tmp_path, 3)  # +0.5 on every draw and seed: fails the ±0.15 margin
+    assert row.verdict == "in some regimes" and "grasping +0.50 [0.50, 0.50]" in row.regime
+    # sim-trained policies have no draws: their interval stays the one over seeds
+    table2(tmp_path, conditions({"grasp": 1.2, "throw": 1.6}, sim={"grasp": 1.2, "throw": 1.6}))
+    assert "margin ±0.2, over 3 seeds" in verdict(tmp_path, 5).regime
 
 
 def test_known_distractors(tmp_path):

@@ -18,6 +18,7 @@ LAYERS = (
     ("dppt.algos",),
     ("dppt.network",),
     ("dppt.experiments", "dppt.bench"),
+    ("dppt.analysis",),
     ("dppt.reproduce",),
     ("dppt.cli",),
 )

@@ -210,9 +210,9 @@ def test_banner_of_outputs_made_here_with_the_same_keys(tmp_path, monkeypatch):
         comparison = compare_outputs(out, here=here)
         assert "dppt/reproduce/stages.py" in comparison.code_differs
         assert not comparison.current
+        banner = describe_outputs(out, comparison=comparison)
         assert ("- **Code:** the same trial keys, but the tables' assembly differs from "
-                "`5c5f824dee14` (`dppt/reproduce/stages.py`") in describe_outputs(
-                    out, comparison=comparison)
+                "`5c5f824dee14` (") in banner and "`dppt/reproduce/stages.py`" in banner
 
 
 def test_hardware_differences_name_device_precision_and_isa_level():

@@ -11,9 +11,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from dppt.cli import main
-from dppt.io import REPO_ROOT, file_digest
-from dppt.reproduce.verify import (
+from dppt.analysis.verify import (
     OUTPUTS,
     VERIFICATION,
     Cell,
@@ -21,10 +19,12 @@ from dppt.reproduce.verify import (
     format_report,
     locate,
     reference_side,
-    run,
     tolerance,
     verify,
 )
+from dppt.cli import main
+from dppt.io import REPO_ROOT, file_digest
+from dppt.reproduce.report import verify_reproduction
 
 RESULTS = REPO_ROOT / "results"
 
@@ -277,12 +277,12 @@ def test_nothing_to_compare_is_an_error(tmp_path, capsys):
     assert "no results" in capsys.readouterr().err
     assert not (tmp_path / VERIFICATION).exists()
     with pytest.raises(ValueError, match="min_agreement"):
-        run(RESULTS, RESULTS, tmp_path / "v.json", min_agreement=1.5)
+        verify_reproduction(RESULTS, RESULTS, tmp_path / "v.json", min_agreement=1.5)
 
 
 def test_the_stages_are_the_reproductions():
+    from dppt.analysis.verify import STAGE_NAMES
     from dppt.reproduce.stages import STAGES
-    from dppt.reproduce.verify import STAGE_NAMES
 
     assert STAGE_NAMES == tuple(STAGES)
     assert {stage for stage, *_ in OUTPUTS.values()} == set(STAGES)
@@ -323,7 +323,7 @@ def test_verify_refreshes_the_index_built_from_its_results(sides):
     (reports / "provenance.json").write_text(json.dumps(
         {"profile": "paper", "stages": {s: {"out": f"results/{s}"} for s, *_ in
                                         OUTPUTS.values()}}))
-    record, written = run(rep, ref)
+    record, written = verify_reproduction(rep, ref)
     assert written == rep / VERIFICATION and record["agrees"]
     assert "Verification against the reference" in (reports / "index.html").read_text()
 

@@ -11,8 +11,9 @@
   whatever made them) and the banner naming what made them.
 * :mod:`dppt.reproduce.report` — notebook parameters, papermill, HTML export and the index.
 * :mod:`dppt.reproduce.readme` — the README's tables, generated from the committed results.
-* :mod:`~dppt.reproduce.claims`, :mod:`~dppt.reproduce.tables`, :mod:`~dppt.reproduce.verify`
-  — the claims' verdicts, the tables beside the paper's, ``dppt verify``.
+
+The claims' verdicts, the tables beside the paper's and ``dppt verify`` read the outputs:
+:mod:`dppt.analysis`, the layer below.
 """
 
 from dppt.reproduce.reading import describe_outputs

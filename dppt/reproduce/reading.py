@@ -26,14 +26,15 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from dppt.analysis.records import read_json, relative
 from dppt.fingerprint import _docstring_nodes, closure
 from dppt.io import REPO_ROOT, in_checkout, machine
 from dppt.protocols import changed_knobs, make_protocol, protocol_hash
-from dppt.reproduce.runs import default_out, read_json, relative
+from dppt.reproduce.runs import default_out
 from dppt.reproduce.stages import get_stage, sweep_key
 
 #: code that assembles every stage's tables from its trials (not part of any trial key)
-ASSEMBLY_MODULES = ("dppt.reproduce.stages", "dppt.reproduce.sweep", "dppt.reproduce.tables",
+ASSEMBLY_MODULES = ("dppt.reproduce.stages", "dppt.reproduce.sweep", "dppt.analysis.tables",
                     "dppt.experiments.figures")
 #: the command-line command of each stage (``dppt <command>``)
 COMMANDS = {"behavior": "train-behavior", "perception": "train-perception",

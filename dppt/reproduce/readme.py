@@ -12,7 +12,7 @@ outputs (``dppt reproduce`` does it after a reference run), and ``tests/test_rea
 that the committed pages equal what the committed results give, so the README, the docs and
 ``results/`` cannot disagree. Links in a block are relative to the page that holds it
 (:func:`link_base`). The tables are the same views as the notebooks' and the index's
-(``dppt.reproduce.tables``; the model-draw study's is :func:`draws_summary`). The
+(``dppt.analysis.tables``; the model-draw study's is :func:`draws_summary`). The
 CSVs are checked against the digests and shapes their stage's provenance lists, as
 :func:`dppt.reproduce.runner.read_stage` does: an altered or cut table is an error naming it.
 """
@@ -26,10 +26,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from dppt.io import REPO_ROOT, atomic_write, in_checkout, workspace_root
-from dppt.reproduce.claims import read_claims, results_root
-from dppt.reproduce.runs import check_outputs, read_json
-from dppt.reproduce.tables import (
+from dppt.analysis.claims import read_claims, results_root
+from dppt.analysis.records import read_json
+from dppt.analysis.tables import (
     CONDITIONS,
     TASK_NAMES,
     behavior_summary,
@@ -42,6 +41,8 @@ from dppt.reproduce.tables import (
     table1_beside_paper,
     table2_beside_paper,
 )
+from dppt.io import REPO_ROOT, atomic_write, in_checkout, workspace_root
+from dppt.reproduce.runs import check_outputs
 
 
 def evidence_links(evidence: str, base: str = "") -> str:

@@ -29,10 +29,11 @@ import pandas as pd
 from jinja2 import Environment, PackageLoader, StrictUndefined
 from markupsafe import Markup, escape
 
-import dppt.reproduce.tables as tables
+import dppt.analysis.tables as tables
+from dppt.analysis.claims import results_root
+from dppt.analysis.records import read_json, relative
 from dppt.io import REPO_ROOT, atomic_write, in_checkout, workspace_root
-from dppt.reproduce.claims import results_root
-from dppt.reproduce.runs import list_runs, read_json, relative, runs_dir
+from dppt.reproduce.runs import list_runs, runs_dir
 from dppt.reproduce.stages import STAGES
 
 #: the stage notebooks: part of a checkout, not of the installed package (see notebook_path)
@@ -393,3 +394,29 @@ def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
         stages=_stages(dirs, reports_dir, skipped),
         runs=None if frame.empty else Markup(frame.to_html(index=False, border=0)))
     return atomic_write(reports_dir / "index.html", lambda p: p.write_text(page, "utf-8"))
+
+
+def verify_reproduction(path: str | Path | None = None, reference: str | Path | None = None,
+                        out: str | Path | None = None, min_agreement: float | None = None
+                        ) -> tuple[dict[str, Any], Path]:
+    """``dppt verify``: locate both sides, compare (:func:`dppt.analysis.verify.verify`), write
+    ``verification.json`` (default: into the reproduction's results folder, or its reports or
+    stage folder) and re-render the reproduction's index, when it has one, so that its
+    verification section is this one.
+
+    ``min_agreement`` None is :data:`~dppt.analysis.verify.MIN_AGREEMENT`. Returns the record
+    and where it was written. ValueError (before any file is written) when either side holds no
+    results or ``min_agreement`` is not in [0, 1].
+    """
+    from dppt.analysis import verify
+
+    side = verify.locate(path)
+    record = verify.verify(side, verify.reference_side(reference), verify.MIN_AGREEMENT
+                           if min_agreement is None else min_agreement)
+    written = verify.write_verification(record, Path(out) if out is not None
+                                        else Path(side.home) / verify.VERIFICATION)
+    if out is None and side.reports is not None and (side.reports / "provenance.json").is_file():
+        run = read_json(side.reports / "provenance.json") or {}
+        write_index(side.stage_dirs, side.reports, run, results=side.results)
+    return record, written
+

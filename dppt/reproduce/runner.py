@@ -31,6 +31,7 @@ from typing import Any
 import pandas as pd
 from tqdm.auto import tqdm
 
+from dppt.analysis.records import read_json, relative
 from dppt.io import (
     cache_dir,
     cache_location,
@@ -46,14 +47,7 @@ from dppt.io import (
 )
 from dppt.protocols import PROFILES, is_reference, make_protocol, protocol_dict
 from dppt.reproduce.reading import describe_outputs, matching_provenance
-from dppt.reproduce.runs import (
-    OutputError,
-    check_outputs,
-    default_out,
-    read_json,
-    relative,
-    runs_dir,
-)
+from dppt.reproduce.runs import OutputError, check_outputs, default_out, runs_dir
 from dppt.reproduce.stages import STAGES, Stage, StageOutput, get_stage
 from dppt.reproduce.sweep import run_trials, validate_execution
 
@@ -413,10 +407,10 @@ def reproduce(profile: str = "paper", only: Sequence[str] | None = None, jobs: i
                                   "cached": output.sweep.cached,
                                   "out": relative(request.outs[name])}
         bar.update()
-    from dppt.reproduce.claims import results_root, write_claims
+    from dppt.analysis.claims import results_root, write_claims
 
     results = results_root(request.outs)
-    if results is not None:  # the claims table (dppt.reproduce.claims) from these results
+    if results is not None:  # the claims table (dppt.analysis.claims) from these results
         record["claims"] = relative(write_claims(results, request.outs))
     if reports:
         from dppt.reproduce.report import execute_notebook, export_html, write_index

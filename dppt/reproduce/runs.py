@@ -22,6 +22,7 @@ from typing import Any
 
 import pandas as pd
 
+from dppt.analysis.records import read_json, relative
 from dppt.io import file_digest, workspace_root
 from dppt.protocols import is_reference, protocol_hash
 
@@ -37,13 +38,6 @@ def default_out(stage: str, protocol: Any) -> Path:
     if is_reference(protocol):
         return workspace_root() / "results" / stage
     return runs_dir() / stage / protocol_hash(protocol)
-
-
-def read_json(path: Path) -> dict[str, Any] | None:
-    try:
-        return json.loads(path.read_text())
-    except (FileNotFoundError, UnicodeDecodeError, json.JSONDecodeError):
-        return None
 
 
 class OutputError(ValueError):
@@ -74,12 +68,6 @@ def check_outputs(out: Path, provenance: Mapping[str, Any]) -> None:
                                   f"expected {entry['rows']} rows and {entry.get('columns')}")
 
 
-def relative(path: Path) -> str:
-    """A path as records show it: relative to the workspace when inside it, else absolute."""
-    path, root = Path(path).resolve(), workspace_root().resolve()
-    return str(path.relative_to(root)) if path.is_relative_to(root) else str(path)
-
-
 def list_runs(root: Path | None = None) -> pd.DataFrame:
     """Every run under ``runs/`` (stage outputs and reproductions' reports), newest first."""
     root = root or runs_dir()
@@ -99,5 +87,5 @@ def list_runs(root: Path | None = None) -> pd.DataFrame:
     return frame.sort_values("finished", ascending=False, kind="stable").reset_index(drop=True)
 
 
-__all__ = ["OutputError", "check_outputs", "default_out", "list_runs", "read_json", "relative",
+__all__ = ["OutputError", "check_outputs", "default_out", "list_runs",
            "runs_dir"]

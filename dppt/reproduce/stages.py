@@ -441,7 +441,7 @@ class ReachingStage(Stage):
 
 def table1_text(tables: dict[str, pd.DataFrame]) -> str:
     """``table1.md``: Table I beside the paper's values (the README's view), with its caption."""
-    from dppt.reproduce.tables import markdown, table1_beside_paper
+    from dppt.analysis.tables import markdown, table1_beside_paper
 
     n = sorted(tables["table1"].n_trials.unique().tolist())
     return ("Table I: the deterministic policy (mean action) after training, mean reward over "

@@ -2,16 +2,18 @@
 (docs/design.md §8, *Claims table*; §11).
 
 :func:`claims` reads the stage outputs under a results folder (``reaching/``, ``robot_tasks/``,
-``regimes/``) and returns one row per claim, in the paper's order, with the columns ``claim``
-(a few words), ``verdict`` (``reproduced``, ``in some regimes``, ``inconclusive``, ``not
-reproduced``, or ``not measured`` when its files are missing), ``regime`` (where it holds,
+``regimes/``, ``draws/``) and returns one row per claim, in the paper's order, with the columns
+``claim`` (a few words), ``verdict`` (``reproduced``, ``in some regimes``, ``inconclusive``,
+``not reproduced``, or ``not measured`` when its files are missing), ``regime`` (where it holds,
 with the numbers and 95 % intervals the verdict rests on) and ``evidence`` (the files and
 ``#L<line>`` rows that show it, ``; ``-separated, relative to the folder above ``results``).
 
 Each verdict is a fixed rule on the measured intervals, documented in the function that applies
 it (``claim_*``): a part of a claim *holds* when its 95 % t interval supports the paper's
 statement, *fails* when it excludes it, and is *inconclusive* otherwise; :func:`_verdict`
-combines the parts. :func:`write_claims` writes ``<results>/claims.csv``.
+combines the parts. Where the model-draw study ran a Table II cell, its interval spans the
+layers' training draws as well as the seeds (:func:`_over_draws`). :func:`write_claims` writes
+``<results>/claims.csv``.
 """
 
 from __future__ import annotations
@@ -21,12 +23,13 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
+from dppt.analysis.records import read_json
 from dppt.io import write_csv
 from dppt.protocols import REWARD_TYPES, ROBOT_TASKS
-from dppt.reproduce.runs import read_json
-from dppt.stats import t_interval
+from dppt.stats import crossed_components, t_interval
 
 VERDICTS = ("reproduced", "in some regimes", "inconclusive", "not reproduced", "not measured")
 COLUMNS = ("claim", "verdict", "regime", "evidence")
@@ -201,6 +204,36 @@ def _cell(frame: pd.DataFrame, **where: str) -> pd.Series | None:
     return None if hit.empty else hit.iloc[0]
 
 
+def _over_draws(src: Sources, regime: str, task: str, distractors: str,
+                minus: str | None = None) -> tuple[float, float, float, str] | None:
+    """Mean, 95 % interval and span (``"3 draws × 10 seeds"``) of a faithful-TRPO Table II cell
+    (paper perception, trained on the robot) over the layers' training draws *and* the seeds:
+    ``draws/runs.csv`` as a ``[draw, seed]`` table, :func:`dppt.stats.crossed_components`.
+    With ``minus``, of the difference ``distractors - minus``, paired by draw and seed. None
+    where the model-draw study did not run the cell on 2 draws and 2 seeds."""
+    runs = src.read("draws", "runs.csv")
+    if runs is None:
+        return None
+    runs = runs[(runs.policy_search == "trpo") & (runs.regime == regime) & (runs.task == task)]
+
+    def pivot(condition: str) -> pd.DataFrame:
+        frame = runs[runs.distractors == condition]
+        return frame.pivot(index="draw", columns="seed", values="mean_reward")
+
+    table = pivot(distractors) - (pivot(minus) if minus is not None else 0.0)
+    table = table.dropna(axis=1).to_numpy(dtype=np.float64)  # the seeds every draw has
+    if table.shape[0] < 2 or table.shape[1] < 2:
+        return None
+    c = crossed_components(table)
+    return c.mean, c.low, c.high, f"{table.shape[0]} draws × {table.shape[1]} seeds"
+
+
+def _spans(spans: Iterable[str]) -> str:
+    """What the intervals of a claim's parts span: ``", over 3 draws × 10 seeds"``."""
+    spans = list(dict.fromkeys(spans))
+    return f", over {' or '.join(spans)}" if spans else ""
+
+
 def _label(src: Sources, regime: str, task: str) -> str:
     return f"{_regime_name(src, regime)} {TASK_LABELS.get(task, task)}"
 
@@ -310,11 +343,13 @@ def claim_robot_learns(src: Sources) -> dict[str, str]:
     without distractors, the paper's 1.13 grasping and 1.58 throwing).
 
     Rule, on ``robot_tasks/table2.csv`` (paper perception, trained on the robot, no
-    distractors): a task holds in a regime if its t interval over seeds lies above 1.0, fails
-    if below. ``reproduced`` if both tasks hold in the whole region; ``in some regimes`` if both
-    hold in the paper's placement, or in a (placement, KL step) cell of ``regimes/robot.csv`` at
-    its smallest budget (the widest such placement is named); else ``not reproduced`` if both
-    whole-region parts fail, ``inconclusive`` otherwise.
+    distractors): a task holds in a regime if its interval lies above 1.0, fails if below; the
+    interval spans the draws and the seeds where the model-draw study ran the cell
+    (:func:`_over_draws`), else it is the t interval over seeds. ``reproduced`` if both tasks
+    hold in the whole region; ``in some regimes`` if both hold in the paper's placement, or in a
+    (placement, KL step) cell of ``regimes/robot.csv`` at its smallest budget (the widest such
+    placement is named); else ``not reproduced`` if both whole-region parts fail,
+    ``inconclusive`` otherwise.
     """
     claim = ("The robot tasks learn within 180 attempts: Table II > 1.0 without distractors "
              "for both tasks")
@@ -328,12 +363,17 @@ def claim_robot_learns(src: Sources) -> dict[str, str]:
         evidence.append(src.evidence("robot_tasks", "table2.csv", rows.index))
         for regime in _regimes_of(rows):
             here = rows[rows.regime == regime].set_index("task")
-            cells = [t for t in ROBOT_TASKS if t in here.index]
-            states[regime] = [_above(here.ci_low[t], here.ci_high[t], SUCCESS_REWARD)
-                              for t in cells] + ["missing"] * (len(ROBOT_TASKS) - len(cells))
-            notes.append(f"{_regime_name(src, regime)}: " + ", ".join(
-                f"{TASK_LABELS.get(t, t)} {_n(here.mean_reward[t])} "
-                f"{_ci(here.ci_low[t], here.ci_high[t])}" for t in cells))
+            cells = {t: _over_draws(src, regime, t, "none")
+                     or (here.mean_reward[t], here.ci_low[t], here.ci_high[t],
+                         f"{here.n_seeds[t]} seeds" if "n_seeds" in here else "seeds")
+                     for t in ROBOT_TASKS if t in here.index}
+            states[regime] = [_above(c[1], c[2], SUCCESS_REWARD) for c in cells.values()] \
+                + ["missing"] * (len(ROBOT_TASKS) - len(cells))
+            notes.append(f"{_regime_name(src, regime)}{_spans(c[3] for c in cells.values())}: "
+                         + ", ".join(f"{TASK_LABELS.get(t, t)} {_n(c[0])} {_ci(c[1], c[2])}"
+                                     for t, c in cells.items()))
+            if any(" draws" in c[3] for c in cells.values()):
+                evidence.append(src.evidence("draws", "runs.csv"))
     attempts = _attempts(src)
     passing = [r for r, s in states.items() if all(x == "holds" for x in s)]
     if "whole_region" in passing:
@@ -379,12 +419,14 @@ def claim_robot_learns(src: Sources) -> dict[str, str]:
 
 
 def _pairs(src: Sources, compare: str, trained_in: str = "robot", against: str = "none"
-           ) -> list[tuple[str, str, pd.Series, tuple[float, float, float]]]:
-    """(regime, task, reference row, paired difference) for every regime and task of Table II
-    (paper perception) that has ``against`` and ``compare``: distractor conditions of the
-    robot-trained policy, or ``compare="sim"`` (the sim-trained policy without distractors).
-    The difference is ``compare - against``, its mean and t interval over seeds, paired by seed
-    on ``robot_tasks/evaluation.csv``."""
+           ) -> list[tuple[str, str, pd.Series, tuple[float, float, float], str]]:
+    """(regime, task, reference row, paired difference, span) for every regime and task of
+    Table II (paper perception) that has ``against`` and ``compare``: distractor conditions of
+    the robot-trained policy, or ``compare="sim"`` (the sim-trained policy without distractors).
+    The difference is ``compare - against``: its mean and interval over the draws and seeds
+    where the model-draw study ran both cells (:func:`_over_draws`; the reference row's
+    ``mean_reward`` is then that study's mean too), else its t interval over seeds, paired by
+    seed on ``robot_tasks/evaluation.csv``. ``span``: what the interval spans."""
     table, evaluation = _table2(src), _faithful(src.read("robot_tasks", "evaluation.csv"))
     if table is None or evaluation is None:
         return []
@@ -398,9 +440,17 @@ def _pairs(src: Sources, compare: str, trained_in: str = "robot", against: str =
                     "distractors": against}
             other = ({**base, "trained_in": "sim"} if compare == "sim"
                      else {**base, "distractors": compare})
+            drawn = (_over_draws(src, regime, task, compare, minus=against)
+                     if compare != "sim" else None)
+            if drawn is not None and ref is not None:
+                ref = ref.copy()
+                ref["mean_reward"] = _over_draws(src, regime, task, against)[0]
+                pairs.append((regime, task, ref, drawn[:3], drawn[3]))
+                continue
             diff = _difference(evaluation, base, other, "reward", "seed")
             if ref is not None and diff is not None:
-                pairs.append((regime, task, ref, diff))
+                seeds = evaluation[(evaluation.regime == regime) & (evaluation.task == task)]
+                pairs.append((regime, task, ref, diff, f"{seeds.seed.nunique()} seeds"))
     return pairs
 
 
@@ -411,8 +461,9 @@ def _complete(pairs: list) -> bool:
 
 def _pair_evidence(src: Sources, pairs: list) -> list[str]:
     rows = [p[2].name for p in pairs]
+    drawn = [src.evidence("draws", "runs.csv")] if any(" draws" in p[4] for p in pairs) else []
     return ([src.evidence("robot_tasks", "table2.csv", rows),
-             src.evidence("robot_tasks", "evaluation.csv")] if rows else [])
+             src.evidence("robot_tasks", "evaluation.csv"), *drawn] if rows else [])
 
 
 def _pair_notes(src: Sources, pairs: list, describe: Callable) -> str:
@@ -432,10 +483,11 @@ def claim_known_distractors(src: Sources) -> dict[str, str]:
     1.58 against 1.58 throwing).
 
     Rule, per task and placement regime where the task learned (mean without distractors above
-    0.5: two failing policies agree trivially): the t interval of known minus none, paired by
-    seed, holds inside the equivalence margin ±0.15 (``KNOWN_TOLERANCE``), fails entirely
-    outside it, else is inconclusive; :func:`_verdict` combines the parts (``in some regimes``
-    at most when a regime has only one task that learned).
+    0.5: two failing policies agree trivially): the interval of known minus none, paired by seed
+    (and by draw, over the draws where the model-draw study ran the cell), holds inside the
+    equivalence margin ±0.15 (``KNOWN_TOLERANCE``), fails entirely outside it, else is
+    inconclusive; :func:`_verdict` combines the parts (``in some regimes`` at most when a regime
+    has only one task that learned).
     """
     claim = "Known distractors cost nothing"
     pairs = [p for p in _pairs(src, "known") if p[2].mean_reward > UNKNOWN_MIN_NONE]
@@ -445,7 +497,8 @@ def claim_known_distractors(src: Sources) -> dict[str, str]:
     parts = [(_label(src, p[0], p[1]), _within(*p[3][1:], KNOWN_TOLERANCE)) for p in pairs]
     verdict = _verdict((s for _, s in parts), complete=_complete(pairs))
     return _row(claim, verdict, f"{_where(verdict, parts)} (known minus none, margin "
-                f"±{KNOWN_TOLERANCE:g}: {_pair_notes(src, pairs, _diff_text)})",
+                f"±{KNOWN_TOLERANCE:g}{_spans(p[4] for p in pairs)}: "
+                f"{_pair_notes(src, pairs, _diff_text)})",
                 _pair_evidence(src, pairs))
 
 
@@ -454,10 +507,10 @@ def claim_unknown_distractors(src: Sources) -> dict[str, str]:
     0.83; -46 % grasping, 1.13 to 0.61).
 
     Rule, per task and placement regime where the task learned (mean without distractors above
-    0.5): the t interval of none minus unknown, paired by seed, holds above 25 % of the mean
-    without distractors, fails below it, else is inconclusive; :func:`_verdict` combines the
-    parts (``in some regimes`` at most when a regime has only one task that learned); ``not
-    measured`` if no task learned anywhere.
+    0.5): the interval of none minus unknown, paired by seed (and by draw, as for known
+    distractors), holds above 25 % of the mean without distractors, fails below it, else is
+    inconclusive; :func:`_verdict` combines the parts (``in some regimes`` at most when a regime
+    has only one task that learned); ``not measured`` if no task learned anywhere.
     """
     claim = "Unknown distractors cost drastically (paper: −47 % throwing, −46 % grasping)"
     pairs = _pairs(src, "unknown")
@@ -477,7 +530,8 @@ def claim_unknown_distractors(src: Sources) -> dict[str, str]:
              for p in learned]
     verdict = _verdict((s for _, s in parts), complete=_complete(learned))
     return _row(claim, verdict, f"{_where(verdict, parts)} (unknown vs none, where none > "
-                f"{UNKNOWN_MIN_NONE}: {_pair_notes(src, learned, drop)})",
+                f"{UNKNOWN_MIN_NONE}{_spans(p[4] for p in learned)}: "
+                f"{_pair_notes(src, learned, drop)})",
                 _pair_evidence(src, learned))
 
 
@@ -517,8 +571,8 @@ def claim_sim_transfer(src: Sources) -> dict[str, str]:
     if pairs:
         parts += [(f"policy {_label(src, p[0], p[1])}",
                    _within(*p[3][1:], TRANSFER_TOLERANCE)) for p in pairs]
-        notes.append(f"sim-trained minus robot-trained policy, margin ±{TRANSFER_TOLERANCE:g}: "
-                     + _pair_notes(src, pairs, _diff_text))
+        notes.append(f"sim-trained minus robot-trained policy, margin ±{TRANSFER_TOLERANCE:g}"
+                     f"{_spans(p[4] for p in pairs)}: " + _pair_notes(src, pairs, _diff_text))
         evidence += _pair_evidence(src, pairs)
     verdict = _verdict((s for _, s in parts), complete)
     held = sum(s == "holds" for _, s in parts)

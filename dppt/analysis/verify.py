@@ -162,7 +162,7 @@ def _json(data: bytes | None) -> dict[str, Any] | None:
 
 
 def _label(path: Path) -> str:
-    from dppt.reproduce.runs import relative
+    from dppt.analysis.records import relative
 
     return relative(path) + "/"
 
@@ -200,7 +200,7 @@ def locate(path: str | Path | None = None) -> Side:
     (its ``provenance.json`` record names each stage's folder) or one stage's folder. A
     ValueError when it holds none of these.
     """
-    from dppt.reproduce.claims import results_root
+    from dppt.analysis.claims import results_root
 
     root = Path(path) if path is not None else workspace_root() / "results"
     if not root.is_dir():
@@ -493,14 +493,14 @@ CLAIM_STAGES = ("reaching", "robot_tasks", "regimes")  #: the stages the claims 
 
 def verdicts(side: Side) -> dict[str, str] | None:
     """Each claim's verdict: ``<results>/claims.csv``, else computed from the stage folders
-    (:func:`dppt.reproduce.claims.claims`), None when neither is possible."""
+    (:func:`dppt.analysis.claims.claims`), None when neither is possible."""
     data = side.read(None, "claims.csv")
     if data is not None:
         frame = pd.read_csv(io.BytesIO(data), dtype=str, keep_default_na=False)
         if not {"claim", "verdict"} <= set(frame):
             return None
     elif side.rev is None and all(s in side.stage_dirs for s in CLAIM_STAGES):
-        from dppt.reproduce.claims import claims
+        from dppt.analysis.claims import claims
 
         anchor = side.results or Path(side.stage_dirs["reaching"]).parent
         frame = claims(anchor, side.stage_dirs)
@@ -747,38 +747,6 @@ def write_verification(record: Mapping[str, Any], path: str | Path) -> Path:
     return write_json(path, dict(record), allow_nan=False)
 
 
-def refresh_index(side: Side) -> Path | None:
-    """Re-render the index of the reproduction's reports folder (so its verification section
-    is this one), when the reproduction has one; the page, or None."""
-    if side.reports is None or not (side.reports / "provenance.json").is_file():
-        return None
-    from dppt.reproduce.report import write_index
-    from dppt.reproduce.runs import read_json
-
-    run = read_json(side.reports / "provenance.json") or {}
-    return write_index(side.stage_dirs, side.reports, run, results=side.results)
-
-
-def run(path: str | Path | None = None, reference: str | Path | None = None,
-        out: str | Path | None = None, min_agreement: float | None = None
-        ) -> tuple[dict[str, Any], Path]:
-    """``dppt verify``: locate both sides, compare, write ``verification.json`` (default: into
-    the reproduction's results folder, or its reports or stage folder), refresh its index.
-
-    ``min_agreement`` None is :data:`MIN_AGREEMENT`. Returns the record (:func:`verify`) and
-    where it was written. ValueError (before any file is written) when either side holds no
-    results or ``min_agreement`` is not in [0, 1].
-    """
-    reproduction = locate(path)
-    record = verify(reproduction, reference_side(reference),
-                    MIN_AGREEMENT if min_agreement is None else min_agreement)
-    written = write_verification(record, Path(out) if out is not None
-                                 else Path(reproduction.home) / VERIFICATION)
-    if out is None:
-        refresh_index(reproduction)
-    return record, written
-
-
 def exit_status(record: Mapping[str, Any]) -> int:
     """0 when the reproduction agrees, 1 when it does not (a machine difference alone is 0).
 
@@ -791,5 +759,5 @@ def exit_status(record: Mapping[str, Any]) -> int:
 
 
 __all__ = ["MIN_AGREEMENT", "OUTPUTS", "Cell", "Side", "allowed_difference", "compare", "committed",
-           "exit_status", "format_report", "locate", "reference_side", "refresh_index", "run",
+           "exit_status", "format_report", "locate", "reference_side",
            "tolerance", "verify", "write_verification"]

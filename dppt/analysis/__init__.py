@@ -1,0 +1,14 @@
+"""Reading the results: the paper's claims, the tables beside the paper's, and a reproduction
+compared with the reference (docs/design.md §8, *Claims table*; §11, *Verification*).
+
+* :mod:`dppt.analysis.claims` — each claim of the paper with a verdict on the measured
+  intervals (``results/claims.csv``).
+* :mod:`dppt.analysis.tables` — the result tables beside the paper's values (the README, the
+  docs and the index show them).
+* :mod:`dppt.analysis.verify` — ``dppt verify``: a reproduction against the committed
+  reference, cell by cell.
+* :mod:`dppt.analysis.records` — the JSON records and paths the outputs carry.
+
+It reads the files the stages wrote and imports nothing of :mod:`dppt.reproduce`, which runs
+the stages and calls it.
+"""
