@@ -17,8 +17,8 @@ SECTIONS = ("The paper's claims, reproduced?", "Verification against the referen
             "Table II: robot tasks, deterministic policies", "Which layer limits Table II?",
             "Data efficiency: attempts to the paper's score on the whole region",
             "Model draws: how far Table II's cells move with the layers' training draws",
-            "Fig. 5 and Fig. 6: learning curves",
-            "Fig. 7: feature points with known (top) and unknown (bottom) distractors",
+            "Fig. 6 and Fig. 7: learning curves",
+            "Fig. 8: feature points with known (top) and unknown (bottom) distractors",
             "Perception super-layer", "Behaviour super-layer", "Stages and provenance",
             "Other runs on this machine")
 

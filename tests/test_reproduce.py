@@ -332,7 +332,7 @@ def test_cli_names_match_the_library():
 
 
 def test_robot_tasks_assembly_and_table2_beside_the_paper(tmp_path):
-    """Table II and Fig. 6 from synthetic runs (no simulation): adapter, view and index."""
+    """Table II and Fig. 7 from synthetic runs (no simulation): adapter, view and index."""
     pd = pytest.importorskip("pandas")
     robot_tasks = pytest.importorskip("dppt.experiments.robot_tasks")
     from dppt.reproduce.report import write_index
@@ -440,5 +440,5 @@ def test_tiny_reproduction_writes_notebooks_reports_and_index(cache, tmp_path):
     else:  # the diagnosis beside Table II, as a table
         part = index[index.index("Which layer limits Table II"):]
         assert "oracle" not in part[:50] and "TRPO on the true object position" in part
-        assert part.index("<table") < part.index("Fig. 5")
+        assert part.index("<table") < part.index("Fig. 6")
 
