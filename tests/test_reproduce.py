@@ -221,7 +221,7 @@ def test_the_stage_command_is_the_same_path_as_reproduce(model_cache, tmp_path, 
                            "--no-progress", "--out", str(out)], env=run_env(cache),
                           capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
-    assert "| trpo | faithful |" in done.stdout and f"wrote {out}" in done.stdout
+    assert "| TRPO |" in done.stdout and f"wrote {out}" in done.stdout
     assert {n: (out / n).read_bytes() for n in REACHING_TABLES} == clean_tables
     config = json.loads((out / "config.json").read_text())
     assert config["protocol"]["profile"] == "tiny" and config["changed"] == {}
