@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -54,13 +54,18 @@ class Sources:
 
     results: Path
     stage_dirs: Mapping[str, Path]
+    #: the tables read so far (each file is read once; the rules filter, never alter, them)
+    _tables: dict[Path, pd.DataFrame | None] = field(default_factory=dict, compare=False,
+                                                      repr=False)
 
     def path(self, stage: str, name: str) -> Path:
         return Path(self.stage_dirs.get(stage, self.results / stage)) / name
 
     def read(self, stage: str, name: str) -> pd.DataFrame | None:
         path = self.path(stage, name)
-        return pd.read_csv(path) if path.exists() else None
+        if path not in self._tables:
+            self._tables[path] = pd.read_csv(path) if path.exists() else None
+        return self._tables[path]
 
     def config(self, stage: str) -> dict:
         return (read_json(self.path(stage, "config.json")) or {}).get("protocol", {})
@@ -474,6 +479,16 @@ def _pair_notes(src: Sources, pairs: list, describe: Callable) -> str:
     return "; ".join(f"{r}: {', '.join(v)}" for r, v in by_regime.items())
 
 
+def _pairs_row(src: Sources, claim: str, compared: str, pairs: list,
+               parts: list[tuple[str, str]], describe: Callable) -> dict[str, str]:
+    """The row of a claim on Table II pairs: the verdict of ``parts``, where it holds, what was
+    ``compared`` and over what (:func:`_spans`), each pair's number (``describe``)."""
+    verdict = _verdict((s for _, s in parts), complete=_complete(pairs))
+    return _row(claim, verdict, f"{_where(verdict, parts)} ({compared}"
+                f"{_spans(p[4] for p in pairs)}: {_pair_notes(src, pairs, describe)})",
+                _pair_evidence(src, pairs))
+
+
 def _diff_text(p: tuple) -> str:
     return f"{_signed(p[3][0])} {_ci(*p[3][1:])}"
 
@@ -495,11 +510,8 @@ def claim_known_distractors(src: Sources) -> dict[str, str]:
         return _row(claim, "not measured", "none measured (no Table II with known distractors "
                     f"for a task above {UNKNOWN_MIN_NONE} without distractors)", [])
     parts = [(_label(src, p[0], p[1]), _within(*p[3][1:], KNOWN_TOLERANCE)) for p in pairs]
-    verdict = _verdict((s for _, s in parts), complete=_complete(pairs))
-    return _row(claim, verdict, f"{_where(verdict, parts)} (known minus none, margin "
-                f"±{KNOWN_TOLERANCE:g}{_spans(p[4] for p in pairs)}: "
-                f"{_pair_notes(src, pairs, _diff_text)})",
-                _pair_evidence(src, pairs))
+    return _pairs_row(src, claim, f"known minus none, margin ±{KNOWN_TOLERANCE:g}", pairs,
+                      parts, _diff_text)
 
 
 def claim_unknown_distractors(src: Sources) -> dict[str, str]:
@@ -528,11 +540,8 @@ def claim_unknown_distractors(src: Sources) -> dict[str, str]:
     parts = [(_label(src, p[0], p[1]),
               _above(-p[3][2], -p[3][1], UNKNOWN_MIN_DROP * p[2].mean_reward))
              for p in learned]
-    verdict = _verdict((s for _, s in parts), complete=_complete(learned))
-    return _row(claim, verdict, f"{_where(verdict, parts)} (unknown vs none, where none > "
-                f"{UNKNOWN_MIN_NONE}{_spans(p[4] for p in learned)}: "
-                f"{_pair_notes(src, learned, drop)})",
-                _pair_evidence(src, learned))
+    return _pairs_row(src, claim, f"unknown vs none, where none > {UNKNOWN_MIN_NONE}", learned,
+                      parts, drop)
 
 
 def claim_sim_transfer(src: Sources) -> dict[str, str]:
