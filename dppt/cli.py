@@ -1,7 +1,8 @@
 """The ``dppt`` command line: thin wrappers over the library, nothing else.
 
 Each experiment command (``STAGE_COMMANDS``: ``train-behavior``, ``train-perception``,
-``reaching``, ``robot-tasks``, ``robot-diagnostics``, ``regimes``, ``draws``) runs its stage
+``reaching``, ``robot-tasks``, ``robot-diagnostics``, ``regimes``, ``draws``,
+``behavior-study``) runs its stage
 through :func:`dppt.reproduce.run_stage`, with one ``--knob-name`` flag per field of the
 stage's protocol (:mod:`dppt.protocols`; unset: the profile's value). Also ``reproduce``
 (every stage and the reports), ``runs``, ``verify``, ``bench`` and ``render-scenes``
@@ -43,8 +44,12 @@ STAGE_COMMANDS: dict[str, tuple[str, str, dict[str, Any]]] = {
                            "training targets x step size on reaching", {}),
     "draws": ("draws", "the model-draw study: Table II's headline cells on several training "
                        "draws of the perception and behaviour models", {}),
+    "behavior-study": ("behavior_study", "the behaviour-model study: measures of a family of "
+                                         "behaviour models against Table I's reaching in their "
+                                         "latent spaces, and the reaching factors", {}),
 }
-STAGE_NAMES = ("behavior", "perception", "reaching", "robot_tasks", "regimes", "draws")
+STAGE_NAMES = ("behavior", "perception", "reaching", "robot_tasks", "regimes", "draws",
+               "behavior_study")
 BACKENDS = ("loky", "ray")
 REUSE_HELP = ("read a stage's outputs when its output folder holds them for this protocol, "
               "whatever commit or hardware made them (the committed results included), "
@@ -105,7 +110,7 @@ def _print_stage(stage: str, output: Any) -> None:
         from dppt.reproduce.stages import table1_text
 
         print(table1_text(output.tables))
-    elif stage in ("regimes", "draws"):
+    elif stage in ("regimes", "draws", "behavior_study"):
         print((output.out / "reading.md").read_text())
     else:
         from dppt.experiments.robot_diagnostics import summary

@@ -2,9 +2,9 @@
 §9, *Protocols and profiles*).
 
 ``PROTOCOLS`` maps each stage (``behavior``, ``perception``, ``reaching``, ``robot_tasks``,
-``regimes``, ``draws``) to its frozen dataclass, whose defaults are the paper's values (or the
-documented choices of ``docs/design.md``). A *profile* (:data:`PROFILES`: ``paper``, ``quick``,
-``tiny``) overrides sizes only, never code paths.
+``regimes``, ``draws``, ``behavior_study``) to its frozen dataclass, whose defaults are the
+paper's values (or the documented choices of ``docs/design.md``). A *profile*
+(:data:`PROFILES`: ``paper``, ``quick``, ``tiny``) overrides sizes only, never code paths.
 
 :func:`make_protocol` is the one way to build a protocol: the profile's sizes, then the caller's
 knobs, each checked against the dataclass before any work; an unknown name, a wrong type, a
@@ -49,8 +49,8 @@ REGIMES = ("whole_region", "paper")
 REGIME_PARTS = ("robot", "reaching")
 PROFILE_NAMES = ("tiny", "quick", "paper")
 #: numeric knobs that may be 0 (every other size, rate and scale must be > 0)
-ZERO_ALLOWED = ("seed", "draw", "kl_weight", "smoothness_weight", "reps_ridge", "reps_kl_penalty",
-                "cem_extra_std")
+ZERO_ALLOWED = ("seed", "draw", "kl_weight", "kl_weights", "smoothness_weight", "reps_ridge",
+                "reps_kl_penalty", "cem_extra_std")
 
 
 def knob(default: Any, help: str, choices: tuple[str, ...] | None = None) -> Any:
@@ -213,9 +213,49 @@ class DrawsProtocol:
                                             POLICY_SEARCHES)
 
 
+@dataclass(frozen=True)
+class BehaviorStudyProtocol:
+    """The behaviour-model study: which properties of ``g_b`` make policy search data-efficient
+    (beyond the paper; docs/behavior-study.md).
+
+    A family of grasp behaviour models on the behaviour stage's dataset: the trajectory VAE over
+    latent size x KL weight, more training draws of the reference VAE, and the linear baseline
+    (PCA). Each model's measures come from the model and the dataset alone; its outcome is
+    Table I's reaching protocol in its latent space. The reaching factors vary the target
+    region and the policy's initial std on the reference VAE. The sizes of one model and one
+    trial are the ``behavior`` and ``reaching`` protocols' of the same profile.
+    """
+
+    profile: str = knob("paper", "the profile whose sizes (and models) are the defaults",
+                        PROFILE_NAMES)
+    latent_dims: tuple[int, ...] = knob((2, 3, 5, 8), "latent sizes of the VAE family")
+    kl_weights: tuple[float, ...] = knob((0.02, 0.05, 0.125), "KL weights of the VAE family "
+                                         "(today's 0.05, and a factor 2.5 either side)")
+    draws: int = knob(3, "training draws of the reference VAE (latent 5, KL weight 0.05), the "
+                      "reference included")
+    linear_latent_dims: tuple[int, ...] = knob((5,), "latent sizes of the PCA baseline")
+    policy_searches: tuple[str, ...] = knob(("trpo", "more"), "faithful TRPO and the best plus "
+                                            "search of Table I (novel targets, continuous)",
+                                            REACHING_ALGORITHMS)
+    reward_types: tuple[str, ...] = knob(REWARD_TYPES, "training rewards", REWARD_TYPES)
+    trials: int = knob(10, "reaching trials per model and cell (Table I's)")
+    region_areas: tuple[float, ...] = knob((1.0, 0.5, 0.25), "reaching factors: the target "
+                                           "region's area, a fraction of today's 24 x 44 cm")
+    init_stds: tuple[float, ...] = knob((0.5, 1.0), "reaching factors: the policy's initial "
+                                        "std (rllab: 1)")
+    n_measure: int = knob(1000, "prior samples and dataset trajectories of the distribution "
+                          "measures")
+    k_nearest: int = knob(3, "k of the k-NN manifolds of precision and recall")
+    n_anchors: int = knob(50, "prior points of the local-linearity fits")
+    n_neighbours: int = knob(24, "latent neighbours per local-linearity fit")
+    neighbourhood: float = knob(0.5, "radius of a local-linearity neighbourhood, in prior stds "
+                                "(half rllab's initial policy std: where TRPO explores)")
+
+
 PROTOCOLS: dict[str, type] = {"behavior": BehaviorProtocol, "perception": PerceptionProtocol,
                               "reaching": ReachingProtocol, "robot_tasks": RobotTasksProtocol,
-                              "regimes": RegimesProtocol, "draws": DrawsProtocol}
+                              "regimes": RegimesProtocol, "draws": DrawsProtocol,
+                              "behavior_study": BehaviorStudyProtocol}
 
 
 def training_seed(seed: int, draw: int) -> int:
@@ -233,6 +273,8 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         "robot_tasks": {"seeds": 1, "diagnosis_n_prior": 1000},
         "regimes": {"seeds": 1, "reaching_trials": 3},
         "draws": {"draws": 2, "seeds": 2},
+        "behavior_study": {"latent_dims": (2, 5), "draws": 2, "trials": 3, "n_measure": 500,
+                           "n_anchors": 20},
     },
     "tiny": {
         "behavior": {"n_trajectories": 400, "epochs": 4},
@@ -245,6 +287,8 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
                         "efficiency_n_eval": 3},
         "regimes": {"seeds": 1, "n_eval": 3, "training_targets": (1, 2), "reaching_trials": 2},
         "draws": {"draws": 2, "seeds": 2},
+        "behavior_study": {"latent_dims": (2, 5), "draws": 2, "trials": 2, "n_measure": 40,
+                           "k_nearest": 2, "n_anchors": 3, "n_neighbours": 12},
     },
 }
 
@@ -389,7 +433,8 @@ __all__ = [
     "BASELINES", "BEHAVIORS", "PERCEPTION_VARIANTS", "PLACEMENTS", "PROFILES", "PROTOCOLS",
     "PAPER_ALGORITHMS", "PLUS_ALGORITHMS", "POLICY_SEARCHES", "REACHING_ALGORITHMS",
     "REACHING_VARIANTS", "REGIMES", "REGIME_PARTS", "REWARD_TYPES",
-    "ROBOT_PARTS", "ROBOT_TASKS", "TRAIN_WORLDS", "BehaviorProtocol", "DRAW_SEED_STRIDE",
+    "ROBOT_PARTS", "ROBOT_TASKS", "TRAIN_WORLDS", "BehaviorProtocol", "BehaviorStudyProtocol",
+    "DRAW_SEED_STRIDE",
     "DrawsProtocol", "PerceptionProtocol",
     "ReachingProtocol", "RegimesProtocol", "RobotTasksProtocol", "changed_knobs",
     "is_reference", "knob_names", "knob_types", "make_protocol", "protocol_class",

@@ -28,6 +28,7 @@ REACH_REFERENCES_STREAM = 0xCE11  #: the reaching references' prior samples, ``[
 # ------------------------------------------------------------------------------ behaviour
 THROW_REWARD_STREAM = 2017  #: objects of the behaviour evaluation's throws, ``[seed, ·]``
 VAE_NOISE_SEED_OFFSET = 1  #: the VAE's reparameterisation noise: torch seed = VAE seed + offset
+STUDY_MEASURES_STREAM = 0x57D7  #: a study model's measures: prior samples, anchors, ``[seed, ·]``
 
 # ----------------------------------------------------------------------------- perception
 DATASET_BASES_STREAM = 0xBA5E  #: the training set's base positions, ``[dataset seed, ·]``

@@ -6,7 +6,9 @@ over the per-trial or per-seed means (``s`` with ``ddof=1``). A difference betwe
 paired by seed (common random numbers) is the same interval over the per-seed differences.
 Two intervals from independent runs are compared by :func:`difference_half_width`. Runs
 crossed over two random factors (training draws of the layers x seeds, every draw run on the
-same seeds) are decomposed by :func:`crossed_components`.
+same seeds) are decomposed by :func:`crossed_components`. Across a family of models, a measure's
+association with a score is :func:`rank_correlation` (Spearman, with the Bonett-Wright
+interval) and :func:`slope_interval` (least squares, with the t interval of the slope).
 """
 
 from __future__ import annotations
@@ -95,3 +97,37 @@ def crossed_components(table: np.ndarray, level: float = LEVEL) -> CrossedCompon
 
 __all__ = ["LEVEL", "CrossedComponents", "crossed_components", "difference_half_width",
            "t_interval"]
+
+
+def rank_correlation(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray,
+                     level: float = LEVEL) -> tuple[float, float, float]:
+    """Spearman's rank correlation of paired values (NaN pairs dropped) and its interval:
+    Fisher's z with the variance ``(1 + rho^2 / 2) / (n - 3)`` of Bonett & Wright (2000).
+
+    ``(rho, low, high)``; all NaN for fewer than 4 pairs or a constant variable.
+    """
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    keep = ~(np.isnan(x) | np.isnan(y))
+    x, y = x[keep], y[keep]
+    if len(x) < 4 or np.ptp(x) == 0 or np.ptp(y) == 0:
+        return float("nan"), float("nan"), float("nan")
+    rho = float(_stats.spearmanr(x, y).statistic)
+    z, half = np.arctanh(np.clip(rho, -0.999999, 0.999999)), float(
+        _stats.norm.ppf(0.5 + level / 2) * np.sqrt((1 + rho**2 / 2) / (len(x) - 3)))
+    return rho, float(np.tanh(z - half)), float(np.tanh(z + half))
+
+
+def slope_interval(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray,
+                   level: float = LEVEL) -> tuple[float, float, float, float]:
+    """Least-squares slope of ``y`` on ``x`` (NaN pairs dropped), its t interval (n - 2 degrees
+    of freedom) and the fit's R²: ``(slope, low, high, r2)``; all NaN for fewer than 3 pairs
+    or a constant ``x``."""
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    keep = ~(np.isnan(x) | np.isnan(y))
+    x, y = x[keep], y[keep]
+    if len(x) < 3 or np.ptp(x) == 0:
+        return (float("nan"),) * 4
+    fit = _stats.linregress(x, y)
+    half = float(_stats.t.ppf(0.5 + level / 2, len(x) - 2) * fit.stderr)
+    return float(fit.slope), float(fit.slope - half), float(fit.slope + half), \
+        float(fit.rvalue**2)

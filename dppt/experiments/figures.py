@@ -5,7 +5,9 @@
 - :func:`fig7_robot_curves`: the paper's Fig. 7, training on the robot (``robot_tasks``);
 - :func:`efficiency_curves`: the data-efficiency runs against attempts (``robot_tasks``);
 - :func:`robot_heatmap`, :func:`reaching_heatmap`: the regime map (``regimes``);
-- :func:`draws_figure`: Table II on each training draw of the layers (``draws``).
+- :func:`draws_figure`: Table II on each training draw of the layers (``draws``);
+- :func:`behavior_study_figure`: each behaviour model's measures against its faithful-TRPO
+  reaching score (``behavior_study``).
 
 Each writes one PNG atomically (matplotlib's Agg backend) and returns its path; the file names
 are the ``*_PNG`` constants. The paper's Fig. 8 (feature points) needs the perception model
@@ -21,8 +23,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from dppt.experiments import behavior_study, reaching, regimes
 from dppt.experiments import draws as draws_study
-from dppt.experiments import reaching, regimes
 from dppt.experiments.robot_tasks import PAPER_TABLE2
 from dppt.io import atomic_write
 from dppt.sim.tasks.reach import REWARD_TYPES
@@ -35,6 +37,7 @@ EFFICIENCY_PNG = "efficiency.png"
 ROBOT_HEATMAP_PNG = "robot_heatmap.png"
 REACHING_HEATMAP_PNG = "reaching_heatmap.png"
 DRAWS_PNG = "draws.png"
+BEHAVIOR_STUDY_PNG = "measures_vs_score.png"
 
 
 def _pyplot() -> Any:
@@ -300,3 +303,47 @@ __all__ = ["DRAWS_PNG", "EFFICIENCY_PNG", "REACHING_CURVES_ALL_PNG", "REACHING_C
            "REACHING_HEATMAP_PNG", "ROBOT_CURVES_PNG", "ROBOT_HEATMAP_PNG", "draws_figure",
            "efficiency_curves", "fig6_reaching_curves", "fig7_robot_curves", "reaching_heatmap",
            "robot_heatmap"]
+
+
+# --------------------------------------------------------------------------- behaviour study
+def behavior_study_figure(models: pd.DataFrame, correlation: pd.DataFrame, path: Path,
+                          search: str = "trpo") -> Path:
+    """One panel per measure: each model's measure against its novel-target score (continuous
+    reward, mean and t 95 % interval over trials) under ``search``, the paper's 0.55 dashed,
+    Spearman's rho in the title. VAEs are circles coloured by latent size (today's model
+    ringed, its further draws triangles), the PCA baseline squares."""
+    plt = _pyplot()
+    column = behavior_study.score_column(search, "continuous")
+    measures = [m for m in behavior_study.MEASURES if m in models]
+    cols = 4
+    rows = -(-len(measures) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.3 * cols, 2.7 * rows), sharey=True,
+                             squeeze=False)
+    dims = sorted(models["latent_dim"].unique())
+    colours = {d: plt.cm.viridis(i / max(1, len(dims) - 1)) for i, d in enumerate(dims)}
+    rho = correlation[correlation["search"] == search].set_index("measure")
+    for ax, measure in zip(axes.flat, measures, strict=False):
+        for _, r in models.iterrows():
+            marker = "s" if r["kind"] == "pca" else ("^" if r["draw"] else "o")
+            y, low, high = r[column], r[column + "_low"], r[column + "_high"]
+            ax.errorbar(r[measure], y, yerr=[[y - low], [high - y]], fmt=marker,
+                        color=colours[r["latent_dim"]], ms=5, capsize=2, lw=0.8,
+                        mec="black" if r["model"] == behavior_study.REFERENCE else "none")
+        ax.axhline(behavior_study.PAPER_TRPO_NOVEL, color="0.4", ls="--", lw=0.8)
+        title = measure.replace("_", " ")
+        if measure in rho.index and np.isfinite(rho.loc[measure, "spearman"]):
+            title += f"\nrho {rho.loc[measure, 'spearman']:+.2f}"
+        ax.set_title(title, fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in list(axes.flat)[len(measures):]:
+        ax.axis("off")
+    for ax in axes[:, 0]:
+        ax.set_ylabel(f"{_search_label(search)}, novel", fontsize=8)
+    handles = [plt.Line2D([], [], marker="o", ls="", color=colours[d], label=f"VAE, latent {d}")
+               for d in dims if (models[(models["kind"] == "vae")]["latent_dim"] == d).any()]
+    handles += [plt.Line2D([], [], marker="s", ls="", color="0.5", label="PCA"),
+                plt.Line2D([], [], marker="^", ls="", color="0.5", label="today's VAE, redrawn"),
+                plt.Line2D([], [], color="0.4", ls="--", label="paper (0.55)")]
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    return _save(fig, path, 110)

@@ -2,8 +2,9 @@
 docs/design.md §4 and §8, *Reaching*).
 
 :func:`trial_targets` gives a trial's 25 training and 25 novel targets (m, on the table),
-seeded by ``(seed, trial)`` alone; :func:`normalise` maps a target's table (x, y) to the
-policy's state in [-1, 1]² over ``Reach.region``; :class:`ReachEpisodes` runs batches of
+seeded by ``(seed, trial)`` alone, in ``Reach.region`` or a smaller region of the same shape
+and centre (:func:`target_region`); :func:`normalise` maps a target's table (x, y) to the
+policy's state in [-1, 1]² over that region; :class:`ReachEpisodes` runs batches of
 episodes on fixed targets for :func:`dppt.algos.train_policy` (actions → trajectories →
 ``sim`` rollouts → the reward in decimetres) and logs the learning curves; :func:`evaluate`
 scores a deterministic policy once on every target.
@@ -23,12 +24,27 @@ from dppt.sim.tasks.base import TABLE_Z, Outcome, Scene, Task
 from dppt.sim.tasks.reach import REWARD_TYPES, Reach
 
 NOVEL_MIN_DISTANCE = 0.01  #: m; novel targets keep this far from every training target
+Region = tuple[float, float, float, float]  #: (x0, x1, y0, y1), m on the table
 
 
-def trial_targets(seed: int, trial: int, n_targets: int = 25) -> tuple[np.ndarray, np.ndarray]:
+def target_region(area: float = 1.0) -> Region:
+    """``Reach.region`` (``area`` 1) or the region of ``area`` times its area around its centre,
+    with the same aspect ratio (the reaching factors of docs/behavior-study.md)."""
+    if not 0 < area <= 1:
+        raise ValueError(f"area must be a fraction in (0, 1], got {area!r}")
+    if area == 1:
+        return Reach.region
+    x0, x1, y0, y1 = Reach.region
+    cx, cy, half = (x0 + x1) / 2, (y0 + y1) / 2, np.sqrt(area) / 2
+    return (cx - half * (x1 - x0), cx + half * (x1 - x0), cy - half * (y1 - y0),
+            cy + half * (y1 - y0))
+
+
+def trial_targets(seed: int, trial: int, n_targets: int = 25,
+                  region: Region = Reach.region) -> tuple[np.ndarray, np.ndarray]:
     """The trial's training and novel targets ``[n, 3]`` (m, on the table), disjoint."""
     rng = np.random.default_rng([int(seed), int(trial), REACH_TARGETS_STREAM])
-    x0, x1, y0, y1 = Reach.region
+    x0, x1, y0, y1 = region
 
     def draw() -> np.ndarray:
         return np.array([rng.uniform(x0, x1), rng.uniform(y0, y1), TABLE_Z])
@@ -42,9 +58,9 @@ def trial_targets(seed: int, trial: int, n_targets: int = 25) -> tuple[np.ndarra
     return training, np.stack(novel)
 
 
-def normalise(targets: np.ndarray) -> np.ndarray:
-    """Table (x, y) of targets ``[n, >=2]`` → states in [-1, 1]² over ``Reach.region``."""
-    x0, x1, y0, y1 = Reach.region
+def normalise(targets: np.ndarray, region: Region = Reach.region) -> np.ndarray:
+    """Table (x, y) of targets ``[n, >=2]`` → states in [-1, 1]² over ``region``."""
+    x0, x1, y0, y1 = region
     lo, hi = np.array([x0, y0]), np.array([x1, y1])
     return 2.0 * (np.asarray(targets, dtype=np.float64)[:, :2] - lo) / (hi - lo) - 1.0
 
@@ -56,17 +72,19 @@ class ReachEpisodes:
     n = number of targets: each target once); ``step(actions)`` maps the actions to trajectories
     (``to_trajectory``: g_b, or the scaled identity of the ablation), executes them in one batch
     and returns the ``reward_type`` reward. Every step is logged for the learning curves.
+    States are the targets normalised over ``region`` (:func:`normalise`).
     """
 
     state_dim = 2
 
     def __init__(self, task: Task, targets: np.ndarray, reward_type: str,
-                 to_trajectory: Callable[[np.ndarray], np.ndarray]) -> None:
+                 to_trajectory: Callable[[np.ndarray], np.ndarray],
+                 region: Region = Reach.region) -> None:
         if reward_type not in REWARD_TYPES:
             raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {reward_type!r}")
         self.task, self.reward_type, self.to_trajectory = task, reward_type, to_trajectory
         self.targets = np.asarray(targets, dtype=np.float64)
-        self.states = normalise(self.targets)
+        self.states = normalise(self.targets, region)
         self.scenes = [Scene(i, t) for i, t in enumerate(self.targets)]
         self.log: list[dict[str, Any]] = []
         self._picked: np.ndarray | None = None
@@ -151,4 +169,5 @@ def evaluate(act: Callable[[np.ndarray], np.ndarray], episodes: ReachEpisodes) -
                          "position_clipped": out.position_clipped})
 
 
-__all__ = ["NOVEL_MIN_DISTANCE", "ReachEpisodes", "evaluate", "normalise", "trial_targets"]
+__all__ = ["NOVEL_MIN_DISTANCE", "ReachEpisodes", "Region", "evaluate", "normalise",
+           "target_region", "trial_targets"]

@@ -31,7 +31,12 @@ import pandas as pd
 from dppt.algos import CORRECTED, make_algorithm, train_policy
 from dppt.behavior.model import BehaviorModel, behavior_model, load_behavior
 from dppt.behavior.vae import decode
-from dppt.experiments.reach_episodes import ReachEpisodes, evaluate, trial_targets
+from dppt.experiments.reach_episodes import (
+    ReachEpisodes,
+    evaluate,
+    target_region,
+    trial_targets,
+)
 from dppt.policy import GaussianMLPPolicy
 from dppt.protocols import (
     PAPER_ALGORITHMS,
@@ -98,6 +103,8 @@ class TrialConfig:
     init_std: float = 1.0
     algo_kwargs: tuple[tuple[str, Any], ...] = ()
     training_targets: int | None = None  #: distinct training targets (None: all n_targets)
+    #: the target region's area, a fraction of ``Reach.region``'s (same centre and shape)
+    region_area: float = 1.0
 
     @property
     def key(self) -> dict[str, Any]:
@@ -195,10 +202,11 @@ def run_trial(config: TrialConfig) -> TrialResult:
     start = time.perf_counter()
     c = config
     seed = trial_seed(c.seed, c.trial)
-    training, novel = trial_targets(c.seed, c.trial, c.n_targets)
+    region = target_region(c.region_area)
+    training, novel = trial_targets(c.seed, c.trial, c.n_targets, region)
     training = training[:c.training_targets]  # the first k: the same novel set for every k
     to_trajectory = trajectory_map(c)
-    episodes = ReachEpisodes(_task(), training, c.reward_type, to_trajectory)
+    episodes = ReachEpisodes(_task(), training, c.reward_type, to_trajectory, region)
     with torch_threads(1):
         if c.variant == "sb3_contrib":
             from dppt.experiments.peers import train_sb3_trpo
@@ -220,7 +228,7 @@ def run_trial(config: TrialConfig) -> TrialResult:
         evaluations = []
         for name, targets in zip(TARGET_SETS, (training, novel), strict=True):
             per_target = evaluate(act, ReachEpisodes(_task(), targets, c.reward_type,
-                                                     to_trajectory))
+                                                     to_trajectory, region))
             for eval_reward in REWARD_TYPES:
                 evaluations.append({
                     "targets": name, "eval_reward": eval_reward,

@@ -1,11 +1,12 @@
-"""The six stages of the reproduction: a protocol's trials, the models they load, the tables
+"""The seven stages of the reproduction: a protocol's trials, the models they load, the tables
 (docs/design.md §9, *Reproduction*).
 
 ``STAGES`` (:func:`get_stage`) holds one :class:`Stage` per protocol of :mod:`dppt.protocols`:
 ``behavior`` (a trial per VAE), ``perception`` (per training-set variant), ``reaching`` (per
 algorithm, variant, reward type and trial, plus Table I's reference rows), ``robot_tasks`` (per
 Table II run, data-efficiency run and diagnosis measurement), ``regimes`` (per robot and
-reaching cell) and ``draws`` (per training draw's layer trials and headline runs). A stage
+reaching cell), ``draws`` (per training draw's layer trials and headline runs) and
+``behavior_study`` (per behaviour model's measures, reaching trial and reaching factor). A stage
 plans :class:`~dppt.reproduce.sweep.Trial` objects (:meth:`Stage.plan`), trains or loads the
 models they load in the driver (:meth:`Stage.prepare`, which also fills ``Trial.deps`` and
 ``Trial.models``), and assembles the finished trials, in plan order, into a
@@ -739,6 +740,99 @@ class DrawsStage(RobotTasksStage):
                                                                     tables["layers"]))}
 
 
+# ---------------------------------------------------------------------------- behaviour study
+class BehaviorStudyStage(Stage):
+    """The behaviour-model study (:mod:`dppt.experiments.behavior_study`): a measure trial per
+    model, Table I's reaching trials in each model's latent space and the reaching factors.
+    A trial that is one of Table I's (today's VAE at the reference factors) is the reaching
+    stage's own, so their cache is shared. The models that are not trained yet train in
+    parallel before the trials (:meth:`precompute`), one torch thread each."""
+
+    name, title, notebook = "behavior_study", \
+        "What makes the behaviour layer good for policy search?", "behavior_study"
+    modules = ("dppt.experiments.behavior_study",)
+
+    def plan(self, protocol) -> list[Trial]:
+        from dppt.experiments import behavior_study as study
+        from dppt.experiments import reaching
+        from dppt.protocols import make_protocol
+
+        table1 = set(reaching.plan(make_protocol("reaching", protocol.profile)))
+        module = "dppt.experiments.reaching"
+
+        def reach(c: Any) -> Trial:
+            return Trial("reaching" if c in table1 else self.name, reaching.run_trial, c,
+                         code=trial_code(module, c.algorithm))
+
+        code = trial_code("dppt.experiments.behavior_study")
+        return ([Trial(self.name, study.measure, c, code=code)
+                 for c in study.measure_configs(protocol)]
+                + [reach(c) for _, c in study.reach_configs(protocol)]
+                + [reach(c) for c in study.factor_configs(protocol)])
+
+    def dependencies(self, trials):
+        keys: dict[Any, str] = {}
+        ready = []
+        for t in trials:
+            spec = getattr(t.config, "model", None) or t.config.behavior
+            if spec not in keys:
+                keys[spec] = vae_key(spec)
+            ready.append(replace(t, deps={"vae": keys[spec]}))
+        return ready, {}
+
+    def precompute(self, trials, jobs, backend, ray_address=None, progress=False):
+        """Train the VAEs that unfinished trials load and the cache lacks, ``jobs`` at a time."""
+        from dppt.experiments import behavior_study as study
+
+        specs = dict.fromkeys(getattr(t.config, "model", None) or t.config.behavior
+                              for t in trials if not t.path.exists())
+        todo = [Trial(self.name, study.train, s) for s in specs
+                if s.kind == "vae" and not vae_file(vae_key(s)).exists()]
+        start = time.perf_counter()
+        bar = tqdm(total=len(todo), desc=f"{self.name} models", unit="model",
+                   disable=not progress or not todo, leave=False)
+        for _ in execute_trials(todo, jobs, backend, ray_address):
+            bar.update()
+        bar.close()
+        return {"models": {"trained": len(todo),
+                           "seconds": round(time.perf_counter() - start, 3)}}
+
+    def assemble(self, sweep, protocol, extra) -> StageOutput:
+        from dppt.experiments import behavior_study as study
+
+        n_models = len(study.measure_configs(protocol))
+        names = [name for name, _ in study.reach_configs(protocol)]
+        records = sweep.results[:n_models]
+        reach = sweep.results[n_models:n_models + len(names)]
+        factors = study.factors_table(sweep.results[n_models + len(names):])
+        evaluation = study.evaluation_frame(list(zip(names, reach, strict=True)))
+        scores = study.scores_table(evaluation)
+        models = study.models_table(records, scores)
+        tables = {"models": models, "scores": scores, "evaluation": evaluation,
+                  "reaching_factors": factors, "factors_summary": study.factors_summary(factors),
+                  "correlations": study.correlations(models, protocol.policy_searches)}
+        provenance = {"experiment": "behaviour-model study (beyond the paper)",
+                      **base_provenance(self, protocol, sweep), **extra,
+                      "duration_seconds": round(sweep.wall_seconds + extra.get(
+                          "models", {}).get("seconds", 0.0), 3),
+                      "paper": {"table1_trpo_novel_continuous": study.PAPER_TRPO_NOVEL}}
+        return StageOutput(self.name, tables, provenance, protocol=protocol)
+
+    def drawn(self, output: StageOutput) -> dict[str, Callable[[Path], Path]]:
+        from dppt.analysis.tables import markdown
+        from dppt.experiments import behavior_study as study
+        from dppt.experiments import figures
+
+        t = output.tables
+        files = {}
+        if len(t["models"]) and study.score_column("trpo", "continuous") in t["models"]:
+            files[figures.BEHAVIOR_STUDY_PNG] = lambda p: figures.behavior_study_figure(
+                t["models"], t["correlations"], p)
+        return {**files, "table.md": text_writer(markdown(study.family_table(t["models"]))),
+                "reading.md": text_writer(study.reading(t["models"], t["correlations"],
+                                                        t["factors_summary"]))}
+
+
 def text_writer(text: str) -> Callable[[Path], Path]:
     """A :meth:`Stage.drawn` writer of a generated text (a reading, a Markdown table)."""
     return lambda path: atomic_write(path, lambda p: p.write_text(text))
@@ -759,7 +853,8 @@ def _behavior_spec(config: Any) -> Any:
 #: every stage, in dependency order
 STAGES: dict[str, Stage] = {s.name: s for s in (BehaviorStage(), PerceptionStage(),
                                                 ReachingStage(), RobotTasksStage(),
-                                                RegimesStage(), DrawsStage())}
+                                                RegimesStage(), DrawsStage(),
+                                                BehaviorStudyStage())}
 
 
 def get_stage(name: Any) -> Stage:
