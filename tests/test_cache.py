@@ -113,10 +113,12 @@ def test_an_algorithm_edit_reruns_its_trials_only(package_copy, original_keys):
     # trpo_replay builds on trpo.py (TRPO's step), so its trials re-run too; more does not
     trpo = {k for k in keys["trials"]
             if k.startswith(("reaching:TrialConfig:trpo/", "reaching:TrialConfig:trpo_replay/",
-                             "robot_tasks:", "regimes:", "draws:RunConfig:"))
+                             "robot_tasks:", "regimes:", "draws:RunConfig:",
+                             "behavior_study:TrialConfig:trpo/"))
             and "sb3_contrib" not in k and "/more/" not in k}
     assert changed == trpo, sorted(changed ^ trpo)
-    assert not any(k.startswith(("behavior:", "perception:")) for k in changed)
+    assert not any(k.startswith(("behavior:", "perception:", "behavior_study:MeasureConfig"))
+                   for k in changed)
 
 
 @pytest.mark.parametrize("name", ["trpo_replay", "more"])

@@ -63,7 +63,8 @@ MACHINE_FIELDS = (("machine", "cpu_model"), ("machine", "cpu_capability"),
                   ("machine", "bf16_native"), ("hardware", "device"),
                   ("hardware", "precision"))
 #: the stages in the order of ``dppt.reproduce.stages.STAGES`` (which imports torch; tested)
-STAGE_NAMES = ("behavior", "perception", "reaching", "robot_tasks", "regimes", "draws")
+STAGE_NAMES = ("behavior", "perception", "reaching", "robot_tasks", "regimes", "draws",
+               "behavior_study")
 VERIFICATION = "verification.json"
 
 Key = tuple[tuple[str, Any], ...]
@@ -478,6 +479,22 @@ def behavior(side: Side) -> Values | None:
     return _metrics(side.table("behavior", "summary.csv"), "behavior")
 
 
+def behavior_study(side: Side) -> Values | None:
+    """The behaviour-model study: each model's reaching ``mean_reward`` per (model, algorithm,
+    reward_type, targets) with its t interval over trials (``scores.csv``), and the reaching
+    factors' novel-target means per (region_area, init_std) with theirs."""
+    scores = side.table("behavior_study", "scores.csv")
+    factors = side.table("behavior_study", "factors_summary.csv")
+    if scores is None and factors is None:
+        return None
+    values: Values = {}
+    if scores is not None:
+        values |= _with_interval(scores, ["model", "algorithm", "reward_type", "targets"]) or {}
+    if factors is not None:
+        values |= _with_interval(factors, ["region_area", "init_std"], "novel_reward") or {}
+    return values
+
+
 #: output name -> (the stage it comes from, where its cells are, how a side's are read)
 OUTPUTS: dict[str, tuple[str, str, Callable[[Side], Values | None]]] = {
     "table1": ("reaching", "reaching/table1.csv", table1),
@@ -487,6 +504,8 @@ OUTPUTS: dict[str, tuple[str, str, Callable[[Side], Values | None]]] = {
     "perception": ("perception", "perception/summary.csv", perception),
     "behavior": ("behavior", "behavior/summary.csv", behavior),
     "draws": ("draws", "draws/per_draw.csv", draws),
+    "behavior_study": ("behavior_study", "behavior_study/scores.csv, "
+                       "behavior_study/factors_summary.csv", behavior_study),
 }
 CLAIM_STAGES = ("reaching", "robot_tasks", "regimes")  #: the stages the claims are read from
 

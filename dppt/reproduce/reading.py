@@ -39,7 +39,7 @@ ASSEMBLY_MODULES = ("dppt.reproduce.stages", "dppt.reproduce.sweep", "dppt.analy
 #: the command-line command of each stage (``dppt <command>``)
 COMMANDS = {"behavior": "train-behavior", "perception": "train-perception",
             "reaching": "reaching", "robot_tasks": "robot-tasks", "regimes": "regimes",
-            "draws": "draws"}
+            "draws": "draws", "behavior_study": "behavior-study"}
 #: files named in the banner before it says "and N more"
 SHOWN_FILES = 6
 

@@ -301,6 +301,12 @@ def _verification(path: Path, dirs: Mapping[str, Path]) -> dict[str, Any] | None
             "stale": stale}
 
 
+def _family_table(models: pd.DataFrame) -> pd.DataFrame:
+    from dppt.experiments.behavior_study import family_table  # torch and MuJoCo: imported late
+
+    return family_table(models)
+
+
 def _tables(dirs: Mapping[str, Path]) -> dict[str, Markup]:
     """``{"<stage>/<file>": HTML}``: each stage table that exists, beside the paper's values."""
     refs = dirs["reaching"] / "references.csv"
@@ -310,7 +316,8 @@ def _tables(dirs: Mapping[str, Path]) -> dict[str, Markup]:
              "robot_tasks/diagnosis.csv": tables.diagnosis_summary,
              "robot_tasks/efficiency_summary.csv": tables.efficiency_summary,
              "perception/summary.csv": tables.perception_summary,
-             "behavior/summary.csv": tables.behavior_summary}
+             "behavior/summary.csv": tables.behavior_summary,
+             "behavior_study/models.csv": _family_table}
     shown = {}
     for key, view in views.items():
         stage, name = key.split("/")
