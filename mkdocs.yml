@@ -60,6 +60,7 @@ nav:
       - "Robot tasks: Table II": robot-tasks.md
       - Regime map: regimes.md
       - Model draws: draws.md
+      - Behaviour-model study: behavior-study.md
   - Replication and verify: replication.md
   - Benchmarks: benchmarks.md
   - Reference:

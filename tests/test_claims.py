@@ -223,16 +223,51 @@ def test_table1_values(tmp_path):
     table1(tmp_path, training=0.57, novel=0.40)  # one target set fails: the claim fails
     row = verdict(tmp_path, 1)
     assert row.verdict == "not reproduced"
-    assert "regime map not measured" in row.regime
+    assert "regime map and behaviour study not measured" in row.regime
     reaching_grid(tmp_path, {(1, 0.01): 0.45, (25, 0.05): 0.52})
     row = verdict(tmp_path, 1)
-    assert row.verdict == "not reproduced" and "best regime cell: 25 training targets" in row.regime
+    assert row.verdict == "not reproduced" and "best: 25 training targets" in row.regime
     reaching_grid(tmp_path, {(1, 0.01): 0.60, (5, 0.05): 0.58, (25, 0.01): 0.40})
     row = verdict(tmp_path, 1)
     assert row.verdict == "in some regimes"
     assert row.regime.startswith("1 training targets, KL 0.01: novel 0.60")
     assert "2 of 3 cells" in row.regime
     assert f"{tmp_path.name}/regimes/reaching.csv" in row.evidence
+
+
+def test_table1_counts_the_behaviour_study_as_regimes(tmp_path):
+    """A behaviour model or reaching factor cell above 0.55 - 0.05 makes the claim hold in
+    some regimes (today's VAE and the reference factor cell are Table I itself and do not
+    count), and the study's strongest predictor is quoted beside it."""
+    table1(tmp_path, training=0.57, novel=0.40)
+    reaching_grid(tmp_path, {(25, 0.01): 0.40})
+    scores = {"trpo_continuous": 0.40, "trpo_continuous_low": 0.38,
+              "trpo_continuous_high": 0.42}
+    write(tmp_path, "behavior_study", "models.csv", [
+        {"model": "vae_z5_b0.05", **{k: v + 0.3 for k, v in scores.items()}},  # Table I's
+        {"model": "vae_z2_b0.02", **scores}])
+    write(tmp_path, "behavior_study", "factors_summary.csv", [
+        {"region_area": 1.0, "init_std": 1.0, "novel_reward": 0.7, "ci_low": 0.6,
+         "ci_high": 0.8},  # Table I's trials again
+        {"region_area": 0.25, "init_std": 0.5, "novel_reward": 0.45, "ci_low": 0.40,
+         "ci_high": 0.50}])
+    write(tmp_path, "behavior_study", "correlations.csv", [
+        {"search": "trpo", "measure": m, "n_models": 15, "spearman": rho, "ci_low": rho - 0.2,
+         "ci_high": rho + 0.2, "excludes_zero_adjusted": adjusted}
+        for m, rho, adjusted in (("recall_outcome", 0.3, False), ("zero_offset_cm", -0.7,
+                                                                   True))])
+    row = verdict(tmp_path, 1)
+    assert row.verdict == "not reproduced"
+    assert "none of 3 regime cells, behaviour models and reaching factors above 0.50" in \
+        row.regime and "target region area 0.25, initial std 0.5" in row.regime
+    assert "strongest predictor across 15 behaviour models: zero_offset_cm, Spearman -0.70 " \
+        "[-0.90, -0.50] (survives Bonferroni over 2 measures)" in row.regime
+    assert f"{tmp_path.name}/behavior_study/models.csv" in row.evidence
+    write(tmp_path, "behavior_study", "models.csv", [
+        {"model": "vae_z2_b0.02", **{k: v + 0.2 for k, v in scores.items()}}])
+    row = verdict(tmp_path, 1)
+    assert row.verdict == "in some regimes"
+    assert row.regime.startswith("behaviour model vae_z2_b0.02: novel 0.60 [0.58, 0.62]")
 
 
 def test_robot_tasks_learn(tmp_path):

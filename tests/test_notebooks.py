@@ -44,6 +44,8 @@ TAGS = {
     "regimes": ["parameters", "robot_map", "robot_curves", "reaching_map", "reading",
                 "provenance"],
     "draws": ["parameters", "spread", "layers", "reading", "provenance"],
+    "behavior_study": ["parameters", "family", "correlations", "factors", "reading",
+                       "provenance"],
 }
 METADATA = {"kernelspec": {"display_name": "Python 3 (ipykernel)", "language": "python",
                            "name": "python3"},

@@ -14,6 +14,7 @@ from dppt.reproduce.report import markdown_html, write_index
 SECTIONS = ("The paper's claims, reproduced?", "Verification against the reference",
             "In which regime does the paper's claim hold?",
             "Table I: simulated reaching, deterministic policies",
+            "Behind Table I's gap: what makes the behaviour layer good for policy search?",
             "Table II: robot tasks, deterministic policies", "Which layer limits Table II?",
             "Data efficiency: attempts to the paper's score on the whole region",
             "Model draws: how far Table II's cells move with the layers' training draws",
@@ -30,8 +31,9 @@ def test_the_committed_index_shows_every_section_table_and_figure(tmp_path):
     headings = re.findall(r"<h[23]>([^<]*)</h[23]>", page)
     assert [h for h in headings if h in SECTIONS] == list(SECTIONS)
     assert "not available" not in page and "<table" in page
-    # claims, verification, Tables I and II, diagnosis, efficiency, perception, behaviour, stages
-    assert page.count("<table") == 9
+    # claims, verification, Table I, the behaviour study, Table II, diagnosis, efficiency,
+    # perception, behaviour, stages
+    assert page.count("<table") == 10
     shown = {(reports / src).resolve() for src in re.findall(r'<img src="([^"]+)"', page)}
     assert shown == {p.resolve() for p in results.glob("*/*.png")}
     assert f"<code>{run['git_commit']}</code>" in page

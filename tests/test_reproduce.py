@@ -378,6 +378,8 @@ EXPECTED_OUTPUTS = {
     "regimes": {"robot_map": "image/png", "reaching_map": "image/png",
                 "reading": "text/markdown"},
     "draws": {"spread": "text/html", "layers": "text/html", "reading": "text/markdown"},
+    "behavior_study": {"family": "text/markdown", "correlations": "image/png",
+                       "factors": "text/html", "reading": "text/markdown"},
 }
 #: small tiny-profile runs of each stage (one behaviour, one perception variant)
 TINY_OPTIONS = {"behavior": {"behaviors": ["grasp"]}, "perception": {"variants": ["paper"]},
@@ -385,7 +387,9 @@ TINY_OPTIONS = {"behavior": {"behaviors": ["grasp"]}, "perception": {"variants":
                                 "trained_in": ["robot"]},
                 "regimes": {"tasks": ["grasp"], "placements": ["fixed", "whole_region"],
                             "max_kls": [0.01]},
-                "draws": {"policy_searches": ["trpo"], "tasks": ["grasp"], "regimes": ["paper"]}}
+                "draws": {"policy_searches": ["trpo"], "tasks": ["grasp"], "regimes": ["paper"]},
+                "behavior_study": {"latent_dims": [2], "draws": 1, "linear_latent_dims": [2],
+                                   "region_areas": [1.0, 0.25], "init_stds": [1.0]}}
 
 
 def tagged_outputs(nb, tag: str) -> list[dict]:

@@ -36,6 +36,7 @@ COLUMNS = ("claim", "verdict", "regime", "evidence")
 #: the paper's Table I values for faithful TRPO, continuous reward (used where the table has none)
 PAPER_TABLE1 = {"training": 0.57, "novel": 0.55}
 TABLE1_TOLERANCE = 0.05  #: |ours - paper| that counts as reaching the paper's value
+STUDY_REFERENCE = "vae_z5_b0.05"  #: the behaviour study's name of today's VAE (Table I's own)
 SUCCESS_REWARD = 1.0  #: Table II's "learned": mean reward above 1 (a success is 1 or more)
 KNOWN_TOLERANCE = 0.15  #: |known - none| that counts as "costs nothing"
 UNKNOWN_MIN_NONE = 0.5  #: a drop is measured only where the task learned (none above this)
@@ -292,9 +293,11 @@ def claim_table1_trpo(src: Sources) -> dict[str, str]:
     Rule, on ``reaching/table1.csv`` (faithful TRPO, trained and scored with the continuous
     reward): a target set holds if its t interval lies above the paper's value minus 0.05,
     fails if below it, else is inconclusive. Both hold: ``reproduced``. Otherwise
-    ``in some regimes`` if a (training targets, KL step) cell of ``regimes/reaching.csv`` holds
-    on novel targets (the best is named), else ``not reproduced`` if a target set fails,
-    ``inconclusive`` if none does.
+    ``in some regimes`` if, on novel targets, a (training targets, KL step) cell of
+    ``regimes/reaching.csv``, a behaviour model of ``behavior_study/models.csv`` or a reaching
+    factor cell of ``behavior_study/factors_summary.csv`` holds (the best is named), else
+    ``not reproduced`` if a target set fails, ``inconclusive`` if none does. The behaviour
+    study's strongest predictor (``behavior_study/correlations.csv``) is quoted beside it.
     """
     claim = "Table I: TRPO reaches 0.57 / 0.55 (training / novel, continuous)"
     table = src.read("reaching", "table1.csv")
@@ -319,28 +322,69 @@ def claim_table1_trpo(src: Sources) -> dict[str, str]:
                if "fails" in states else "inconclusive")
     if verdict == "reproduced":
         return _row(claim, verdict, f"all measured ({ours})", evidence)
-    grid = src.read("regimes", "reaching.csv")
-    if grid is None or grid.empty:
-        return _row(claim, verdict, f"{_where(verdict, parts)} ({ours}; regime map not "
-                    "measured)", evidence)
+    cells = _table1_regimes(src, evidence)
+    if not cells:
+        return _row(claim, verdict, f"{_where(verdict, parts)} ({ours}; regime map and "
+                    "behaviour study not measured)", evidence)
     threshold = PAPER_TABLE1["novel"] - TABLE1_TOLERANCE
-    cells = {key: (frame.novel_continuous.mean(), *t_interval(frame.novel_continuous))
-             for key, frame in grid.groupby(["n_targets", "max_kl"])}
     good = sorted((v[0], k) for k, v in cells.items() if _above(v[1], v[2], threshold)
                   == "holds")
-    evidence.append(src.evidence("regimes", "reaching.csv"))
+    study = _study_predictor(src, evidence)
     if not good:
-        (n_targets, max_kl) = max(cells, key=lambda k: cells[k][0])
-        mean, low, high = cells[(n_targets, max_kl)]
-        return _row(claim, verdict, f"{_where(verdict, parts)} ({ours}; best regime cell: "
-                    f"{n_targets} training targets, KL {max_kl:g}, novel {_n(mean)} "
-                    f"{_ci(low, high)})", evidence)
-    n_targets, max_kl = good[-1][1]
-    mean, low, high = cells[(n_targets, max_kl)]
+        best = max(cells, key=lambda k: cells[k][0])
+        mean, low, high = cells[best]
+        return _row(claim, verdict, f"{_where(verdict, parts)} ({ours}; none of {len(cells)} "
+                    f"regime cells, behaviour models and reaching factors above "
+                    f"{_n(threshold)}; best: {best}, novel {_n(mean)} {_ci(low, high)}{study})",
+                    evidence)
+    best = good[-1][1]
+    mean, low, high = cells[best]
     return _row(claim, "in some regimes",
-                f"{n_targets} training targets, KL {max_kl:g}: novel {_n(mean)} "
-                f"{_ci(low, high)} ({len(good)} of {len(cells)} cells above {_n(threshold)}; "
-                f"{ours})", evidence)
+                f"{best}: novel {_n(mean)} {_ci(low, high)} ({len(good)} of {len(cells)} "
+                f"cells above {_n(threshold)}; {ours}{study})", evidence)
+
+
+def _table1_regimes(src: Sources, evidence: list[str]) -> dict[str, tuple[float, float, float]]:
+    """Faithful TRPO's novel-target (continuous) mean and t interval in every setting beyond
+    Table I's: the reaching map's cells, the behaviour study's models (today's VAE aside: it
+    is Table I) and reaching factor cells, by a label naming it."""
+    cells: dict[str, tuple[float, float, float]] = {}
+    grid = src.read("regimes", "reaching.csv")
+    if grid is not None and not grid.empty:
+        evidence.append(src.evidence("regimes", "reaching.csv"))
+        cells |= {f"{n} training targets, KL {kl:g}": (frame.novel_continuous.mean(),
+                                                        *t_interval(frame.novel_continuous))
+                  for (n, kl), frame in grid.groupby(["n_targets", "max_kl"])}
+    models = src.read("behavior_study", "models.csv")
+    if models is not None and "trpo_continuous" in models:
+        evidence.append(src.evidence("behavior_study", "models.csv"))
+        cells |= {f"behaviour model {r.model}": (r.trpo_continuous, r.trpo_continuous_low,
+                                                 r.trpo_continuous_high)
+                  for r in models.itertuples() if r.model != STUDY_REFERENCE}
+    factors = src.read("behavior_study", "factors_summary.csv")
+    if factors is not None and not factors.empty:
+        evidence.append(src.evidence("behavior_study", "factors_summary.csv"))
+        cells |= {f"target region area {r.region_area:g}, initial std {r.init_std:g}":
+                  (r.novel_reward, r.ci_low, r.ci_high) for r in factors.itertuples()
+                  if not (r.region_area == 1 and r.init_std == 1)}
+    return cells
+
+
+def _study_predictor(src: Sources, evidence: list[str]) -> str:
+    """``; strongest predictor across the behaviour models: <measure>, rho ... [..]`` (with
+    whether it survives the Bonferroni correction over the measures), or ``""``."""
+    table = src.read("behavior_study", "correlations.csv")
+    if table is None or table.empty:
+        return ""
+    rows = table[(table.search == "trpo") & table.spearman.notna()]
+    if rows.empty:
+        return ""
+    top = rows.loc[rows.spearman.abs().idxmax()]
+    evidence.append(src.evidence("behavior_study", "correlations.csv"))
+    survives = "survives" if bool(top.excludes_zero_adjusted) else "does not survive"
+    return (f"; strongest predictor across {int(top.n_models)} behaviour models: "
+            f"{top.measure}, Spearman {_signed(top.spearman)} {_ci(top.ci_low, top.ci_high)} "
+            f"({survives} Bonferroni over {len(rows)} measures)")
 
 
 def claim_robot_learns(src: Sources) -> dict[str, str]:

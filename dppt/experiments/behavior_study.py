@@ -256,8 +256,8 @@ def _cell(mean: float, low: float, high: float) -> str:
 
 def reading(models: pd.DataFrame, correlation: pd.DataFrame, summary: pd.DataFrame) -> str:
     """What the study measured, generated from its tables: the family's faithful-TRPO range,
-    which measure predicts it (rank correlation, Bonferroni over the measures), and whether
-    any model or reaching factor brings faithful TRPO to the paper's 0.55."""
+    which measure predicts it (rank correlation, Bonferroni over the measures), and which
+    models and reaching factors have an interval that includes the paper's 0.55 or more."""
     column = score_column("trpo", "continuous")
     lines = ["# Reading: which behaviour model makes policy search data-efficient?", ""]
     if column not in models or models[column].isna().all():
@@ -278,7 +278,7 @@ def reading(models: pd.DataFrame, correlation: pd.DataFrame, summary: pd.DataFra
     reach = m[m[column + "_high"] >= PAPER_TRPO_NOVEL]["model"].tolist()
     lines.append("")
     lines.append(
-        f"Models whose interval reaches {PAPER_TRPO_NOVEL}: "
+        f"Models whose interval includes {PAPER_TRPO_NOVEL} or lies above it: "
         + (", ".join(f"`{r}`" for r in reach) if reach else "none") + ".")
     if REFERENCE in set(m["model"]):
         ref = m[m["model"] == REFERENCE].iloc[0]
@@ -306,35 +306,17 @@ def reading(models: pd.DataFrame, correlation: pd.DataFrame, summary: pd.DataFra
         lines += ["", "Reaching factors on today's VAE (faithful TRPO, novel targets): best "
                   f"at area {top['region_area']:g} and initial std {top['init_std']:g}, "
                   f"{_cell(top['novel_reward'], top['ci_low'], top['ci_high'])}; cells whose "
-                  f"interval reaches {PAPER_TRPO_NOVEL}: "
+                  f"interval includes {PAPER_TRPO_NOVEL} or lies above it: "
                   + (", ".join(f"area {r.region_area:g} x std {r.init_std:g}"
                                for r in reached.itertuples()) if len(reached) else "none")
                   + "."]
-    lines += ["", f"Verdict on Table I's gap: {gap_verdict(models, summary)}", ""]
+    lines += ["", "The claims table's Table I row applies its rule (an interval above the paper's "
+              "value less 0.05) to every model and factor cell.", ""]
     return "\n".join(lines)
-
-
-def gap_verdict(models: pd.DataFrame, summary: pd.DataFrame) -> str:
-    """One sentence: which model or factor brings faithful TRPO's interval to the paper's 0.55,
-    or that none in the measured space does (the claims table's Table I row quotes it)."""
-    column = score_column("trpo", "continuous")
-    found = []
-    if column in models:
-        found += [f"model `{r['model']}`" for _, r in models.iterrows()
-                  if r[column + "_high"] >= PAPER_TRPO_NOVEL and r["model"] != REFERENCE]
-    if len(summary):
-        found += [f"region area {r.region_area:g} with initial std {r.init_std:g}"
-                  for r in summary.itertuples()
-                  if r.ci_high >= PAPER_TRPO_NOVEL and not (r.region_area == 1
-                                                           and r.init_std == 1)]
-    if not found:
-        return (f"no behaviour model of the family and no reaching factor measured brings "
-                f"faithful TRPO's interval to {PAPER_TRPO_NOVEL}.")
-    return f"faithful TRPO's interval reaches {PAPER_TRPO_NOVEL} with " + "; ".join(found) + "."
 
 
 __all__ = ["MEASURES", "PAPER_TRPO_NOVEL", "REFERENCE", "MeasureConfig", "correlations",
            "describe", "evaluation_frame", "factor_configs", "factors_summary",
-           "factors_table", "family", "family_table", "gap_verdict", "measure", "measure_configs",
+           "factors_table", "family", "family_table", "measure", "measure_configs",
            "models_table", "reach_configs", "reading", "score_column", "scores_table",
            "train", "variant_of"]
