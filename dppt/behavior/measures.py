@@ -17,12 +17,13 @@ The pure functions take arrays and have known answers (``tests/test_behavior_stu
 :func:`measure_model` applies them to a model: its decoded prior samples against held-out
 dataset trajectories, in trajectory space (per-joint scaled, flattened) and in outcome space
 (the reach task's final tool x-y in ``sim``, cm), and the latent-to-outcome map around prior
-anchors.
+anchors. :func:`measure` is the cached trial: one :class:`MeasureConfig`'s measures.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -30,11 +31,13 @@ import torch
 
 from dppt.behavior.dataset import TrajectoryDataset, outcomes_of
 from dppt.behavior.evaluate import coverage_cm, start_posture, within_limits
+from dppt.behavior.model import BehaviorModel, load_behavior
 from dppt.behavior.vae import decode, reconstruct
 from dppt.seeding import STUDY_MEASURES_STREAM
 from dppt.sim import arm
 from dppt.sim.tasks import make_task
 from dppt.sim.tasks.reach import Reach
+from dppt.threads import torch_threads
 
 
 def _sq_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -180,5 +183,32 @@ def measure_model(model: Any, dataset: TrajectoryDataset, *, n_measure: int = 10
     }
 
 
-__all__ = ["dci_disentanglement", "knn_radii", "local_linearity", "measure_model",
-           "precision_recall"]
+@dataclass(frozen=True)
+class MeasureConfig:
+    """One model's measures: its name, its spec, and the sizes of :func:`measure_model`."""
+
+    name: str
+    model: BehaviorModel
+    n_measure: int = 1000
+    k_nearest: int = 3
+    n_anchors: int = 50
+    n_neighbours: int = 24
+    neighbourhood: float = 0.5
+    seed: int = 0
+
+
+def measure(config: MeasureConfig) -> dict[str, Any]:
+    """``{"model": name, <measure>: value}`` of one model (loaded, or trained on first use),
+    a pure function of its config; torch on one thread."""
+    c = config
+    with torch_threads(1):
+        model, info = load_behavior(c.model, progress=False)
+        values = measure_model(model, info["dataset"], n_measure=c.n_measure,
+                               k_nearest=c.k_nearest, n_anchors=c.n_anchors,
+                               n_neighbours=c.n_neighbours, neighbourhood=c.neighbourhood,
+                               seed=c.seed)
+    return {"model": c.name, **values}
+
+
+__all__ = ["MeasureConfig", "dci_disentanglement", "knn_radii", "local_linearity", "measure",
+           "measure_model", "precision_recall"]

@@ -5,7 +5,7 @@ docs/behavior-study.md).
 - :func:`family`: the grasp behaviour models of a :class:`~dppt.protocols.BehaviorStudyProtocol`
   by name: the VAE over latent size x KL weight (``vae_z5_b0.05`` is today's model), more
   training draws of today's VAE (``..._draw1``), and the PCA baseline (``pca_z5``).
-- :func:`measure` (one trial per model): :func:`dppt.behavior.measures.measure_model`.
+- :func:`measure_configs`: one measure trial per model (:func:`dppt.behavior.measures.measure`).
 - :func:`reach_configs`: Table I's reaching trials (:func:`dppt.experiments.reaching.run_trial`)
   in each model's latent space, for every policy search x reward x trial; :func:`factor_configs`:
   faithful TRPO on today's VAE over the target region's area x the policy's initial std. The
@@ -18,17 +18,16 @@ docs/behavior-study.md).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Any
 
 import pandas as pd
 
-from dppt.behavior.measures import measure_model
+from dppt.behavior.measures import MeasureConfig
 from dppt.behavior.model import BehaviorModel, behavior_model, load_behavior
 from dppt.experiments import reaching
 from dppt.protocols import PAPER_ALGORITHMS, BehaviorStudyProtocol, make_protocol
 from dppt.stats import rank_correlation, slope_interval, t_interval
-from dppt.threads import torch_threads
 
 #: paper Table I: faithful TRPO, novel targets, continuous reward
 PAPER_TRPO_NOVEL = 0.55
@@ -72,39 +71,14 @@ def describe(name: str, spec: BehaviorModel) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------------------- trials
-@dataclass(frozen=True)
-class MeasureConfig:
-    """One model's measures: the model, and the sizes of :func:`measure_model`."""
-
-    name: str
-    model: BehaviorModel
-    n_measure: int = 1000
-    k_nearest: int = 3
-    n_anchors: int = 50
-    n_neighbours: int = 24
-    neighbourhood: float = 0.5
-    seed: int = 0
-
-
 def train(spec: BehaviorModel) -> dict[str, Any]:
     """Train (or load) one behaviour model in this process: the stage's parallel warm-up."""
     _, info = load_behavior(spec, progress=False)
     return {"key": info["key"], "trained": info["trained"]}
 
 
-def measure(config: MeasureConfig) -> dict[str, Any]:
-    """The measures of one model (a pure function of its config; torch on one thread)."""
-    c = config
-    with torch_threads(1):
-        model, info = load_behavior(c.model, progress=False)
-        values = measure_model(model, info["dataset"], n_measure=c.n_measure,
-                               k_nearest=c.k_nearest, n_anchors=c.n_anchors,
-                               n_neighbours=c.n_neighbours, neighbourhood=c.neighbourhood,
-                               seed=c.seed)
-    return {**describe(c.name, c.model), **values}
-
-
 def measure_configs(protocol: BehaviorStudyProtocol) -> list[MeasureConfig]:
+    """One :class:`~dppt.behavior.measures.MeasureConfig` per model of :func:`family`."""
     p = protocol
     return [MeasureConfig(name, spec, p.n_measure, p.k_nearest, p.n_anchors, p.n_neighbours,
                           p.neighbourhood) for name, spec in family(p).items()]
@@ -161,10 +135,14 @@ def score_column(algorithm: str, reward_type: str) -> str:
     return f"{algorithm}_{reward_type}"
 
 
-def models_table(records: list[dict[str, Any]], scores: pd.DataFrame) -> pd.DataFrame:
-    """One row per model: what it is, its measures, and per search and reward its novel-target
-    score with the t 95 % interval over trials (``<search>_<reward>[_low|_high]``)."""
-    table = pd.DataFrame.from_records(records)
+def models_table(models: dict[str, BehaviorModel], records: list[dict[str, Any]],
+                 scores: pd.DataFrame) -> pd.DataFrame:
+    """One row per model of ``models`` (:func:`family`): what it is (:func:`describe`), its
+    measures (``records``, by model name), and per search and reward its novel-target score
+    with the t 95 % interval over trials (``<search>_<reward>[_low|_high]``)."""
+    measured = {r["model"]: r for r in records}
+    table = pd.DataFrame.from_records([{**describe(name, spec), **measured.get(name, {})}
+                                       for name, spec in models.items()])
     novel = scores[scores["targets"] == "novel"]
     for (algorithm, reward), frame in novel.groupby(["algorithm", "reward_type"], sort=False):
         column = score_column(algorithm, reward)
@@ -315,8 +293,8 @@ def reading(models: pd.DataFrame, correlation: pd.DataFrame, summary: pd.DataFra
     return "\n".join(lines)
 
 
-__all__ = ["MEASURES", "PAPER_TRPO_NOVEL", "REFERENCE", "MeasureConfig", "correlations",
+__all__ = ["MEASURES", "PAPER_TRPO_NOVEL", "REFERENCE", "correlations",
            "describe", "evaluation_frame", "factor_configs", "factors_summary",
-           "factors_table", "family", "family_table", "measure", "measure_configs",
+           "factors_table", "family", "family_table", "measure_configs",
            "models_table", "reach_configs", "reading", "score_column", "scores_table",
            "train", "variant_of"]

@@ -753,6 +753,7 @@ class BehaviorStudyStage(Stage):
     modules = ("dppt.experiments.behavior_study",)
 
     def plan(self, protocol) -> list[Trial]:
+        from dppt.behavior.measures import measure
         from dppt.experiments import behavior_study as study
         from dppt.experiments import reaching
         from dppt.protocols import make_protocol
@@ -764,8 +765,8 @@ class BehaviorStudyStage(Stage):
             return Trial("reaching" if c in table1 else self.name, reaching.run_trial, c,
                          code=trial_code(module, c.algorithm))
 
-        code = trial_code("dppt.experiments.behavior_study")
-        return ([Trial(self.name, study.measure, c, code=code)
+        code = trial_code("dppt.behavior.measures")
+        return ([Trial(self.name, measure, c, code=code)
                  for c in study.measure_configs(protocol)]
                 + [reach(c) for _, c in study.reach_configs(protocol)]
                 + [reach(c) for c in study.factor_configs(protocol)])
@@ -807,7 +808,7 @@ class BehaviorStudyStage(Stage):
         factors = study.factors_table(sweep.results[n_models + len(names):])
         evaluation = study.evaluation_frame(list(zip(names, reach, strict=True)))
         scores = study.scores_table(evaluation)
-        models = study.models_table(records, scores)
+        models = study.models_table(study.family(protocol), records, scores)
         tables = {"models": models, "scores": scores, "evaluation": evaluation,
                   "reaching_factors": factors, "factors_summary": study.factors_summary(factors),
                   "correlations": study.correlations(models, protocol.policy_searches)}
