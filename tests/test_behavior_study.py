@@ -177,6 +177,22 @@ def test_the_family_and_its_trials(model_cache):
     assert len({t.key for t in shared}) == 2 * 2 * p.trials
 
 
+def test_a_shared_trial_records_the_models_table1_records(model_cache, monkeypatch):
+    """A Table I trial the study shares is dispatched with the same model digests as the
+    reaching stage's, so neither stage mistakes the other's record for a stale one."""
+    from dppt.reproduce.stages import STAGES
+
+    monkeypatch.setenv("DPPT_CACHE", str(model_cache))
+    study, _ = STAGES["behavior_study"].prepare(
+        STAGES["behavior_study"].plan(make_protocol("behavior_study", "tiny", **KNOBS)))
+    reaching, _ = STAGES["reaching"].prepare(
+        STAGES["reaching"].plan(make_protocol("reaching", "tiny")))
+    table1 = {t.key: t.models for t in reaching}
+    shared = [t for t in study if t.key in table1]
+    assert shared and all(t.models == table1[t.key] and t.models["vae"] for t in shared)
+    assert all(t.models is None for t in study if t.deps["vae"].startswith("pca-"))
+
+
 def test_the_stage_writes_one_row_per_model_and_per_factor_trial(model_cache, tmp_path,
                                                                  monkeypatch):
     from dppt.experiments import behavior_study as study

@@ -781,6 +781,12 @@ class BehaviorStudyStage(Stage):
             ready.append(replace(t, deps={"vae": keys[spec]}))
         return ready, {}
 
+    def model_files(self, trials):
+        """The VAE file each trial loads (none for the PCA baseline, fitted on load): the
+        digests Table I's shared trials record, so the two stages' records agree."""
+        return [{"vae": vae_file(t.deps["vae"])} if t.deps["vae"].startswith("vae-") else {}
+                for t in trials]
+
     def precompute(self, trials, jobs, backend, ray_address=None, progress=False):
         """Train the VAEs that unfinished trials load and the cache lacks, ``jobs`` at a time."""
         from dppt.experiments import behavior_study as study
