@@ -152,11 +152,11 @@ def models_table(models: dict[str, BehaviorModel], records: list[dict[str, Any]]
     return table
 
 
-def factors_table(named: list[reaching.TrialResult]) -> pd.DataFrame:
+def factors_table(results: list[reaching.TrialResult]) -> pd.DataFrame:
     """One row per factor trial: region area, initial std, trial, and its continuous-reward
     score and distance on the novel and the training targets."""
     rows = []
-    for result in named:
+    for result in results:
         c, ev = result.config, result.evaluation
         ev = ev[ev["eval_reward"] == "continuous"].set_index("targets")
         rows.append({"region_area": c.region_area, "init_std": c.init_std, "trial": c.trial,

@@ -775,7 +775,7 @@ class BehaviorStudyStage(Stage):
         keys: dict[Any, str] = {}
         ready = []
         for t in trials:
-            spec = getattr(t.config, "model", None) or t.config.behavior
+            spec = _behavior_spec(t.config)
             if spec not in keys:
                 keys[spec] = vae_key(spec)
             ready.append(replace(t, deps={"vae": keys[spec]}))
@@ -791,8 +791,7 @@ class BehaviorStudyStage(Stage):
         """Train the VAEs that unfinished trials load and the cache lacks, ``jobs`` at a time."""
         from dppt.experiments import behavior_study as study
 
-        specs = dict.fromkeys(getattr(t.config, "model", None) or t.config.behavior
-                              for t in trials if not t.path.exists())
+        specs = dict.fromkeys(_behavior_spec(t.config) for t in trials if not t.path.exists())
         todo = [Trial(self.name, study.train, s) for s in specs
                 if s.kind == "vae" and not vae_file(vae_key(s)).exists()]
         start = time.perf_counter()
@@ -853,8 +852,9 @@ def _is_run(trial: Trial) -> bool:
 
 
 def _behavior_spec(config: Any) -> Any:
-    """The behaviour model a robot run or reaching trial loads."""
-    return getattr(config, "behavior_model", None) or config.behavior
+    """The behaviour model a robot run, reaching trial or measure trial loads."""
+    return (getattr(config, "behavior_model", None) or getattr(config, "model", None)
+            or config.behavior)
 
 
 #: every stage, in dependency order
