@@ -51,6 +51,36 @@ def model_cache(tmp_path_factory):
     return path
 
 
+#: small tiny-profile runs of each stage (one behaviour, one perception variant)
+TINY_OPTIONS = {"behavior": {"behaviors": ["grasp"]}, "perception": {"variants": ["paper"]},
+                "robot_tasks": {"tasks": ["grasp"], "perception_variants": ["paper"],
+                                "trained_in": ["robot"]},
+                "regimes": {"tasks": ["grasp"], "placements": ["fixed", "whole_region"],
+                            "max_kls": [0.01]},
+                "draws": {"policy_searches": ["trpo"], "tasks": ["grasp"], "regimes": ["paper"]},
+                "behavior_study": {"latent_dims": [2], "draws": 1, "linear_latent_dims": [2],
+                                   "region_areas": [1.0, 0.25], "init_stds": [1.0]}}
+
+
+@pytest.fixture(scope="session")
+def tiny_reproduction(model_cache, tmp_path_factory):
+    """``reproduce("tiny")`` of every stage with the small knobs of ``TINY_OPTIONS``, in a cache
+    of its own holding only the session's models, run once per session for the tests that read
+    its outputs: ``(out, record, warnings it raised)``."""
+    import shutil
+    import warnings
+
+    from dppt.reproduce import reproduce
+
+    root = tmp_path_factory.mktemp("tiny_reproduction")
+    shutil.copytree(model_cache, root / "cache")
+    with pytest.MonkeyPatch.context() as mp, warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        mp.setenv("DPPT_CACHE", str(root / "cache"))
+        record = reproduce("tiny", out=root / "out", progress=False, stage_knobs=TINY_OPTIONS)
+    return root / "out", record, caught
+
+
 @pytest.fixture(scope="module")
 def robot_cache(tmp_path_factory):
     """A fresh ``DPPT_CACHE`` for a test module of robot runs (the frozen ``f_p`` cached per

@@ -111,20 +111,22 @@ def test_draw_zero_runs_and_layer_trials_are_the_other_stages_own():
 
 
 # -------------------------------------------------------------------------------- the stage
-def test_draws_stage_writes_the_documented_tables(robot_cache, tmp_path):
-    from dppt.reproduce.runner import run_stage
+def test_draws_stage_writes_the_documented_tables(tiny_reproduction):
+    """The draws stage of conftest's shared tiny reproduction (trpo, grasp, paper regime)."""
+    from dppt.reproduce import STAGES
 
-    output = run_stage("draws", "tiny", out=tmp_path / "draws", jobs=1, progress=False,
-                       policy_searches=["trpo"], tasks=["grasp"], regimes=["paper"])
-    files = sorted(p.name for p in (tmp_path / "draws").iterdir())
+    if STAGES["draws"].missing():
+        pytest.skip(f"draws stage: {STAGES['draws'].missing()}")
+    out = tiny_reproduction[0] / "results" / "draws"
+    files = sorted(p.name for p in out.iterdir())
     assert files == sorted(["config.json", "provenance.json", "runs.csv", "per_draw.csv",
                             "spread.csv", "layers.csv", "draws.png", "reading.md"])
-    runs = pd.read_csv(tmp_path / "draws" / "runs.csv")
-    p = output.protocol
+    runs = pd.read_csv(out / "runs.csv")
+    p = make_protocol("draws", "tiny")
     assert sorted(set(runs.draw)) == list(range(p.draws))
     assert sorted(set(runs.seed)) == list(range(p.seeds))
     assert set(runs.distractors) == {"none", "known", "unknown", "benchmark"}
-    spread = output.tables["spread"]
+    spread = pd.read_csv(out / "spread.csv")
     assert len(spread) == 4 and (spread.draws == p.draws).all() and (spread.seeds == 2).all()
     # the crossed decomposition of each cell's draws x seeds table, as dppt.stats computes it
     cell = spread.iloc[0]
@@ -132,11 +134,11 @@ def test_draws_stage_writes_the_documented_tables(robot_cache, tmp_path):
                  & (runs.distractors == cell.distractors)]
     y = frame.pivot(index="draw", columns="seed", values="mean_reward").to_numpy()
     c = crossed_components(y)
-    assert (cell.ci_low, cell.ci_high, cell.draw_sd) == pytest.approx(  # runs.csv is rounded
+    assert (cell.ci_low, cell.ci_high, cell.draw_sd) == pytest.approx(  # the csvs are rounded
         (c.low, c.high, c.draw_sd), rel=1e-4)
-    layers = output.tables["layers"]
+    layers = pd.read_csv(out / "layers.csv")
     assert set(layers.layer) == {"behaviour (grasp)", "perception (paper)"}
     assert (layers.groupby("layer").draw.apply(sorted) == pd.Series(
         [list(range(p.draws))] * 2, index=["behaviour (grasp)", "perception (paper)"])).all()
-    reading = (tmp_path / "draws" / "reading.md").read_text()
+    reading = (out / "reading.md").read_text()
     assert "grasping, paper regime (±3 cm), trpo" in reading

@@ -16,7 +16,6 @@ import signal
 import subprocess
 import sys
 import time
-from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -187,16 +186,19 @@ def test_killed_reproduction_resumes_to_identical_tables(model_cache, tmp_path, 
     proc = subprocess.Popen(dppt_command(*args, "--jobs", "2"), env=run_env(cache),
                             start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
+    def finished_trials() -> int:  # not the hidden temp file of a write the kill interrupted
+        return sum(not p.name.startswith(".") for p in trials.glob("*.pkl"))
+
     try:
         deadline = time.monotonic() + 300
-        while len(list(trials.glob("*.pkl"))) < 3:
+        while finished_trials() < 3:
             assert proc.poll() is None, "the reproduction ended before it could be killed"
             assert time.monotonic() < deadline, "no trial finished in 300 s"
             time.sleep(0.01)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the run and its loky workers
         proc.wait()
-    finished = len(list(trials.glob("*.pkl")))
+    finished = finished_trials()
     total = len(ReachingStage().plan(make_protocol("reaching", "tiny")))
     assert 3 <= finished < total
     assert not (out / "results" / "reaching" / "provenance.json").exists()
@@ -381,15 +383,6 @@ EXPECTED_OUTPUTS = {
     "behavior_study": {"family": "text/markdown", "correlations": "image/png",
                        "factors": "text/html", "reading": "text/markdown"},
 }
-#: small tiny-profile runs of each stage (one behaviour, one perception variant)
-TINY_OPTIONS = {"behavior": {"behaviors": ["grasp"]}, "perception": {"variants": ["paper"]},
-                "robot_tasks": {"tasks": ["grasp"], "perception_variants": ["paper"],
-                                "trained_in": ["robot"]},
-                "regimes": {"tasks": ["grasp"], "placements": ["fixed", "whole_region"],
-                            "max_kls": [0.01]},
-                "draws": {"policy_searches": ["trpo"], "tasks": ["grasp"], "regimes": ["paper"]},
-                "behavior_study": {"latent_dims": [2], "draws": 1, "linear_latent_dims": [2],
-                                   "region_areas": [1.0, 0.25], "init_stds": [1.0]}}
 
 
 def tagged_outputs(nb, tag: str) -> list[dict]:
@@ -399,15 +392,14 @@ def tagged_outputs(nb, tag: str) -> list[dict]:
 
 
 @needs_reaching
-def test_tiny_reproduction_writes_notebooks_reports_and_index(cache, tmp_path):
+def test_tiny_reproduction_writes_notebooks_reports_and_index(tiny_reproduction):
+    """conftest's shared tiny reproduction: every stage's notebook, report and the index."""
     import nbformat
 
-    from dppt.reproduce import reproduce
-
-    out = tmp_path / "out"
+    out, record, caught = tiny_reproduction
     skipping = any(s.missing() for s in STAGES.values())
-    with pytest.warns(RuntimeWarning, match="skipping stage") if skipping else nullcontext():
-        record = reproduce("tiny", out=out, progress=False, stage_knobs=TINY_OPTIONS)
+    assert skipping == any(issubclass(w.category, RuntimeWarning)
+                           and "skipping stage" in str(w.message) for w in caught)
     ran = [name for name in STAGES if name in record["stages"]]
     assert ran == [n for n in STAGES if not STAGES[n].missing()]
     assert set(record["skipped"]) == {n for n in STAGES if STAGES[n].missing()}
