@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from dppt.io import REPO_ROOT, write_artefact
+from dppt.io import REPO_ROOT, TEMP_PATTERN, write_artefact
 from dppt.protocols import make_protocol
 from dppt.reproduce import STAGES, run_stage
 from dppt.reproduce.stages import ReachingStage
@@ -186,8 +186,9 @@ def test_killed_reproduction_resumes_to_identical_tables(model_cache, tmp_path, 
     proc = subprocess.Popen(dppt_command(*args, "--jobs", "2"), env=run_env(cache),
                             start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
-    def finished_trials() -> int:  # not the hidden temp file of a write the kill interrupted
-        return sum(not p.name.startswith(".") for p in trials.glob("*.pkl"))
+
+    def finished_trials() -> int:  # not the temp file of a write the kill interrupted
+        return sum(not TEMP_PATTERN.match(p.name) for p in trials.glob("*.pkl"))
 
     try:
         deadline = time.monotonic() + 300
