@@ -115,8 +115,8 @@ def test_draws_stage_writes_the_documented_tables(tiny_reproduction):
     """The draws stage of conftest's shared tiny reproduction (trpo, grasp, paper regime)."""
     from dppt.reproduce import STAGES
 
-    if STAGES["draws"].missing():
-        pytest.skip(f"draws stage: {STAGES['draws'].missing()}")
+    if reason := STAGES["draws"].missing():
+        pytest.skip(f"draws stage: {reason}")
     out = tiny_reproduction[0] / "results" / "draws"
     files = sorted(p.name for p in out.iterdir())
     assert files == sorted(["config.json", "provenance.json", "runs.csv", "per_draw.csv",
