@@ -177,13 +177,28 @@ def test_the_family_and_its_trials(model_cache):
     assert len({t.key for t in shared}) == 2 * 2 * p.trials
 
 
-def test_a_shared_trial_records_the_models_table1_records(model_cache, monkeypatch):
+@pytest.fixture(scope="module")
+def study_run(model_cache, tmp_path_factory):
+    """The tiny study with ``KNOBS`` run once in a cache of its own: ``(cache, out, output)``."""
+    from dppt.reproduce.runner import run_stage
+
+    root = tmp_path_factory.mktemp("behavior_study")
+    shutil.copytree(model_cache, root / "cache")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DPPT_CACHE", str(root / "cache"))
+        output = run_stage("behavior_study", "tiny", out=root / "out", jobs=1, progress=False,
+                           **KNOBS)
+    return root / "cache", root / "out", output
+
+
+def test_a_shared_trial_records_the_models_table1_records(study_run, monkeypatch):
     """A Table I trial the study shares is dispatched with the same model digests as the
-    reaching stage's, so neither stage mistakes the other's record for a stale one."""
+    reaching stage's, so neither stage mistakes the other's record for a stale one; so is a
+    trial of a VAE the study trained itself."""
     from dppt.reproduce.stages import STAGES
 
-    monkeypatch.setenv("DPPT_CACHE", str(model_cache))
-    study, _ = STAGES["behavior_study"].prepare(
+    monkeypatch.setenv("DPPT_CACHE", str(study_run[0]))
+    study, extra = STAGES["behavior_study"].prepare(
         STAGES["behavior_study"].plan(make_protocol("behavior_study", "tiny", **KNOBS)))
     reaching, _ = STAGES["reaching"].prepare(
         STAGES["reaching"].plan(make_protocol("reaching", "tiny")))
@@ -191,17 +206,16 @@ def test_a_shared_trial_records_the_models_table1_records(model_cache, monkeypat
     shared = [t for t in study if t.key in table1]
     assert shared and all(t.models == table1[t.key] and t.models["vae"] for t in shared)
     assert all(t.models is None for t in study if t.deps["vae"].startswith("pca-"))
+    assert all(t.models["vae"] for t in study if t.deps["vae"].startswith("vae-"))
+    assert extra["models"]["trained"] == 0  # the run trained them before recording its trials
 
 
-def test_the_stage_writes_one_row_per_model_and_per_factor_trial(model_cache, tmp_path,
-                                                                 monkeypatch):
+def test_the_stage_writes_one_row_per_model_and_per_factor_trial(study_run, monkeypatch):
     from dppt.experiments import behavior_study as study
     from dppt.reproduce.runner import run_stage
 
-    shutil.copytree(model_cache, tmp_path / "cache")
-    monkeypatch.setenv("DPPT_CACHE", str(tmp_path / "cache"))
-    out = tmp_path / "behavior_study"
-    output = run_stage("behavior_study", "tiny", out=out, jobs=1, progress=False, **KNOBS)
+    cache, out, output = study_run
+    assert output.provenance["models"]["trained"] == 3  # the three latent-2 VAEs
     models = pd.read_csv(out / "models.csv")
     assert models["model"].tolist() == ["vae_z2_b0.02", "vae_z2_b0.05", "vae_z2_b0.125",
                                         "pca_z2"]
@@ -230,3 +244,7 @@ def test_the_stage_writes_one_row_per_model_and_per_factor_trial(model_cache, tm
     assert {"measures_vs_score.png", "table.md", "reading.md"} <= {f.name for f in out.iterdir()}
     assert "| pca_z2 | pca | 2 |" in (out / "table.md").read_text()
     assert "Strongest rank correlation" in (out / "reading.md").read_text()
+    # resumable: run again, every trial (those of the VAEs it trained included) is cached
+    monkeypatch.setenv("DPPT_CACHE", str(cache))
+    again = run_stage("behavior_study", "tiny", out=out, jobs=1, progress=False, **KNOBS)
+    assert again.sweep.ran == 0 and again.sweep.cached == len(output.sweep.trials)

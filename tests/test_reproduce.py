@@ -108,6 +108,36 @@ def test_sweep_caches_each_trial_and_skips_finished_ones(tmp_path, monkeypatch):
     assert parallel.results == [0, 1, 4, 9, 16]
 
 
+def test_a_repeated_trial_runs_once_and_counts_as_cached_once_finished(tmp_path, monkeypatch):
+    from dppt.reproduce.sweep import Trial, run_trials
+
+    monkeypatch.setenv("DPPT_CACHE", str(tmp_path))
+    first = run_trials([Trial("unit", square, Square(x)) for x in (3, 3, 1)], progress=False)
+    assert first.results == [9, 9, 1] and first.ran == 3 and first.cached == 0
+    again = run_trials([Trial("unit", must_not_run, Square(x)) for x in (3, 3, 1)],
+                       progress=False)
+    assert again.results == [9, 9, 1] and again.ran == 0 and again.cached == 3
+
+
+def test_a_lone_trial_leaves_this_process_threads_as_they_were(tmp_path, monkeypatch):
+    """With two jobs and one trial to run, the trial runs here without the workers' settings:
+    the thread count the driver's next ``f_p`` training uses is unchanged."""
+    import torch
+
+    from dppt.reproduce.sweep import Trial, run_trials
+
+    monkeypatch.setenv("DPPT_CACHE", str(tmp_path))
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        result = run_trials([Trial("unit", square, Square(5))], jobs=2, progress=False)
+        after = torch.get_num_threads(), os.environ.get("OMP_NUM_THREADS")
+    finally:
+        torch.set_num_threads(threads)
+    assert result.results == [25] and after == (2, None)
+
+
 def test_sweep_rejects_a_trial_file_of_another_config(tmp_path, monkeypatch):
     from dppt.reproduce.sweep import Trial, run_trials
 

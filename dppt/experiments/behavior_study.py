@@ -24,7 +24,7 @@ from typing import Any
 import pandas as pd
 
 from dppt.behavior.measures import MeasureConfig
-from dppt.behavior.model import BehaviorModel, behavior_model, load_behavior
+from dppt.behavior.model import BehaviorModel, behavior_model
 from dppt.experiments import reaching
 from dppt.protocols import PAPER_ALGORITHMS, BehaviorStudyProtocol, make_protocol
 from dppt.stats import rank_correlation, slope_interval, t_interval
@@ -71,12 +71,6 @@ def describe(name: str, spec: BehaviorModel) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------------------- trials
-def train(spec: BehaviorModel) -> dict[str, Any]:
-    """Train (or load) one behaviour model in this process: the stage's parallel warm-up."""
-    _, info = load_behavior(spec, progress=False)
-    return {"key": info["key"], "trained": info["trained"]}
-
-
 def measure_configs(protocol: BehaviorStudyProtocol) -> list[MeasureConfig]:
     """One :class:`~dppt.behavior.measures.MeasureConfig` per model of :func:`family`."""
     p = protocol
@@ -297,4 +291,4 @@ __all__ = ["MEASURES", "PAPER_TRPO_NOVEL", "REFERENCE", "correlations",
            "describe", "evaluation_frame", "factor_configs", "factors_summary",
            "factors_table", "family", "family_table", "measure_configs",
            "models_table", "reach_configs", "reading", "score_column", "scores_table",
-           "train", "variant_of"]
+           "variant_of"]

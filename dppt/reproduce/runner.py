@@ -139,7 +139,7 @@ def run_stage(name: str, profile: str = "paper", out: str | Path | None = None, 
     jobs = 1 if stage.serial and backend == "loky" else jobs
     set_progress(progress and jobs == 1 and backend == "loky")
     try:
-        trials, extra = stage.prepare(trials, progress and jobs == 1)
+        trials, extra = stage.prepare(trials, progress, jobs, backend, ray_address)
         extra |= stage.precompute(trials, jobs, backend, ray_address, progress)
         sweep = run_trials(trials, jobs, backend, progress, f"{name} trials", ray_address)
     finally:

@@ -8,10 +8,11 @@ Table II run, data-efficiency run and diagnosis measurement), ``regimes`` (per r
 reaching cell), ``draws`` (per training draw's layer trials and headline runs) and
 ``behavior_study`` (per behaviour model's measures, reaching trial and reaching factor). A stage
 plans :class:`~dppt.reproduce.sweep.Trial` objects (:meth:`Stage.plan`), trains or loads the
-models they load in the driver (:meth:`Stage.prepare`, which also fills ``Trial.deps`` and
-``Trial.models``), and assembles the finished trials, in plan order, into a
-:class:`StageOutput` of tables and figures (:meth:`Stage.assemble`), which :meth:`Stage.write`
-writes with ``config.json`` (:func:`write_config`) and, last, ``provenance.json``
+models they load before they run (:meth:`Stage.prepare`, which also fills ``Trial.deps`` and
+``Trial.models``; the VAEs on the workers, :func:`train_vaes`), and assembles the finished
+trials, in plan order, into a :class:`StageOutput` of tables and figures
+(:meth:`Stage.assemble`), which :meth:`Stage.write` writes with ``config.json``
+(:func:`write_config`) and, last, ``provenance.json``
 (:func:`write_provenance`: commit, protocol, machine, cache counts, timings, the sweep key
 :func:`sweep_key`, and the :func:`manifest` of every file's SHA-256 and every table's shape).
 A trial's code fingerprint (:func:`trial_code`) covers the one algorithm module it trains with.
@@ -23,7 +24,7 @@ import importlib.util
 import json
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -113,21 +114,27 @@ class Stage:
         without training anything) and provenance extras."""
         return trials, {}
 
-    def train_models(self, trials: list[Trial], progress: bool = False) -> None:
-        """Train (or load) the models the trials load, in this process, before they run."""
+    def train_models(self, trials: list[Trial], jobs: int = 1, backend: str = "loky",
+                     ray_address: str | None = None, progress: bool = False) -> dict[str, Any]:
+        """Train (or load) the models the trials load, before they run, so that their digests
+        can be recorded with the trials (:meth:`prepare`); returns provenance extras."""
+        return {}
 
     def model_files(self, trials: list[Trial]) -> list[dict[str, Path]]:
         """Per trial (with its ``deps``), the model files it loads (``{name: path}``): the
         ones :meth:`train_models` trained or loaded, whose digests the trial records."""
         return [{} for _ in trials]
 
-    def prepare(self, trials: list[Trial], progress: bool = False
+    def prepare(self, trials: list[Trial], progress: bool = False, jobs: int = 1,
+                backend: str = "loky", ray_address: str | None = None
                 ) -> tuple[list[Trial], dict[str, Any]]:
-        """:meth:`train_models`, then :meth:`dependencies`, then each trial's ``models``: the
-        digests of its :meth:`model_files`, as recorded beside them (and just verified, when
-        the models were loaded): trials ready to be dispatched."""
-        self.train_models(trials, progress)
+        """:meth:`train_models` (on ``jobs`` workers where a stage can), then
+        :meth:`dependencies`, then each trial's ``models``: the digests of its
+        :meth:`model_files`, as recorded beside them (and just verified, when the models were
+        loaded): trials ready to be dispatched, and provenance extras."""
+        trained = self.train_models(trials, jobs, backend, ray_address, progress)
         trials, extra = self.dependencies(trials)
+        extra = trained | extra
         digests: dict[Path, str | None] = {}
         ready = []
         for trial, files in zip(trials, self.model_files(trials), strict=True):
@@ -248,6 +255,31 @@ def vae_key(spec: Any) -> str:
 def vae_file(key: str) -> Path:
     """The weights file of the behaviour model of cache key ``key`` (:func:`vae_key`)."""
     return cache_dir() / "behavior" / f"{key}.pt"
+
+
+def train_vaes(stage: str, specs: Iterable[Any], jobs: int = 1, backend: str = "loky",
+               ray_address: str | None = None, progress: bool = False) -> dict[str, Any]:
+    """Train the VAEs among the behaviour-model ``specs`` that the cache lacks, ``jobs`` at a
+    time, each in a worker: a VAE always trains on one torch thread
+    (:func:`dppt.behavior.vae.train_vae`), so these are the networks a serial run trains.
+    Returns ``{"trained": n, "seconds": s}``."""
+    todo = [Trial(stage, _train_behavior, s) for s in dict.fromkeys(specs)
+            if s.kind == "vae" and not vae_file(vae_key(s)).exists()]
+    start = time.perf_counter()
+    bar = tqdm(total=len(todo), desc=f"{stage} models", unit="model",
+               disable=not progress or not todo, leave=False)
+    for _ in execute_trials(todo, jobs, backend, ray_address):
+        bar.update()
+    bar.close()
+    return {"trained": len(todo), "seconds": round(time.perf_counter() - start, 3)}
+
+
+def _train_behavior(spec: Any) -> dict[str, Any]:
+    """Train (or load) one behaviour model in this process: a job of :func:`train_vaes`."""
+    from dppt.behavior.model import load_behavior
+
+    _, info = load_behavior(spec, progress=False)
+    return {"key": info["key"], "trained": info["trained"]}
 
 
 class BehaviorStage(Stage):
@@ -373,10 +405,11 @@ class ReachingStage(Stage):
         return ([replace(t, deps={"vae": key}) for t in trials],
                 {"behavior": {"behavior": "grasp", "checkpoint": key}})
 
-    def train_models(self, trials, progress=False):
+    def train_models(self, trials, jobs=1, backend="loky", ray_address=None, progress=False):
         from dppt.behavior.model import load_behavior
 
         load_behavior(trials[0].config.behavior, progress=progress)
+        return {}
 
     def model_files(self, trials):
         return [{"vae": vae_file(t.deps["vae"])} for t in trials]
@@ -473,17 +506,25 @@ class RobotTasksStage(Stage):
                 [Trial(self.name, robot_diagnostics.diagnose, c, code=diagnosis_code)
                  for c in diagnosis])
 
-    def train_models(self, trials, progress=False):
+    def train_models(self, trials, jobs=1, backend="loky", ray_address=None, progress=False):
+        """The VAEs the cache lacks train on ``jobs`` workers (:func:`train_vaes`); then the
+        ``f_p`` models train (or load) here, one after another on every core (their float
+        sums depend on the thread count, as the perception stage's ``serial`` says)."""
         from dppt.behavior.model import load_behavior
         from dppt.experiments import robot_tasks
         from dppt.perception.model import load_perception
 
-        for spec in dict.fromkeys(_behavior_spec(t.config) for t in trials):
+        start = time.perf_counter()
+        specs = list(dict.fromkeys(_behavior_spec(t.config) for t in trials))
+        vaes = train_vaes(self.name, specs, jobs, backend, ray_address, progress)
+        for spec in specs:
             load_behavior(spec, progress=progress)
         for variant, profile in dict.fromkeys(
                 (t.config.perception_variant, t.config.perception_profile) for t in trials
                 if isinstance(t.config, robot_tasks.RunConfig)):
             load_perception(variant, profile, progress)
+        return {"models": {"vaes_trained": vaes["trained"],
+                           "seconds": round(time.perf_counter() - start, 3)}}
 
     def dependencies(self, trials):
         from dppt.experiments import robot_tasks
@@ -590,8 +631,10 @@ class RobotTasksStage(Stage):
 
 
 def observed_duration(sweep: SweepResult, extra: dict[str, Any]) -> float:
-    """A robot stage's wall seconds: rendering the observations once, then the trials."""
-    return round(sweep.wall_seconds + extra.get("observations", {}).get("seconds", 0.0), 3)
+    """A robot stage's wall seconds: training (or loading) its models, rendering the
+    observations once, then the trials."""
+    return round(sweep.wall_seconds + extra.get("models", {}).get("seconds", 0.0)
+                 + extra.get("observations", {}).get("seconds", 0.0), 3)
 
 
 # ---------------------------------------------------------------------------------- regimes
@@ -676,8 +719,9 @@ class DrawsStage(RobotTasksStage):
                 for c in draws.run_configs(protocol)]
         return layers + runs
 
-    def train_models(self, trials, progress=False):
-        super().train_models([t for t in trials if _is_run(t)], progress)
+    def train_models(self, trials, jobs=1, backend="loky", ray_address=None, progress=False):
+        return super().train_models([t for t in trials if _is_run(t)], jobs, backend,
+                                    ray_address, progress)
 
     def dependencies(self, trials):
         vaes: dict[Any, str] = {}
@@ -746,7 +790,7 @@ class BehaviorStudyStage(Stage):
     model, Table I's reaching trials in each model's latent space and the reaching factors.
     A trial that is one of Table I's (today's VAE at the reference factors) is the reaching
     stage's own, so their cache is shared. The models that are not trained yet train in
-    parallel before the trials (:meth:`precompute`), one torch thread each."""
+    parallel before the trials (:meth:`train_models`), one torch thread each."""
 
     name, title, notebook = "behavior_study", \
         "What makes the behaviour layer good for policy search?", "behavior_study"
@@ -787,21 +831,11 @@ class BehaviorStudyStage(Stage):
         return [{"vae": vae_file(t.deps["vae"])} if t.deps["vae"].startswith("vae-") else {}
                 for t in trials]
 
-    def precompute(self, trials, jobs, backend, ray_address=None, progress=False):
-        """Train the VAEs that unfinished trials load and the cache lacks, ``jobs`` at a time."""
-        from dppt.experiments import behavior_study as study
-
-        specs = dict.fromkeys(_behavior_spec(t.config) for t in trials if not t.path.exists())
-        todo = [Trial(self.name, study.train, s) for s in specs
-                if s.kind == "vae" and not vae_file(vae_key(s)).exists()]
-        start = time.perf_counter()
-        bar = tqdm(total=len(todo), desc=f"{self.name} models", unit="model",
-                   disable=not progress or not todo, leave=False)
-        for _ in execute_trials(todo, jobs, backend, ray_address):
-            bar.update()
-        bar.close()
-        return {"models": {"trained": len(todo),
-                           "seconds": round(time.perf_counter() - start, 3)}}
+    def train_models(self, trials, jobs=1, backend="loky", ray_address=None, progress=False):
+        """Train the VAEs that unfinished trials load and the cache lacks, ``jobs`` at a time
+        (:func:`train_vaes`), before their digests are recorded with the trials."""
+        specs = (_behavior_spec(t.config) for t in trials if not t.path.exists())
+        return {"models": train_vaes(self.name, specs, jobs, backend, ray_address, progress)}
 
     def assemble(self, sweep, protocol, extra) -> StageOutput:
         from dppt.experiments import behavior_study as study

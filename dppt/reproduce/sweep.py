@@ -187,7 +187,7 @@ class SweepResult:
     trials: list[Trial]
     results: list[Any]
     seconds: list[float]  #: compute seconds of each trial (when it was run)
-    cached: int  #: trials found finished before this call
+    cached: int  #: trials found finished before this call (a repeated one each time)
     wall_seconds: float
 
     @property
@@ -213,8 +213,8 @@ def run_trials(trials: Sequence[Trial], jobs: int = 1, backend: str = "loky",
             todo[trial.key] = trial
         else:
             records[trial.key] = record
-    cached = len(records)
-    bar = tqdm(total=len(records) + len(todo), initial=cached, desc=desc, unit="trial",
+    cached = sum(t.key in records for t in trials)  # a repeated config counts each time
+    bar = tqdm(total=len(records) + len(todo), initial=len(records), desc=desc, unit="trial",
                disable=not progress, leave=False)
     for trial, result, seconds in execute_trials(list(todo.values()), jobs, backend,
                                                  ray_address):
@@ -229,12 +229,18 @@ def run_trials(trials: Sequence[Trial], jobs: int = 1, backend: str = "loky",
 def execute_trials(todo: list[Trial], jobs: int, backend: str, ray_address: str | None = None
                    ) -> Iterator[tuple[Trial, Any, float]]:
     """Run ``todo`` (nothing cached) and yield ``(trial, result, seconds)`` as trials finish,
-    on the chosen backend (:func:`run_trials` caches them; a stage's pre-work need not)."""
+    on the chosen backend (:func:`run_trials` caches them; a stage's pre-work need not).
+
+    A lone trial runs in this process, as with ``jobs=1`` (joblib would run it here too), and
+    without the workers' thread settings: those would outlast it here and change the networks
+    this process trains next on all cores (the ``f_p`` models, whose float sums depend on the
+    thread count; docs/design.md §10).
+    """
     if not todo:
         return
     if backend == "ray":
         yield from _execute_ray(todo, jobs, ray_address)
-    elif jobs == 1:
+    elif jobs == 1 or len(todo) == 1:
         for trial in todo:
             yield trial, *execute(trial.fn, trial.config)
     else:
