@@ -13,6 +13,8 @@ BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 # trials in parallel, one per core (results do not depend on it: docs/design.md §10)
 JOBS ?= $(shell nproc 2>/dev/null || echo 1)
+# pytest-xdist workers of make test (tests/conftest.py groups the tests; docs/design.md §10)
+TEST_WORKERS ?= 2
 
 # nbstripout keeps notebooks/*.ipynb in git without outputs (.gitattributes: filter=nbstripout).
 # Besides its defaults (outputs, execution counts, metadata.widgets, cell execution/collapsed/
@@ -42,7 +44,7 @@ clean-notebooks: $(BIN)/dppt
 
 test: $(BIN)/dppt
 	$(BIN)/ruff check dppt tests
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup
 
 # then compares the rewritten results/ with those committed at HEAD (dppt verify: writes
 # results/verification.json; make fails where they disagree, not where only the machine differs)

@@ -5,12 +5,25 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 # the tests run the tiny profile in float32, a precision every CPU computes alike
 os.environ.setdefault("DPPT_PRECISION", "float32")
+# idle OpenMP threads sleep instead of spinning: with two pytest-xdist workers on two cores,
+# a spinning torch pool starves the other worker (no result depends on it)
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from dppt.sim.kinematics import Kinematics  # noqa: E402
 from dppt.sim.tasks import make_task  # noqa: E402
+
+
+def pytest_collection_modifyitems(config, items):
+    """Groups for pytest-xdist's ``--dist loadgroup`` (``make test`` runs two workers): a
+    module's tests stay on one worker, so its module fixtures are built once, and the tests
+    that read the session's ``tiny_reproduction`` share one worker, so it is run once."""
+    for item in items:
+        group = ("tiny_reproduction" if "tiny_reproduction" in item.fixturenames
+                 else item.module.__name__)
+        item.add_marker(pytest.mark.xdist_group(group))
 
 
 @pytest.fixture(scope="session")
