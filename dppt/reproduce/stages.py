@@ -24,7 +24,7 @@ import importlib.util
 import json
 import time
 import warnings
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -266,20 +266,27 @@ def train_vaes(stage: str, specs: Iterable[Any], jobs: int = 1, backend: str = "
     todo = [Trial(stage, _train_behavior, s) for s in dict.fromkeys(specs)
             if s.kind == "vae" and not vae_file(vae_key(s)).exists()]
     start = time.perf_counter()
-    bar = tqdm(total=len(todo), desc=f"{stage} models", unit="model",
-               disable=not progress or not todo, leave=False)
-    for _ in execute_trials(todo, jobs, backend, ray_address):
-        bar.update()
-    bar.close()
+    for _ in _pre_work(todo, f"{stage} models", "model", jobs, backend, ray_address, progress):
+        pass
     return {"trained": len(todo), "seconds": round(time.perf_counter() - start, 3)}
 
 
-def _train_behavior(spec: Any) -> dict[str, Any]:
+def _train_behavior(spec: Any) -> None:
     """Train (or load) one behaviour model in this process: a job of :func:`train_vaes`."""
     from dppt.behavior.model import load_behavior
 
-    _, info = load_behavior(spec, progress=False)
-    return {"key": info["key"], "trained": info["trained"]}
+    load_behavior(spec, progress=False)
+
+
+def _pre_work(todo: list[Trial], desc: str, unit: str, jobs: int, backend: str,
+             ray_address: str | None = None, progress: bool = False) -> Iterator[Any]:
+    """The results of a stage's uncached jobs before its trials (its models, its observation
+    store), as they finish on ``jobs`` workers, with a progress bar."""
+    with tqdm(total=len(todo), desc=desc, unit=unit, disable=not progress or not todo,
+              leave=False) as bar:
+        for _, result, _ in execute_trials(todo, jobs, backend, ray_address):
+            yield result
+            bar.update()
 
 
 class BehaviorStage(Stage):
@@ -555,13 +562,10 @@ class RobotTasksStage(Stage):
         jobs_ = observations.plan_fill(needs, max(1, -(-len(needs) // (4 * jobs))))
         start, renders = time.perf_counter(), 0
         fills = [Trial("observations", observations.run_fill, job) for job in jobs_]
-        bar = tqdm(total=len(fills), desc=f"{self.name} observations", unit="job",
-                   disable=not progress or not fills, leave=False)
-        for _, result, _ in execute_trials(fills, jobs, backend, ray_address):
+        for result in _pre_work(fills, f"{self.name} observations", "job", jobs, backend,
+                               ray_address, progress):
             observations.store_entries(result["entries"])
             renders += result["renders"]
-            bar.update()
-        bar.close()
         return {"observations": {"batches": len(needs), "renders": renders,
                                  "seconds": round(time.perf_counter() - start, 3),
                                  "store": observations.usage()}}
