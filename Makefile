@@ -1,6 +1,7 @@
 # make test       -- bootstrap .venv on first use, then run the test suite
 # make reproduce  -- bootstrap .venv on first use, then regenerate every result and report and
-#                   verify them against the committed ones (dppt verify)
+#                   verify them against the committed ones (dppt verify); EXACT=0 for the
+#                   faster native compute (docs/replication.md)
 # make docs       -- bootstrap .venv on first use, then build the documentation site into site/
 #                   (mkdocs-material, --strict: a broken link or anchor fails the build)
 # make clean-notebooks -- strip outputs from notebooks/*.ipynb (the nbstripout git filter that
@@ -46,10 +47,17 @@ test: $(BIN)/dppt
 	$(BIN)/ruff check dppt tests
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup
 
+# EXACT=1 (default) computes in the reference's class (float32, every library capped to AVX2:
+# the committed results byte for byte on any x86-64 CPU with AVX2); EXACT=0 computes natively
+# (bf16 where the CPU has it, the widest instruction sets: faster, another draw of each model)
+EXACT ?= 1
+COMPUTE := $(if $(filter 0,$(EXACT)),native,reference)
+
 # then compares the rewritten results/ with those committed at HEAD (dppt verify: writes
-# results/verification.json; make fails where they disagree, not where only the machine differs)
+# results/verification.json; make fails where they disagree, beyond the intervals and the
+# spread of the model draws, not where they are another draw: docs/replication.md)
 reproduce: $(BIN)/dppt
-	$(BIN)/dppt reproduce --profile paper --jobs $(JOBS)
+	$(BIN)/dppt reproduce --profile paper --jobs $(JOBS) --compute $(COMPUTE)
 	$(BIN)/dppt verify
 
 # the pages of docs/ (mkdocs.yml), with results/ and reports/ served beside them

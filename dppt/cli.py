@@ -21,12 +21,21 @@ import argparse
 import dataclasses
 import os
 import shlex
+import subprocess
 import sys
 import typing
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from dppt.hardware import DEVICES, PRECISIONS, set_requested
+from dppt.hardware import (
+    COMPUTE_MODES,
+    DEVICES,
+    PRECISIONS,
+    REFERENCE_CLASS,
+    in_reference_environment,
+    reference_environment,
+    set_requested,
+)
 from dppt.io import StorageError
 from dppt.protocols import PROFILE_NAMES, knob_types, protocol_class
 
@@ -158,6 +167,7 @@ def _reproduce(args: argparse.Namespace) -> int:
                "--backend", args.backend]
     command += ["--device", args.device] if args.device else []
     command += ["--precision", args.precision] if args.precision else []
+    command += ["--compute", args.compute] if args.compute != "native" else []
     command += ["--only", *args.only] if args.only else []
     command += ["--out", args.out] if args.out else []
     command += ["--no-reports"] if args.no_reports else []
@@ -204,7 +214,11 @@ def _verify(args: argparse.Namespace) -> int:
         return 2
     print(format_report(record))
     print(f"wrote {written}")
-    return exit_status(record)
+    status = exit_status(record, args.expect)
+    if status and record["agrees"]:
+        print(f"dppt verify: --expect {args.expect}: the outcome is {record['outcome']!r}",
+              file=sys.stderr)
+    return status
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -245,6 +259,12 @@ def _execution(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--precision", choices=PRECISIONS, default=None,
                         help="auto (bf16 where the device has it natively), float32 or bf16 "
                              "(default $DPPT_PRECISION, else auto)")
+    parser.add_argument("--compute", choices=COMPUTE_MODES, default="native",
+                        help="native: the libraries' widest instruction sets (fast); "
+                             f"reference: compute in the reference's class ({REFERENCE_CLASS}: "
+                             "float32, torch, oneDNN, MKL and numpy capped to AVX2), which "
+                             "regenerates the committed results byte for byte on any x86-64 "
+                             "CPU with AVX2 (default native; make reproduce: reference)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -292,6 +312,11 @@ def build_parser() -> argparse.ArgumentParser:
     ver.add_argument("--min-agreement", type=float, default=None, metavar="X",
                      help="the share of an output's cells that must agree, in [0, 1] "
                           "(default 0.9, dppt.analysis.verify.MIN_AGREEMENT)")
+    ver.add_argument("--expect", choices=("identical", "agrees within intervals"),
+                     default=None, help="identical: exit 1 unless every compared table equals "
+                                        "the reference's byte for byte (a run in the "
+                                        "reference's compute class); default: exit 1 only "
+                                        "where they disagree")
     ver.set_defaults(func=_verify)
     bench = sub.add_parser("bench", help="speed and sim-to-robot gap benchmarks")
     bench.add_argument("--quick", action="store_true", help="smaller batches")
@@ -303,8 +328,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def in_reference_class(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    """``--compute reference``: run this command again in a child process whose environment caps
+    every library to the reference's class (:func:`dppt.hardware.reference_environment`; the caps
+    act only when torch and numpy are first imported, which this process has done), and return
+    its exit status; 2 where this CPU or the flags cannot compute in that class."""
+    try:
+        if args.precision not in (None, "auto", "float32") or args.device == "cuda":
+            raise ValueError(f"--compute reference computes in {REFERENCE_CLASS}, not with "
+                             f"--precision {args.precision} --device {args.device}")
+        env = reference_environment()
+    except ValueError as err:
+        print(f"dppt: error: {err}", file=sys.stderr)
+        return 2
+    print(f"dppt: computing in the reference's class, {REFERENCE_CLASS} (--compute reference)",
+          file=sys.stderr)
+    return subprocess.run([sys.executable, "-m", "dppt.cli", *argv], env=env,
+                          check=False).returncode
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    if getattr(args, "compute", "native") == "reference" and not in_reference_environment():
+        return in_reference_class(args, argv)
     if hasattr(args, "device"):
         try:  # before any work, inherited by workers and notebook kernels
             set_requested(args.device, args.precision)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import os
 from contextlib import nullcontext
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # torch is imported where it is used: the CLI's parser needs none of it
@@ -118,5 +119,115 @@ def set_requested(device: str | None, precision: str | None) -> None:
         os.environ[PRECISION_ENV] = precision
 
 
-__all__ = ["DEVICES", "PRECISIONS", "Hardware", "bf16_supported", "requested", "resolve",
-           "set_requested"]
+# -------------------------------------------------------------------------- compute classes
+#: instruction-set levels, narrowest first (a library runs at the lower of the CPU's and its cap)
+ISA_LEVELS = ("DEFAULT", "AVX2", "AVX512")
+#: the libraries whose kernels decide a result's last bits on an x86-64 CPU, and the variable
+#: that caps each (read when the library is first imported or first computes)
+ISA_CAPS = {"aten": "ATEN_CPU_CAPABILITY", "onednn": "ONEDNN_MAX_CPU_ISA",
+            "mkl": "MKL_ENABLE_INSTRUCTIONS", "numpy": "NPY_DISABLE_CPU_FEATURES"}
+#: the compute class of the committed reference: float32 on the CPU, every library at AVX2
+REFERENCE_CLASS = "cpu/float32/AVX2"
+#: what makes an x86-64 CPU with AVX2 or wider compute in :data:`REFERENCE_CLASS`: float32,
+#: and torch's ATen, oneDNN, MKL and numpy dispatch capped to AVX2 (docs/replication.md,
+#: *Compute classes*). Set before torch and numpy are imported (:func:`reference_environment`).
+REFERENCE_ENV = {PRECISION_ENV: "float32", "ATEN_CPU_CAPABILITY": "avx2",
+                 "ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2",
+                 "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR"}
+#: ``dppt reproduce --compute``: the libraries as they come (``native``) or capped to the
+#: reference's class (``reference``, the exact mode)
+COMPUTE_MODES = ("native", "reference")
+
+
+def _level(value: str, cpu: str) -> str:
+    """The ISA level a cap's ``value`` allows on a CPU of level ``cpu`` (unset: ``cpu``)."""
+    value = value.strip().upper()
+    cap = ("AVX512" if value.startswith("AVX512") else "AVX2" if value.startswith("AVX2")
+           else "DEFAULT" if value else cpu)
+    return min(cap, cpu, key=ISA_LEVELS.index)
+
+
+@lru_cache(maxsize=1)
+def instruction_sets() -> dict[str, str]:
+    """The widest vector ISA (:data:`ISA_LEVELS`) each library of :data:`ISA_CAPS` computes with
+    in this process: torch's own report for ATen, numpy's dispatch table for numpy, the CPU's
+    level (``/proc/cpuinfo``) lowered by ``$ONEDNN_MAX_CPU_ISA`` / ``$MKL_ENABLE_INSTRUCTIONS``
+    for the two libraries that report none. Read once: the caps act when a library loads."""
+    import numpy as np
+    import torch
+
+    from dppt.io import cpu_isa
+
+    cpu = cpu_isa()
+    aten = torch.backends.cpu.get_cpu_capability().upper()
+    try:
+        features = np.__dict__["_core"]._multiarray_umath.__cpu_features__
+    except (KeyError, AttributeError):  # numpy 1.x
+        from numpy.core._multiarray_umath import __cpu_features__ as features
+    numpy_level = ("AVX512" if features.get("X86_V4", features.get("AVX512_SKX"))
+                   else "AVX2" if features.get("AVX2") else "DEFAULT")
+    onednn = os.environ.get("ONEDNN_MAX_CPU_ISA", os.environ.get("DNNL_MAX_CPU_ISA", ""))
+    return {"aten": aten if aten in ISA_LEVELS else "DEFAULT",
+            "onednn": _level(onednn, cpu),
+            "mkl": _level(os.environ.get("MKL_ENABLE_INSTRUCTIONS", ""), cpu),
+            "numpy": min(numpy_level, cpu, key=ISA_LEVELS.index)}
+
+
+def compute_class(hardware: Hardware | None = None) -> str:
+    """The class of machines that compute this process's results bit for bit:
+    ``device/precision/ISA``, e.g. ``cpu/float32/AVX2`` (:data:`REFERENCE_CLASS`) or
+    ``cpu/bf16/AVX512``. The ISA is the libraries' common level (:func:`instruction_sets`), or
+    ``mixed(aten=…,onednn=…,mkl=…,numpy=…)`` when they differ (a partial cap is its own class).
+
+    Measured (docs/replication.md): float32 on an AVX-512 CPU is another draw than float32 on
+    an AVX2 one, and capping all four libraries makes the AVX-512 CPU compute the AVX2 one's
+    bytes. ``hardware`` defaults to :func:`resolve`.
+    """
+    hw = hardware or resolve()
+    levels = instruction_sets()
+    isa = (next(iter(set(levels.values()))) if len(set(levels.values())) == 1 else
+           "mixed(" + ",".join(f"{k}={v}" for k, v in levels.items()) + ")")
+    return f"{hw.device}/{hw.precision}/{isa}"
+
+
+def compute_key(hardware: Hardware | None = None) -> tuple[str, ...]:
+    """The compute class as parts of a cache key: none in :data:`REFERENCE_CLASS`, so the keys
+    of models and trials made before the class entered them are the reference's, and
+    ``(compute_class(),)`` in every other class, so two classes never share a model or a trial.
+    """
+    name = compute_class(hardware)
+    return () if name == REFERENCE_CLASS else (name,)
+
+
+def reference_environment(environ: dict[str, str] | None = None) -> dict[str, str]:
+    """``environ`` (default ``os.environ``) with :data:`REFERENCE_ENV` set: the environment in
+    which a new process computes in the reference's class. A ValueError on a CPU that cannot
+    (not x86-64, or without AVX2), or when ``$DPPT_PRECISION`` or ``$DPPT_DEVICE`` asks for
+    another class."""
+    import platform
+
+    from dppt.io import cpu_isa
+
+    env = dict(os.environ if environ is None else environ)
+    if platform.machine().lower() not in ("x86_64", "amd64") or cpu_isa() == "DEFAULT":
+        raise ValueError(f"the reference's class ({REFERENCE_CLASS}) needs an x86-64 CPU with "
+                         f"AVX2; this is {platform.machine()} at {cpu_isa()}: use --compute "
+                         "native and compare by intervals (dppt verify)")
+    if env.get(PRECISION_ENV, "auto") not in ("auto", "float32"):
+        raise ValueError(f"--compute reference computes in float32, but ${PRECISION_ENV} is "
+                         f"{env[PRECISION_ENV]!r}")
+    if env.get(DEVICE_ENV, "auto") == "cuda":
+        raise ValueError(f"--compute reference computes on the CPU, but ${DEVICE_ENV} is cuda")
+    return env | REFERENCE_ENV | {DEVICE_ENV: "cpu"}
+
+
+def in_reference_environment(environ: dict[str, str] | None = None) -> bool:
+    """Whether ``environ`` (default ``os.environ``) already holds every cap of the reference."""
+    env = os.environ if environ is None else environ
+    return all(env.get(k) == v for k, v in REFERENCE_ENV.items())
+
+
+__all__ = ["COMPUTE_MODES", "DEVICES", "ISA_CAPS", "PRECISIONS", "REFERENCE_CLASS",
+           "REFERENCE_ENV", "Hardware", "bf16_supported", "compute_class", "compute_key",
+           "in_reference_environment", "instruction_sets", "reference_environment", "requested",
+           "resolve", "set_requested"]

@@ -95,8 +95,26 @@ def crossed_components(table: np.ndarray, level: float = LEVEL) -> CrossedCompon
     return CrossedComponents(mean, draw_sd, seed_sd, draw_p, mean - half, mean + half, df)
 
 
+def prediction_interval(values: Sequence[float] | np.ndarray, level: float = LEVEL
+                        ) -> tuple[float, float]:
+    """The Student-t prediction interval of *one new* value from the population of ``values``
+    (e.g. one new training draw of a layer from its measured draws): ``(centre, half-width)``,
+    ``mean ± t(level, n−1) · sd · sqrt(1 + 1/n)`` over the finite values.
+
+    ``(nan, nan)`` for fewer than two finite values; half-width 0 when they are all equal.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    values = values[np.isfinite(values)]
+    n = len(values)
+    if n < 2:
+        return float("nan"), float("nan")
+    half = float(_stats.t.ppf(0.5 + level / 2, n - 1) * values.std(ddof=1)
+                 * np.sqrt(1 + 1 / n))
+    return float(values.mean()), half
+
+
 __all__ = ["LEVEL", "CrossedComponents", "crossed_components", "difference_half_width",
-           "t_interval"]
+           "prediction_interval", "t_interval"]
 
 
 def rank_correlation(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray,

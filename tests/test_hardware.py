@@ -148,7 +148,69 @@ def test_provenance_records_the_resolved_hardware(tmp_path, monkeypatch):
     stage = get_stage("perception")
     sweep = SweepResult(trials=[], results=[], seconds=[], cached=0, wall_seconds=0.0)
     record = base_provenance(stage, make_protocol("perception", "tiny"), sweep)
-    assert record["hardware"] == {"device": resolve().device, "precision": "float32"}
+    assert {k: record["hardware"][k] for k in ("device", "precision")} == {
+        "device": resolve().device, "precision": "float32"}
+    assert record["hardware"]["compute"] == hardware.compute_class()
+    assert set(record["hardware"]["instruction_sets"]) == set(hardware.ISA_CAPS)
+
+
+def _levels(monkeypatch, **levels):
+    """Pretend the libraries compute at these instruction-set levels."""
+    monkeypatch.setattr(hardware, "instruction_sets", lambda: dict(levels))
+
+
+def test_the_compute_class_names_precision_and_instruction_set(monkeypatch):
+    _levels(monkeypatch, aten="AVX2", onednn="AVX2", mkl="AVX2", numpy="AVX2")
+    assert hardware.compute_class(Hardware("cpu", "float32")) == hardware.REFERENCE_CLASS
+    assert hardware.compute_key(Hardware("cpu", "float32")) == ()  # the reference's keys
+    assert hardware.compute_class(Hardware("cpu", "bf16")) == "cpu/bf16/AVX2"
+    _levels(monkeypatch, aten="AVX2", onednn="AVX2", mkl="AVX512", numpy="AVX512")
+    mixed = hardware.compute_class(Hardware("cpu", "float32"))
+    assert mixed == "cpu/float32/mixed(aten=AVX2,onednn=AVX2,mkl=AVX512,numpy=AVX512)"
+    assert hardware.compute_key(Hardware("cpu", "float32")) == (mixed,)
+
+
+def test_models_and_trials_of_two_compute_classes_never_share_a_key(monkeypatch):
+    from dppt.reproduce.sweep import trial_key
+
+    monkeypatch.setenv(hardware.PRECISION_ENV, "float32")
+    keys = {}
+    for isa in ("AVX2", "AVX512"):
+        _levels(monkeypatch, aten=isa, onednn=isa, mkl=isa, numpy=isa)
+        data, train = perception_model("paper", "tiny")
+        keys[isa] = (model_key(data, train)["train"], vae_model_key(behavior_model(
+            "grasp", "tiny")), trial_key("reaching", {"seed": 0}))
+    assert all(a != b for a, b in zip(keys["AVX2"], keys["AVX512"], strict=True))
+
+
+def test_level_is_the_lower_of_the_cap_and_the_cpu():
+    assert hardware._level("", "AVX512") == "AVX512"  # no cap: the CPU's
+    assert hardware._level("AVX2", "AVX512") == "AVX2"
+    assert hardware._level("avx512_core_amx", "AVX2") == "AVX2"  # a cap cannot widen
+    assert hardware._level("SSE41", "AVX512") == "DEFAULT"
+
+
+def test_the_reference_environment_caps_every_library_and_refuses_other_classes(monkeypatch):
+    monkeypatch.setattr("dppt.io.cpu_isa", lambda: "AVX512")
+    env = hardware.reference_environment({"PATH": "/bin"})
+    assert env["PATH"] == "/bin" and hardware.in_reference_environment(env)
+    assert {env[v] for v in ("ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA",
+                             "MKL_ENABLE_INSTRUCTIONS")} == {"avx2", "AVX2"}
+    assert "X86_V4" in env["NPY_DISABLE_CPU_FEATURES"] and env[hardware.PRECISION_ENV] == "float32"
+    assert not hardware.in_reference_environment({"PATH": "/bin"})
+    with pytest.raises(ValueError, match="float32"):
+        hardware.reference_environment({hardware.PRECISION_ENV: "bf16"})
+    with pytest.raises(ValueError, match="CPU"):
+        hardware.reference_environment({hardware.DEVICE_ENV: "cuda"})
+    monkeypatch.setattr("dppt.io.cpu_isa", lambda: "DEFAULT")
+    with pytest.raises(ValueError, match="AVX2"):
+        hardware.reference_environment({})
+
+
+def test_compute_reference_refuses_another_precision_before_any_work(capsys):
+    assert main(["train-behavior", "--profile", "tiny", "--compute", "reference",
+                 "--precision", "bf16"]) == 2
+    assert "reference" in capsys.readouterr().err
 
 
 def test_import_dppt_flushes_denormals_in_new_threads_too():
@@ -161,3 +223,28 @@ def test_import_dppt_flushes_denormals_in_new_threads_too():
     thread.start()
     thread.join()
     assert seen == [0.0]
+
+
+def test_compute_reference_runs_the_command_again_with_every_cap(monkeypatch):
+    import subprocess
+
+    calls = []
+    monkeypatch.setattr(subprocess, "run", lambda cmd, env, check: calls.append((cmd, env))
+                        or subprocess.CompletedProcess(cmd, 3))
+    for cap in hardware.REFERENCE_ENV:
+        monkeypatch.delenv(cap, raising=False)
+    argv = ["train-behavior", "--profile", "tiny", "--compute", "reference"]
+    assert main(argv) == 3  # the child's exit status
+    (cmd, env), = calls
+    assert cmd[1:] == ["-m", "dppt.cli", *argv] and hardware.in_reference_environment(env)
+
+
+def test_a_process_in_the_reference_environment_computes_in_the_reference_class():
+    import subprocess
+    import sys
+
+    env = hardware.reference_environment()
+    out = subprocess.run([sys.executable, "-c", "from dppt.hardware import compute_class; "
+                          "print(compute_class())"], env=env, capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == [hardware.REFERENCE_CLASS]

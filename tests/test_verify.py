@@ -81,7 +81,8 @@ def test_identical_reproduction_agrees_everywhere(sides, capsys):
     cells = (robot.groupby(["task", "placement", "attempts", "max_kl"]).ngroups
              + reaching.groupby(["n_targets", "max_kl"]).ngroups * 2)
     assert record["outputs"]["regimes"]["total"] == cells
-    assert "AGREES" in printed and "byte-identical" in printed and "table1" in printed
+    assert "IDENTICAL" in printed and "byte-identical" in printed and "table1" in printed
+    assert record["outcome"] == "identical"
     assert record["verdicts_changed"] == [] and record["same_machine"] is True
 
 
@@ -306,7 +307,8 @@ def test_the_index_shows_the_verification(sides, tmp_path):
     check(ref, rep)
     page = write_index(rep, tmp_path / "reports", runs=tmp_path / "runs").read_text()
     section = page[page.index("Verification against the reference"):]
-    assert "<table" in section[:200] and "table1" in section and "agrees" in section
+    assert "<table" in section[:200] and "table1" in section and "<b>identical</b>" in section
+    assert "computed in cpu/float32/AVX2, the reference in cpu/float32/AVX2" in section
     assert "earlier run" not in section
     prov = json.loads((rep / "reaching/provenance.json").read_text())
     prov["finished"] = "2099-01-01T00:00:00+0000"  # a newer run of the stage
@@ -351,3 +353,93 @@ def test_another_protocol_is_compared_for_information_only(sides, capsys):
     assert not record["outputs"]["table2"]["passes"] and not record["agrees"]
     assert record["replication"] is False and "seeds" in record["protocol_differs"]["robot_tasks"]
     assert status == 0 and "NOT A REPLICATION" in printed
+
+
+# ------------------------------------------------------------- another draw: the draw spread
+def _another_class(results: Path, stages=("perception", "behavior", "robot_tasks")) -> None:
+    """Make ``results``'s stages say they computed in another class (bf16 on AVX-512), as a
+    native run on such a CPU records: its layers are other training draws."""
+    for stage in stages:
+        path = results / stage / "provenance.json"
+        prov = json.loads(path.read_text())
+        prov["hardware"] |= {"precision": "bf16", "compute": "cpu/bf16/AVX512"}
+        path.write_text(json.dumps(prov))
+
+
+def _paper_p90_unknown(results: Path) -> tuple[float, float, tuple[float, ...]]:
+    """The reference's draws of the paper f_p's p90 unknown-distractor error: centre, the
+    half-width for one new draw, the draws."""
+    from dppt.stats import prediction_interval
+
+    layers = pd.read_csv(results / "draws/layers.csv")
+    draws = layers[layers.layer == "perception (paper)"].error_cm_p90_unknown.to_numpy(float)
+    return (*prediction_interval(draws), tuple(draws))
+
+
+def _set_p90_unknown(results: Path, value: float) -> None:
+    table = pd.read_csv(results / "perception/summary.csv")
+    table.loc[table.variant == "paper", "error_cm_p90_unknown"] = value
+    rewrite(results, "perception", "summary.csv", table)
+
+
+def _p90_cell(record: dict) -> dict:
+    return next(c for c in record["outputs"]["perception"]["worst"]
+                + record["outputs"]["perception"]["disagreeing"]
+                if c["cell"] == {"variant": "paper"} and c["metric"] == "error_cm_p90_unknown")
+
+
+def test_another_draw_inside_the_draw_spread_agrees_within_intervals(sides, capsys):
+    ref, rep = sides
+    centre, half, draws = _paper_p90_unknown(ref)
+    _another_class(rep)
+    inside = centre + 0.8 * half  # far beyond the fixed tolerance around the one draw
+    _set_p90_unknown(rep, inside)
+    reference = pd.read_csv(ref / "perception/summary.csv")
+    assert abs(inside - reference.error_cm_p90_unknown[0]) > tolerance(
+        "error_cm_p90_unknown", reference.error_cm_p90_unknown[0])
+    record, status = check(ref, rep, min_agreement=0.5)
+    cell = _p90_cell(record)
+    assert cell["rule"] == "draws" and cell["agrees"] and cell["draws"] == list(draws)
+    assert cell["centre"] == pytest.approx(centre) and cell["spread"] == pytest.approx(half)
+    assert record["outcome"] == "agrees within intervals" and status == 0
+    assert "perception" in record["draw_rule"]["stages"]
+    assert record["compute_classes"]["perception"][1] == "cpu/bf16/AVX512"
+    printed = capsys.readouterr().out
+    assert "Computed in cpu/bf16/AVX512" in printed and "prediction interval" in printed
+
+
+def test_another_draw_beyond_the_draw_spread_disagrees_and_is_named(sides, capsys):
+    ref, rep = sides
+    centre, half, _ = _paper_p90_unknown(ref)
+    _another_class(rep)
+    _set_p90_unknown(rep, centre + 1.5 * half)
+    record, status = check(ref, rep, min_agreement=1.0)
+    cell = _p90_cell(record)
+    assert cell["rule"] == "draws" and not cell["agrees"]
+    assert record["outcome"] == "disagrees" and status == 1
+    printed = capsys.readouterr().out
+    assert "paper error_cm_p90_unknown: reproduction" in printed
+    assert "outside the reference's draw spread" in printed
+
+
+def test_in_the_reference_class_a_new_value_is_judged_by_the_stated_tolerance(sides):
+    ref, rep = sides
+    centre, half, _ = _paper_p90_unknown(ref)
+    _set_p90_unknown(rep, centre + 0.8 * half)  # inside the draw spread, but same class
+    record, status = check(ref, rep, min_agreement=1.0)
+    cell = _p90_cell(record)
+    assert cell["rule"] == "interval" and not cell["agrees"] and status == 1
+    assert record["draw_rule"]["stages"] == []
+
+
+def test_expect_identical_fails_a_run_that_only_agrees_within_intervals(sides, capsys):
+    ref, rep = sides
+    record, status = check(ref, rep, expect="identical")
+    assert record["outcome"] == "identical" and status == 0
+    table = pd.read_csv(rep / "reaching/table1.csv")
+    table.loc[0, "mean_reward"] += 1e-4  # inside every interval, no longer the same bytes
+    rewrite(rep, "reaching", "table1.csv", table)
+    record, status = check(ref, rep, expect="identical")
+    assert record["outcome"] == "agrees within intervals" and record["agrees"] and status == 1
+    assert "--expect identical" in capsys.readouterr().err
+    assert check(ref, rep)[1] == 0

@@ -30,8 +30,16 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from dppt.analysis.spread import (
+    MIN_DRAWS,
+    binomial_half_width,
+    compute_class_of,
+    crossing_half_width,
+    draw_spreads,
+    leave_one_draw_out,
+)
 from dppt.io import REPO_ROOT, bytes_digest, in_checkout, workspace_root, write_json
-from dppt.stats import difference_half_width, t_interval
+from dppt.stats import difference_half_width, prediction_interval, t_interval
 
 # ------------------------------------------------------------------------------ tolerances
 MIN_AGREEMENT = 0.9  #: an output fails below this share of agreeing cells (95 % expected)
@@ -264,13 +272,23 @@ def reference_side(reference: str | Path | None = None) -> Side:
 @dataclass(frozen=True)
 class Cell:
     """One compared number: its key (with ``metric``), both values, the allowed |difference|
-    (half-width of the difference, or a tolerance) and which side lacks it (``missing``)."""
+    (half-width of the difference, or a tolerance) and which side lacks it (``missing``).
+
+    A cell judged by the reference's draws (:func:`dppt.analysis.spread.draw_spreads`) also has
+    ``draws``, their values, ``centre``, their mean, and ``spread``, the half-width of the 95 %
+    prediction interval of one new draw: it agrees when ``|reproduction − centre| <= spread``,
+    or when ``|diff| <= allowed`` as a rerun of the reference's own draw would (a new draw
+    varies at least as much as its seeds; three draws can underestimate that).
+    """
 
     key: Key
     reference: float
     reproduction: float
     allowed: float
     missing: str | None = None
+    centre: float | None = None
+    spread: float | None = None
+    draws: tuple[float, ...] | None = None
 
     @property
     def diff(self) -> float:
@@ -283,20 +301,38 @@ class Cell:
 
     @property
     def ratio(self) -> float:
-        """``|diff| / allowed`` (0 for equal values, inf for a missing or one-sided NaN cell)."""
+        """``|diff| / allowed``, or for a cell judged by draws the smaller of that and
+        ``|reproduction − centre| / spread`` (0 for equal values, inf for a missing or
+        one-sided NaN cell): at most 1 where the cell agrees."""
         diff = self.diff
-        return 0.0 if diff == 0 else (diff / self.allowed if self.allowed > 0 else math.inf)
+        if diff == 0:
+            return 0.0
+        ratio = diff / self.allowed if self.allowed > 0 else math.inf
+        if self.spread is not None and math.isfinite(diff) and self.centre is not None:
+            distance = abs(self.reproduction - self.centre)
+            ratio = min(ratio, distance / self.spread if self.spread > 0 else math.inf)
+        return ratio
 
     @property
     def agrees(self) -> bool:
-        return self.diff <= self.allowed
+        return self.diff <= self.allowed or self.ratio <= 1
+
+    @property
+    def rule(self) -> str:
+        """``draws`` (the reference's draw spread) or ``interval`` (the cells' own intervals or a
+        tolerance)."""
+        return "interval" if self.draws is None else "draws"
 
     def record(self) -> dict[str, Any]:
-        return {"cell": {k: v for k, v in self.key if k != "metric"},
-                "metric": dict(self.key)["metric"], "reference": _finite(self.reference),
-                "reproduction": _finite(self.reproduction), "diff": _finite(self.diff),
-                "allowed": _finite(self.allowed), "ratio": _finite(self.ratio),
-                "agrees": self.agrees, "missing": self.missing}
+        record = {"cell": {k: v for k, v in self.key if k != "metric"},
+                  "metric": dict(self.key)["metric"], "reference": _finite(self.reference),
+                  "reproduction": _finite(self.reproduction), "diff": _finite(self.diff),
+                  "allowed": _finite(self.allowed), "ratio": _finite(self.ratio),
+                  "agrees": self.agrees, "missing": self.missing, "rule": self.rule}
+        if self.draws is not None:
+            record |= {"centre": _finite(self.centre), "spread": _finite(self.spread),
+                       "draws": [_finite(v) for v in self.draws]}
+        return record
 
 
 def _finite(value: float) -> float | None:
@@ -331,8 +367,15 @@ def allowed_difference(reference: tuple[float, float], reproduction: tuple[float
     return max(allowed, ROUNDING * max(1.0, abs(value) if math.isfinite(value) else 0.0))
 
 
-def compare(reference: Values, reproduction: Values) -> list[Cell]:
-    """Every cell of either side, in the reference's order then the reproduction's extra ones."""
+def compare(reference: Values, reproduction: Values,
+            draws: Mapping[Key, np.ndarray] | None = None) -> list[Cell]:
+    """Every cell of either side, in the reference's order then the reproduction's extra ones.
+
+    Every cell is allowed :func:`allowed_difference`; one with the reference's draws in
+    ``draws`` (at least :data:`dppt.analysis.spread.MIN_DRAWS` finite) may also lie anywhere in
+    the prediction interval of one new draw (:func:`dppt.stats.prediction_interval`, never
+    narrower than :data:`ROUNDING`): :class:`Cell`.
+    """
     cells = []
     for key in [*reference, *(k for k in reproduction if k not in reference)]:
         metric = dict(key)["metric"]
@@ -340,9 +383,16 @@ def compare(reference: Values, reproduction: Values) -> list[Cell]:
             missing = "reproduction" if key not in reproduction else "reference"
             cells.append(Cell(key, reference.get(key, (math.nan,))[0],
                               reproduction.get(key, (math.nan,))[0], 0.0, missing))
+            continue
+        allowed = allowed_difference(reference[key], reproduction[key], metric)
+        values = None if draws is None else draws.get(key)
+        if values is not None and np.isfinite(values).sum() >= MIN_DRAWS:
+            centre, half = prediction_interval(values)
+            cells.append(Cell(key, reference[key][0], reproduction[key][0], allowed,
+                              centre=centre, spread=max(half, ROUNDING * max(1.0, abs(centre))),
+                              draws=tuple(float(v) for v in values)))
         else:
-            cells.append(Cell(key, reference[key][0], reproduction[key][0],
-                              allowed_difference(reference[key], reproduction[key], metric)))
+            cells.append(Cell(key, reference[key][0], reproduction[key][0], allowed))
     return cells
 
 
@@ -422,11 +472,15 @@ BUDGETS: dict[str, Callable[[pd.Series], Any]] = {
 
 
 def efficiency(side: Side) -> Values | None:
-    """The data-efficiency summary per (task, policy_search), each result column a cell: the
-    attempts to the paper's score and seeds reaching it (no interval: :func:`tolerance`), and
-    mean rewards (``at_180``, ``best_mean_reward``, ``final``) with their interval over seeds:
-    the summary's ``<column>_ci_low``/``_ci_high`` where it has them, else the t interval at
-    that budget over the seeds of ``efficiency.csv`` (when the stage has it)."""
+    """The data-efficiency summary per (task, policy_search), each result column a cell with its
+    spread over seeds: mean rewards (``at_180``, ``best_mean_reward``, ``final``) with the
+    summary's ``<column>_ci_low``/``_ci_high`` where it has them, else the t interval at that
+    budget over the seeds of ``efficiency.csv``; the seeds reaching the paper's score with the
+    binomial half-width of a count over seeds (:func:`dppt.analysis.spread.binomial_half_width`);
+    the attempts to it (``attempts_to_paper``, ``median_seed_attempts``) with a bootstrap over
+    the seeds of ``efficiency.csv`` (:func:`dppt.analysis.spread.crossing_half_width`; never
+    reached counts as one evaluation interval past the budget). Without ``efficiency.csv``,
+    the attempts fall back to :func:`tolerance`."""
     summary = side.table("robot_tasks", "efficiency_summary.csv")
     if summary is None:
         return None
@@ -440,13 +494,27 @@ def efficiency(side: Side) -> Values | None:
         runs = None if curve is None else curve[(curve.task == task)
                                                 & (curve.policy_search == search)]
         for metric in metrics:
+            value = float(row[metric])
             if f"{metric}_ci_low" in summary and f"{metric}_ci_high" in summary:
                 half = (row[f"{metric}_ci_high"] - row[f"{metric}_ci_low"]) / 2
+            elif metric == "seeds_reaching" and "n_seeds" in summary:
+                half = binomial_half_width(float(row[metric]), float(row["n_seeds"]))
+            elif metric in CROSSINGS and runs is not None and not runs.empty and "paper" in row:
+                step = float(np.diff(np.unique(runs.attempts)).min()) if runs.attempts.nunique(
+                    ) > 1 else float(runs.attempts.max())
+                censor = float(runs.attempts.max()) + step
+                half = crossing_half_width(runs, float(row["paper"]), censor,
+                                           per_seed=metric == "median_seed_attempts")
+                value = censor if math.isnan(value) else value
             else:
                 half = _half_at(runs, BUDGETS.get(metric))
             values[(("task", task), ("policy_search", search), ("metric", metric))] = (
-                float(row[metric]), float(half))
+                value, float(half))
     return values
+
+
+#: summary columns that are a first crossing of the paper's score (a bootstrap over seeds)
+CROSSINGS = ("attempts_to_paper", "median_seed_attempts")
 
 
 def _half_at(runs: pd.DataFrame | None, budget: Callable[[pd.Series], Any] | None) -> float:
@@ -536,7 +604,10 @@ def _summary(cells: list[Cell], source: str, min_agreement: float) -> dict[str, 
     return {"source": source, "agreed": agreed, "total": len(cells),
             "fraction": round(fraction, 4), "passes": fraction >= min_agreement,
             "missing": sum(c.missing is not None for c in cells),
-            "worst": [c.record() for c in worst]}
+            "rules": {r: sum(c.rule == r for c in cells) for r in ("draws", "interval")},
+            "worst": [c.record() for c in worst],
+            "disagreeing": [c.record() for c in sorted(cells, key=lambda c: -c.ratio)
+                            if not c.agrees]}
 
 
 def _skipped(source: str, reason: str) -> dict[str, Any]:
@@ -596,6 +667,26 @@ def _protocols(reference: Side, reproduction: Side) -> dict[str, list[str]]:
     return differ
 
 
+#: the three outcomes of a verification (``record["outcome"]``; :func:`exit_status`)
+IDENTICAL, WITHIN, DISAGREES = "identical", "agrees within intervals", "disagrees"
+
+
+def compute_classes(reference: Side, reproduction: Side) -> dict[str, list[str | None]]:
+    """Per stage on both sides, ``[reference's, reproduction's]`` compute class
+    (:func:`dppt.analysis.spread.compute_class_of`; None: not recorded)."""
+    return {stage: [compute_class_of(reference.provenance(stage)),
+                    compute_class_of(reproduction.provenance(stage))]
+            for stage in reference.stages() if stage in reproduction.stages()}
+
+
+def new_draw(classes: Mapping[str, list[str | None]], stage: str) -> bool:
+    """Whether a stage's layers are other training draws on the two sides: their compute classes
+    differ, or one side does not record its class. In one class training is deterministic, so
+    the same code gives the same draw and the cells' own intervals judge it."""
+    pair = classes.get(stage)
+    return pair is not None and (None in pair or pair[0] != pair[1])
+
+
 def verify(reproduction: Side, reference: Side, min_agreement: float = MIN_AGREEMENT
            ) -> dict[str, Any]:
     """Compare ``reproduction`` with ``reference`` cell by cell: the ``verification.json`` record.
@@ -613,6 +704,8 @@ def verify(reproduction: Side, reference: Side, min_agreement: float = MIN_AGREE
         raise ValueError(f"min_agreement must be in [0, 1], got {min_agreement!r}")
     outputs: dict[str, Any] = {}
     ref_stages, rep_stages = set(reference.stages()), set(reproduction.stages())
+    spreads = draw_spreads(reference) if "draws" in ref_stages else {}
+    classes = compute_classes(reference, reproduction)
     for name, (stage, source, read) in OUTPUTS.items():
         if stage not in ref_stages or stage not in rep_stages:
             side = "reference" if stage not in ref_stages else "reproduction"
@@ -622,7 +715,8 @@ def verify(reproduction: Side, reference: Side, min_agreement: float = MIN_AGREE
         if ref_values is None and rep_values is None:
             outputs[name] = _skipped(source, "on neither side")
             continue
-        cells = compare(ref_values or {}, rep_values or {})
+        draws = spreads.get(name) if new_draw(classes, stage) else None
+        cells = compare(ref_values or {}, rep_values or {}, draws)
         outputs[name] = _summary(cells, source, min_agreement)
     ref_claims, rep_claims = verdicts(reference), verdicts(reproduction)
     changed = []
@@ -651,7 +745,12 @@ def verify(reproduction: Side, reference: Side, min_agreement: float = MIN_AGREE
     altered = list(dict.fromkeys(reference.altered + reproduction.altered))
     agree = (all(o["passes"] for o in outputs.values()) and not changed and not altered)
     protocols = _protocols(reference, reproduction)
-    return {"outputs": outputs, "verdicts_changed": changed,
+    outcome = (IDENTICAL if identical and agree else WITHIN if agree else DISAGREES)
+    return {"outcome": outcome, "outputs": outputs, "verdicts_changed": changed,
+            "compute_classes": classes,
+            "draw_rule": {"stages": sorted(s for s in classes if new_draw(classes, s)),
+                          "cells": {n: len(c) for n, c in spreads.items()},
+                          "false_alarms": leave_one_draw_out(spreads)},
             "reference": _describe(reference), "reproduction": _describe(reproduction),
             "same_machine": not differ, "machine_differences": differ,
             "machine_unknown": unknown, "protocol_differs": protocols,
@@ -678,9 +777,42 @@ def _cell_line(name: str, cell: Mapping[str, Any]) -> str:
     def number(v: float | None) -> str:
         return "nan" if v is None else f"{v:.4g}"
 
+    if cell.get("rule") == "draws":
+        draws = ", ".join(number(v) for v in cell["draws"])
+        return (f"  {name} {where} {cell['metric']}: reproduction "
+                f"{number(cell['reproduction'])} outside the reference's draw spread "
+                f"{number(cell['centre'])} ± {number(cell['spread'])} (draws {draws}) and "
+                f"beyond its own interval, |diff| {number(cell['diff'])} > allowed "
+                f"{number(cell['allowed'])}")
     return (f"  {name} {where} {cell['metric']}: reference {number(cell['reference'])}, "
             f"reproduction {number(cell['reproduction'])}, |diff| {number(cell['diff'])} > "
             f"allowed {number(cell['allowed'])}")
+
+
+def class_notes(record: Mapping[str, Any]) -> list[str]:
+    """What the report says about the compute classes (precision and instruction set) of the two
+    sides, and which outputs were judged by the reference's draws."""
+    pairs: dict[tuple[str, str], list[str]] = {}
+    for stage, (a, b) in record.get("compute_classes", {}).items():
+        pairs.setdefault((str(b or "unrecorded"), str(a or "unrecorded")), []).append(stage)
+    notes = [f"Computed in {b}; the reference in {a} ({', '.join(stages)})."
+             for (b, a), stages in sorted(pairs.items())]
+    rule = record.get("draw_rule") or {}
+    judged = {n: o["rules"]["draws"] for n, o in record["outputs"].items()
+              if o.get("rules", {}).get("draws")}
+    if judged:
+        alarms = rule.get("false_alarms") or {}
+        notes.append("Another compute class trains other draws of the layers: "
+                     + ", ".join(f"{n} ({k} cells)" for n, k in judged.items())
+                     + " judged by the 95 % prediction interval of one new draw from the "
+                     "reference's draws (the draws stage); the other cells by their intervals "
+                     "or the stated tolerances. Leaving one draw out, the rule flags "
+                     f"{alarms.get('outside')} of the reference's {alarms.get('checks')} own "
+                     "draws.")
+    elif rule.get("stages"):
+        notes.append("Another compute class, but the reference has no draws stage: every cell "
+                     "is judged by its intervals or the stated tolerances.")
+    return notes
 
 
 def machine_notes(record: Mapping[str, Any]) -> list[str]:
@@ -736,14 +868,15 @@ def format_report(record: Mapping[str, Any]) -> str:
         lines.append("  ".join([row[0].ljust(widths[0]),
                                 *(row[i].rjust(widths[i]) for i in (1, 2, 3)), row[4]]))
     bad = [(n, c) for n, o in record["outputs"].items() if n != "claims"
-           for c in o["worst"] if not c["agrees"]]
+           for c in o.get("disagreeing", [c for c in o["worst"] if not c["agrees"]])]
     if bad:
-        lines.append("Disagreeing cells (the worst of each output):")
+        lines.append("Disagreeing cells, worst first:")
         lines += [_cell_line(n, c) for n, c in bad]
     lines += [f"Verdict changed: {c['claim']}: {c['reference']} -> {c['reproduction']}"
               for c in record["verdicts_changed"]]
     lines += [f"Altered: {a}" for a in record["altered"]]
     lines += machine_notes(record)
+    lines += class_notes(record)
     for stage, keys in sorted(record["protocol_differs"].items()):
         lines.append(f"{stage}: the reproduction ran another protocol ({', '.join(keys)}): "
                      "its cells are not expected to agree.")
@@ -751,7 +884,10 @@ def format_report(record: Mapping[str, Any]) -> str:
     if not record.get("replication", True) and not record["altered"]:
         lines.append("NOT A REPLICATION: the reproduction ran another protocol than the "
                      "reference, so its cells were compared for information only (exit 0).")
-    lines.append("AGREES: every output has at least "
+    outcome = record.get("outcome", WITHIN if record["agrees"] else DISAGREES)
+    lines.append("IDENTICAL: every compared table equals the reference's byte for byte, and no "
+                 "verdict changed." if outcome == IDENTICAL and not record["itself"] else
+                 "AGREES within intervals: every output has at least "
                  f"{100 * record['min_agreement']:.0f} % of its cells within the allowed "
                  "difference and no verdict changed." if record["agrees"] else
                  "DISAGREES: " + "; ".join(
@@ -766,17 +902,24 @@ def write_verification(record: Mapping[str, Any], path: str | Path) -> Path:
     return write_json(path, dict(record), allow_nan=False)
 
 
-def exit_status(record: Mapping[str, Any]) -> int:
-    """0 when the reproduction agrees, 1 when it does not (a machine difference alone is 0).
+def exit_status(record: Mapping[str, Any], expect: str | None = None) -> int:
+    """0 when the reproduction agrees (identical, or within intervals), 1 when it disagrees (a
+    machine difference alone is 0). ``expect="identical"`` (``dppt verify --expect identical``)
+    also makes 1 of "agrees within intervals": for a run in the reference's compute class.
 
     A reproduction of another protocol (``replication`` False: the code's defaults changed
     since the reference) is compared for information: 0 unless an output was altered.
     """
+    if expect not in (None, IDENTICAL, WITHIN):
+        raise ValueError(f"expect must be {IDENTICAL!r} or {WITHIN!r}, got {expect!r}")
     if not record.get("replication", True):
         return 1 if record["altered"] else 0
+    if expect == IDENTICAL and not (record["identical"] or record["itself"]):
+        return 1
     return 0 if record["agrees"] else 1
 
 
-__all__ = ["MIN_AGREEMENT", "OUTPUTS", "Cell", "Side", "allowed_difference", "compare", "committed",
-           "exit_status", "format_report", "locate", "reference_side",
-           "tolerance", "verify", "write_verification"]
+__all__ = ["DISAGREES", "IDENTICAL", "MIN_AGREEMENT", "OUTPUTS", "WITHIN", "Cell", "Side",
+           "allowed_difference", "class_notes", "compare", "committed", "compute_classes",
+           "exit_status", "format_report", "locate", "new_draw", "reference_side", "tolerance",
+           "verify", "write_verification"]

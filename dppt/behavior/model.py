@@ -24,7 +24,7 @@ from dppt.behavior.linear import LinearTrajectoryModel, fit_linear
 from dppt.behavior.vae import TrajectoryVAE, VAEConfig, train_vae
 from dppt.checkpoint import CorruptCheckpoint, load_checkpoint, save_checkpoint
 from dppt.fingerprint import code_fingerprint
-from dppt.hardware import resolve
+from dppt.hardware import Hardware, compute_key, resolve
 from dppt.io import cache_dir, config_hash, discard_corrupt
 from dppt.protocols import BehaviorProtocol, make_protocol, training_seed
 
@@ -67,9 +67,11 @@ def behavior_model(behavior: str, protocol: BehaviorProtocol | str = "paper",
 
 
 def model_key(spec: BehaviorModel, data_key: str | None = None) -> str:
-    """The cache key of a behaviour model: data key, kind, VAE config, training code."""
+    """The cache key of a behaviour model: data key, kind, VAE config, training code, and the
+    compute class outside the reference's (:func:`dppt.hardware.compute_key`)."""
     data = data_key or dataset_key(spec.behavior, spec.n_trajectories, spec.seed)
-    return config_hash(data, spec.kind, spec.vae, code_fingerprint(["dppt.behavior.model"]))
+    return config_hash(data, spec.kind, spec.vae, code_fingerprint(["dppt.behavior.model"]),
+                       *compute_key(Hardware(spec.vae.device, spec.vae.precision)))
 
 
 def checkpoint_stem(spec: BehaviorModel, data_key: str | None = None) -> Path:

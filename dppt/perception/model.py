@@ -20,7 +20,7 @@ import numpy as np
 
 from dppt.checkpoint import CorruptCheckpoint, read_metadata
 from dppt.fingerprint import code_fingerprint
-from dppt.hardware import resolve
+from dppt.hardware import Hardware, compute_key, resolve
 from dppt.io import CORRUPT_FILE_ERRORS, cache_dir, config_hash, discard_corrupt
 from dppt.perception.checkpoints import load_spatial_autoencoder, save_spatial_autoencoder
 from dppt.perception.dataset import DatasetConfig, PerceptionDataset, build_dataset, dataset_path
@@ -58,13 +58,20 @@ def training_code() -> str:
 
 
 def model_key(data: DatasetConfig, train: PerceptionTrainConfig) -> dict[str, str]:
-    """What a trained model depends on, computable before rendering or training anything."""
-    return {"dataset": data.key(), "train": config_hash(train, training_code())}
+    """What a trained model depends on, computable before rendering or training anything: the
+    dataset, the training config and code, and the compute class outside the reference's
+    (:func:`dppt.hardware.compute_key`; the dataset is the same in every class)."""
+    return {"dataset": data.key(),
+            "train": config_hash(train, training_code(), *_compute(train))}
+
+
+def _compute(train: PerceptionTrainConfig) -> tuple[str, ...]:
+    return compute_key(Hardware(train.device, train.precision))
 
 
 def checkpoint_stem(variant: str, config: PerceptionTrainConfig, content_hash: str) -> Path:
     """Cache location of the model trained with ``config`` on data of ``content_hash``."""
-    key = config_hash(config, content_hash, training_code())
+    key = config_hash(config, content_hash, training_code(), *_compute(config))
     return cache_dir() / "perception" / f"sae-{variant}-{key}"
 
 

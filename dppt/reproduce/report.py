@@ -32,6 +32,7 @@ from markupsafe import Markup, escape
 import dppt.analysis.tables as tables
 from dppt.analysis.claims import results_root
 from dppt.analysis.records import read_json, relative
+from dppt.analysis.spread import compute_class_of
 from dppt.io import REPO_ROOT, atomic_write, in_checkout, workspace_root
 from dppt.reproduce.runs import list_runs, runs_dir
 from dppt.reproduce.stages import STAGES
@@ -282,8 +283,10 @@ def _claims(results: Path | None, page_dir: Path) -> dict[str, Any] | None:
 
 
 def _verification(path: Path, dirs: Mapping[str, Path]) -> dict[str, Any] | None:
-    """``verification.json`` (``dppt verify``) as agreed / total per output, and the stages that
-    finished after it was written (it then shows an earlier run); None without one."""
+    """``verification.json`` (``dppt verify``) as agreed / total per output, its outcome
+    (identical, agrees within intervals, disagrees), the compute classes of both sides, and the
+    stages that finished after it was written (it then shows an earlier run); None without
+    one."""
     record = read_json(path)
     if not record or not isinstance(record.get("outputs"), dict):
         return None
@@ -294,8 +297,12 @@ def _verification(path: Path, dirs: Mapping[str, Path]) -> dict[str, Any] | None
                 for s, d in dirs.items()}
     stale = [s for s, info in record.get("reproduction", {}).get("stages", {}).items()
              if finished.get(s) not in (None, info.get("finished"))]
+    classes = sorted({(str(a), str(b)) for a, b in record.get("compute_classes", {}).values()})
+    outcome = record.get("outcome") or ("agrees" if record.get("agrees") else "disagrees")
     return {"table": Markup(pd.DataFrame(rows).to_html(index=False, border=0)),
             "agrees": record.get("agrees"), "same_machine": record.get("same_machine"),
+            "outcome": outcome, "classes": "; ".join(
+                f"computed in {b}, the reference in {a}" for a, b in classes),
             "source": record.get("reference", {}).get("source"), "path": relative(path),
             "changed": ", ".join(c.get("claim", "") for c in record.get("verdicts_changed", [])),
             "stale": stale}
@@ -328,7 +335,11 @@ def _tables(dirs: Mapping[str, Path]) -> dict[str, Markup]:
 
 
 def _stages(dirs: Mapping[str, Path], reports_dir: Path, skipped: Mapping[str, str]) -> Markup:
-    """Each stage's report link and provenance (profile, commit, trials, times) as a table."""
+    """Each stage's report link and provenance (profile, commit, compute class, trials, times)
+    as a table. The class (:func:`dppt.hardware.compute_class`) is the precision and
+    instruction set the stage computed in (``device/precision/torch capability`` for a stage
+    recorded before the class was)."""
+
     rows = []
     for stage in STAGES.values():
         prov = read_json(dirs[stage.name] / "provenance.json") or {}
@@ -337,6 +348,7 @@ def _stages(dirs: Mapping[str, Path], reports_dir: Path, skipped: Mapping[str, s
                   if (reports_dir / f"{stage.notebook}.html").exists() else "")
         rows.append({"stage": stage.name, "report": report, "profile": prov.get("profile", ""),
                      "commit": str(prov.get("git_commit", ""))[:12],
+                     "computed in": compute_class_of(prov) or "",
                      "trials": sweep.get("trials", ""), "cached": sweep.get("cached", ""),
                      "compute": _duration(sweep.get("compute_seconds")),
                      "wall": _duration(sweep.get("wall_seconds")),

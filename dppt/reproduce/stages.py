@@ -33,7 +33,7 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from dppt.fingerprint import code_fingerprint, imports
-from dppt.hardware import resolve
+from dppt.hardware import compute_class, instruction_sets, resolve
 from dppt.io import (
     atomic_write,
     cache_dir,
@@ -217,7 +217,8 @@ def write_provenance(out: Path, output: StageOutput, paths: Sequence[Path]) -> P
 
 def base_provenance(stage: Stage, protocol: Any, sweep: SweepResult) -> dict[str, Any]:
     """Provenance every stage records: commit, protocol, machine, the resolved device and
-    precision of network training (:mod:`dppt.hardware`) and the sweep's bookkeeping."""
+    precision of network training with its compute class and each library's instruction set
+    (:mod:`dppt.hardware`), and the sweep's bookkeeping."""
     return {
         "stage": stage.name,
         "git_commit": git_commit(),
@@ -227,7 +228,8 @@ def base_provenance(stage: Stage, protocol: Any, sweep: SweepResult) -> dict[str
         "reference": is_reference(protocol),
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "machine": machine(),
-        "hardware": asdict(resolve()),
+        "hardware": {**asdict(resolve()), "compute": compute_class(),
+                     "instruction_sets": instruction_sets()},
         "sweep": {"key": sweep_key(sweep.trials), "trials": len(sweep.trials),
                   "cached": sweep.cached, "ran": sweep.ran,
                   "compute_seconds": round(sum(sweep.seconds), 3),

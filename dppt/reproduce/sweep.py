@@ -31,6 +31,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
+from dppt.hardware import compute_key
 from dppt.io import (
     CorruptArtefact,
     cache_dir,
@@ -80,9 +81,12 @@ class Trial:
 
 
 def trial_key(stage: str, config: Any, deps: Any = None, code: str = "") -> str:
-    """A stable hash of a trial: stage, config type and fields, dependencies, code, format."""
+    """A stable hash of a trial: stage, config type and fields, dependencies, code, format, and
+    the compute class outside the reference's (:func:`dppt.hardware.compute_key`: a trial's
+    own numerics, numpy's and the policy's, differ between classes as a model's do)."""
     kind = f"{type(config).__module__}.{type(config).__qualname__}"
-    return config_hash("dppt-trial", TRIAL_FORMAT, stage, kind, config, deps, code)
+    return config_hash("dppt-trial", TRIAL_FORMAT, stage, kind, config, deps, code,
+                       *compute_key())
 
 
 def trials_dir(stage: str) -> Path:
