@@ -224,6 +224,13 @@ def test_hardware_differences_name_device_precision_and_isa_level():
          "CPU ISA level AVX512 there, AVX2 here"], [])
     assert hardware_differences({"hardware": made["hardware"]}, here)[1] == ["CPU ISA level"]
     assert hardware_differences({}, here) == ([], ["device", "precision", "CPU ISA level"])
+    # torch capped to AVX2 but numpy not: the same three keys, another compute class
+    mixed = "cpu/float32/mixed(aten=AVX2,onednn=AVX2,mkl=AVX2,numpy=AVX512)"
+    same = {"hardware": {"device": "cpu", "precision": "float32", "compute": mixed},
+            "machine": {"cpu_capability": "AVX2"}}
+    assert hardware_differences(same, here | {"compute": "cpu/float32/AVX2"})[0] == [
+        f"compute class {mixed} there, cpu/float32/AVX2 here"]
+    assert hardware_differences(same, here | {"compute": mixed}) == ([], [])
 
 
 def git_available(commit: str) -> bool:

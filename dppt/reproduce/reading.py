@@ -67,18 +67,20 @@ def matching_provenance(name: str, protocol: Any, out: str | Path) -> dict[str, 
 
 def hardware_here() -> dict[str, Any]:
     """What this process would compute on: the resolved ``device`` and ``precision``
-    (:func:`dppt.hardware.resolve`, as requested) and :func:`dppt.io.machine`'s CPU keys."""
-    from dppt.hardware import resolve
+    (:func:`dppt.hardware.resolve`, as requested), its compute class
+    (:func:`dppt.hardware.compute_class`) and :func:`dppt.io.machine`'s CPU keys."""
+    from dppt.hardware import compute_class, resolve
 
-    here = machine()
-    return asdict(resolve()) | {k: here.get(k) for k in ("cpu_model", "cpu_capability",
-                                                          "bf16_native")}
+    here, hardware = machine(), resolve()
+    return asdict(hardware) | {"compute": compute_class(hardware)} | {
+        k: here.get(k) for k in ("cpu_model", "cpu_capability", "bf16_native")}
 
 
 def hardware_differences(provenance: Mapping[str, Any], here: Mapping[str, Any] | None = None
                          ) -> tuple[list[str], list[str]]:
     """``(differences, unrecorded)`` between the hardware that made the outputs and ``here``
-    (default :func:`hardware_here`): device, precision and CPU ISA level, each difference as
+    (default :func:`hardware_here`): device, precision, CPU ISA level and, where both record it,
+    the compute class (which also sees numpy's and MKL's instruction sets), each difference as
     ``"precision bf16 there, float32 here"``; ``unrecorded`` names those the provenance lacks
     (outputs made before they were recorded). The CPU model alone is no difference."""
     here = hardware_here() if here is None else here
@@ -90,6 +92,9 @@ def hardware_differences(provenance: Mapping[str, Any], here: Mapping[str, Any] 
             unrecorded.append(label)
         elif made[key] != here.get(key):
             differences.append(f"{label} {made[key]} there, {here.get(key)} here")
+    if made.get("compute") and here.get("compute") and made["compute"] != here["compute"] \
+            and not differences:
+        differences.append(f"compute class {made['compute']} there, {here['compute']} here")
     return differences, unrecorded
 
 
