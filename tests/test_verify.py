@@ -443,3 +443,18 @@ def test_expect_identical_fails_a_run_that_only_agrees_within_intervals(sides, c
     assert record["outcome"] == "agrees within intervals" and record["agrees"] and status == 1
     assert "--expect identical" in capsys.readouterr().err
     assert check(ref, rep)[1] == 0
+
+
+def test_another_draw_of_a_cell_without_draws_keeps_the_stated_tolerance_and_says_so(sides,
+                                                                                     capsys):
+    ref, rep = sides
+    _another_class(rep)
+    table = pd.read_csv(rep / "perception/summary.csv")
+    table.loc[table.variant == "robust", "error_cm_none"] += 0.5  # the draws hold no robust f_p
+    rewrite(rep, "perception", "summary.csv", table)
+    record, _ = check(ref, rep)
+    cell = record["outputs"]["perception"]["disagreeing"][0]
+    assert (cell["cell"], cell["metric"]) == ({"variant": "robust"}, "error_cm_none")
+    assert cell["rule"] == "interval, no draw spread" and cell["allowed"] == pytest.approx(
+        tolerance("error_cm_none", pd.read_csv(ref / "perception/summary.csv").error_cm_none[1]))
+    assert "the reference has no draws of this cell" in capsys.readouterr().out

@@ -513,6 +513,9 @@ def efficiency(side: Side) -> Values | None:
     return values
 
 
+#: outputs whose cells depend on a trained layer's draw: in another compute class, a cell of
+#: these without a draw spread is marked :data:`NO_SPREAD`
+LAYERED = frozenset({"table2", "efficiency", "perception", "behavior", "draws"})
 #: summary columns that are a first crossing of the paper's score (a bootstrap over seeds)
 CROSSINGS = ("attempts_to_paper", "median_seed_attempts")
 
@@ -597,16 +600,27 @@ def verdicts(side: Side) -> dict[str, str] | None:
 
 
 # ---------------------------------------------------------------------------- the report
-def _summary(cells: list[Cell], source: str, min_agreement: float) -> dict[str, Any]:
+def _summary(cells: list[Cell], source: str, min_agreement: float, new_draws: bool = False
+             ) -> dict[str, Any]:
+    """An output's counts, worst cells and every disagreeing cell; with ``new_draws`` (another
+    compute class) a cell without a draw spread says so (``"rule": "interval, no draw
+    spread"``: its own interval or stated tolerance judged a value that is another draw)."""
     agreed = sum(c.agrees for c in cells)
+
+    def record(cell: Cell) -> dict[str, Any]:
+        out = cell.record()
+        if new_draws and cell.draws is None:
+            out["rule"] = NO_SPREAD
+        return out
+
     worst = sorted(cells, key=lambda c: (c.agrees, -c.ratio))[:WORST]
     fraction = agreed / len(cells) if cells else 1.0
     return {"source": source, "agreed": agreed, "total": len(cells),
             "fraction": round(fraction, 4), "passes": fraction >= min_agreement,
             "missing": sum(c.missing is not None for c in cells),
             "rules": {r: sum(c.rule == r for c in cells) for r in ("draws", "interval")},
-            "worst": [c.record() for c in worst],
-            "disagreeing": [c.record() for c in sorted(cells, key=lambda c: -c.ratio)
+            "worst": [record(c) for c in worst],
+            "disagreeing": [record(c) for c in sorted(cells, key=lambda c: -c.ratio)
                             if not c.agrees]}
 
 
@@ -667,6 +681,8 @@ def _protocols(reference: Side, reproduction: Side) -> dict[str, list[str]]:
     return differ
 
 
+#: a cell's rule in another compute class where the reference has no draws of it
+NO_SPREAD = "interval, no draw spread"
 #: the three outcomes of a verification (``record["outcome"]``; :func:`exit_status`)
 IDENTICAL, WITHIN, DISAGREES = "identical", "agrees within intervals", "disagrees"
 
@@ -715,9 +731,9 @@ def verify(reproduction: Side, reference: Side, min_agreement: float = MIN_AGREE
         if ref_values is None and rep_values is None:
             outputs[name] = _skipped(source, "on neither side")
             continue
-        draws = spreads.get(name) if new_draw(classes, stage) else None
-        cells = compare(ref_values or {}, rep_values or {}, draws)
-        outputs[name] = _summary(cells, source, min_agreement)
+        other = new_draw(classes, stage)
+        cells = compare(ref_values or {}, rep_values or {}, spreads.get(name) if other else None)
+        outputs[name] = _summary(cells, source, min_agreement, other and name in LAYERED)
     ref_claims, rep_claims = verdicts(reference), verdicts(reproduction)
     changed = []
     if ref_claims is None or rep_claims is None:
@@ -786,7 +802,9 @@ def _cell_line(name: str, cell: Mapping[str, Any]) -> str:
                 f"{number(cell['allowed'])}")
     return (f"  {name} {where} {cell['metric']}: reference {number(cell['reference'])}, "
             f"reproduction {number(cell['reproduction'])}, |diff| {number(cell['diff'])} > "
-            f"allowed {number(cell['allowed'])}")
+            f"allowed {number(cell['allowed'])}"
+            + (" (another draw, but the reference has no draws of this cell: judged by its "
+               "interval or the stated tolerance)" if cell.get("rule") == NO_SPREAD else ""))
 
 
 def class_notes(record: Mapping[str, Any]) -> list[str]:
