@@ -21,16 +21,15 @@ CASES = [("reaching", "table1.csv"), ("reaching", "evaluation.csv"), ("reaching"
 
 def signature() -> dict[str, str]:
     """What fixes the float results of a tiny run here: torch's CPU kernels, the precision (the
-    tests pin float32) and whether numpy's kernels use AVX-512. The AVX2 emulation caps torch
-    and oneDNN only, so on an AVX-512 CPU numpy still rounds differently from an AVX2 one."""
+    tests pin float32) and whether numpy dispatches to AVX-512 (its ``X86_V4`` targets, which
+    ``$NPY_DISABLE_CPU_FEATURES`` turns off: in the reference's class, an AVX-512 CPU has the
+    AVX2 signature and is held to the AVX2 rows, docs/replication.md)."""
     import torch
 
-    try:
-        from numpy._core._multiarray_umath import __cpu_features__
-    except ImportError:  # numpy < 2
-        from numpy.core._multiarray_umath import __cpu_features__
+    from dppt.hardware import instruction_sets
+
     return {"torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
-            "precision": "float32", "numpy_avx512f": bool(__cpu_features__.get("AVX512F"))}
+            "precision": "float32", "numpy_avx512f": instruction_sets()["numpy"] == "AVX512"}
 
 
 def run(out: Path, cache: Path, jobs: int, plus: bool) -> Path:
