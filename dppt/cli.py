@@ -328,7 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def in_reference_class(args: argparse.Namespace, argv: Sequence[str]) -> int:
+def _in_reference_class(args: argparse.Namespace, argv: Sequence[str]) -> int:
     """``--compute reference``: run this command again in a child process whose environment caps
     every library to the reference's class (:func:`dppt.hardware.reference_environment`; the caps
     act only when torch and numpy are first imported, which this process has done), and return
@@ -351,7 +351,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     if getattr(args, "compute", "native") == "reference" and not in_reference_environment():
-        return in_reference_class(args, argv)
+        return _in_reference_class(args, argv)
     if hasattr(args, "device"):
         try:  # before any work, inherited by workers and notebook kernels
             set_requested(args.device, args.precision)

@@ -139,6 +139,24 @@ REFERENCE_ENV = {PRECISION_ENV: "float32", "ATEN_CPU_CAPABILITY": "avx2",
 COMPUTE_MODES = ("native", "reference")
 
 
+def cpu_isa() -> str:
+    """The widest vector ISA the CPU itself offers (``AVX512``, ``AVX2`` or ``DEFAULT``), from
+    ``/proc/cpuinfo``'s flags; unlike torch's capability, no environment variable lowers it,
+    and numpy uses it (``DEFAULT`` where the flags cannot be read)."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as cpuinfo:
+            for line in cpuinfo:
+                key, sep, value = line.partition(":")
+                if sep and key.strip() == "flags":
+                    flags = set(value.split())
+                    if {"avx512f", "avx512bw", "avx512vl", "avx512dq"} <= flags:
+                        return "AVX512"
+                    return "AVX2" if "avx2" in flags else "DEFAULT"
+    except OSError:
+        pass
+    return "DEFAULT"
+
+
 def _level(value: str, cpu: str) -> str:
     """The ISA level a cap's ``value`` allows on a CPU of level ``cpu`` (unset: ``cpu``)."""
     value = value.strip().upper()
@@ -151,12 +169,10 @@ def _level(value: str, cpu: str) -> str:
 def instruction_sets() -> dict[str, str]:
     """The widest vector ISA (:data:`ISA_LEVELS`) each library of :data:`ISA_CAPS` computes with
     in this process: torch's own report for ATen, numpy's dispatch table for numpy, the CPU's
-    level (``/proc/cpuinfo``) lowered by ``$ONEDNN_MAX_CPU_ISA`` / ``$MKL_ENABLE_INSTRUCTIONS``
+    level (:func:`cpu_isa`) lowered by ``$ONEDNN_MAX_CPU_ISA`` / ``$MKL_ENABLE_INSTRUCTIONS``
     for the two libraries that report none. Read once: the caps act when a library loads."""
     import numpy as np
     import torch
-
-    from dppt.io import cpu_isa
 
     cpu = cpu_isa()
     aten = torch.backends.cpu.get_cpu_capability().upper()
@@ -206,8 +222,6 @@ def reference_environment(environ: dict[str, str] | None = None) -> dict[str, st
     another class."""
     import platform
 
-    from dppt.io import cpu_isa
-
     env = dict(os.environ if environ is None else environ)
     if platform.machine().lower() not in ("x86_64", "amd64") or cpu_isa() == "DEFAULT":
         raise ValueError(f"the reference's class ({REFERENCE_CLASS}) needs an x86-64 CPU with "
@@ -228,6 +242,6 @@ def in_reference_environment(environ: dict[str, str] | None = None) -> bool:
 
 
 __all__ = ["COMPUTE_MODES", "DEVICES", "ISA_CAPS", "PRECISIONS", "REFERENCE_CLASS",
-           "REFERENCE_ENV", "Hardware", "bf16_supported", "compute_class", "compute_key",
+           "REFERENCE_ENV", "Hardware", "bf16_supported", "compute_class", "compute_key", "cpu_isa",
            "in_reference_environment", "instruction_sets", "reference_environment", "requested",
            "resolve", "set_requested"]

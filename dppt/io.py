@@ -12,7 +12,7 @@
   in a checkout, :func:`in_checkout`; else the working directory) and :func:`cache_dir`
   (``$DPPT_CACHE``, else ``<repo>/.cache`` or the user's XDG cache directory).
 - Keys and provenance: :func:`config_hash`, :func:`git_commit`, :func:`machine`,
-  :func:`cpu_model`, :func:`cpu_isa`, :func:`library_versions`.
+  :func:`cpu_model`, :func:`library_versions`.
 """
 
 from __future__ import annotations
@@ -466,24 +466,6 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
-def cpu_isa() -> str:
-    """The widest vector ISA the CPU itself offers (``AVX512``, ``AVX2`` or ``DEFAULT``), from
-    ``/proc/cpuinfo``'s flags; unlike torch's capability, no environment variable lowers it,
-    and numpy uses it (``DEFAULT`` where the flags cannot be read)."""
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as cpuinfo:
-            for line in cpuinfo:
-                key, sep, value = line.partition(":")
-                if sep and key.strip() == "flags":
-                    flags = set(value.split())
-                    if {"avx512f", "avx512bw", "avx512vl", "avx512dq"} <= flags:
-                        return "AVX512"
-                    return "AVX2" if "avx2" in flags else "DEFAULT"
-    except OSError:
-        pass
-    return "DEFAULT"
-
-
 def machine() -> dict[str, Any]:
     """A short description of this machine for provenance records (imports torch).
 
@@ -492,12 +474,13 @@ def machine() -> dict[str, Any]:
     ``cpu_capability`` (the ISA level torch's kernels use, e.g. ``AVX2`` or ``AVX512``, as
     ``torch.backends.cpu.get_cpu_capability()`` reports it: ``$ATEN_CPU_CAPABILITY`` lowers it)
     and ``bf16_native`` (whether the CPU computes bf16 natively,
-    :func:`dppt.hardware.bf16_supported`); ``dppt verify`` reads these three keys. ``cpu_isa``
-    (:func:`cpu_isa`) is the CPU's own ISA level, which an emulation of a smaller CPU leaves.
+    :func:`dppt.hardware.bf16_supported`); ``dppt verify`` reads these three keys.
+    ``cpu_isa`` (:func:`dppt.hardware.cpu_isa`) is the CPU's own ISA level, which an emulation
+    of a smaller CPU leaves.
     """
     import torch
 
-    from dppt.hardware import bf16_supported
+    from dppt.hardware import bf16_supported, cpu_isa
 
     return {"platform": platform.platform(), "python": platform.python_version(),
             "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),

@@ -191,7 +191,7 @@ def test_level_is_the_lower_of_the_cap_and_the_cpu():
 
 
 def test_the_reference_environment_caps_every_library_and_refuses_other_classes(monkeypatch):
-    monkeypatch.setattr("dppt.io.cpu_isa", lambda: "AVX512")
+    monkeypatch.setattr("dppt.hardware.cpu_isa", lambda: "AVX512")
     env = hardware.reference_environment({"PATH": "/bin"})
     assert env["PATH"] == "/bin" and hardware.in_reference_environment(env)
     assert {env[v] for v in ("ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA",
@@ -202,7 +202,7 @@ def test_the_reference_environment_caps_every_library_and_refuses_other_classes(
         hardware.reference_environment({hardware.PRECISION_ENV: "bf16"})
     with pytest.raises(ValueError, match="CPU"):
         hardware.reference_environment({hardware.DEVICE_ENV: "cuda"})
-    monkeypatch.setattr("dppt.io.cpu_isa", lambda: "DEFAULT")
+    monkeypatch.setattr("dppt.hardware.cpu_isa", lambda: "DEFAULT")
     with pytest.raises(ValueError, match="AVX2"):
         hardware.reference_environment({})
 

@@ -19,15 +19,18 @@ the seeds (docs/replication.md, *How verify judges a cell*).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 import pandas as pd
 
 from dppt.stats import LEVEL, prediction_interval
 
-if TYPE_CHECKING:
-    from dppt.analysis.verify import Side
+
+class Side(Protocol):
+    """What the spreads read of a side of a verification (:class:`dppt.analysis.verify.Side`)."""
+
+    def table(self, stage: str, name: str) -> pd.DataFrame | None: ...
 
 Key = tuple[tuple[str, Any], ...]
 #: output name -> cell key (with its metric) -> the reference's values over its draws
