@@ -436,6 +436,11 @@ def test_expect_identical_fails_a_run_that_only_agrees_within_intervals(sides, c
     ref, rep = sides
     record, status = check(ref, rep, expect="identical")
     assert record["outcome"] == "identical" and status == 0
+    perception = pd.read_csv(rep / "perception/summary.csv")
+    perception["train_seconds"] += 60.0  # another run's timings: not compared
+    rewrite(rep, "perception", "summary.csv", perception)
+    record, status = check(ref, rep, expect="identical")
+    assert record["outcome"] == "identical" and not record["same_bytes"] and status == 0
     table = pd.read_csv(rep / "reaching/table1.csv")
     table.loc[0, "mean_reward"] += 1e-4  # inside every interval, no longer the same bytes
     rewrite(rep, "reaching", "table1.csv", table)

@@ -619,6 +619,7 @@ def _summary(cells: list[Cell], source: str, min_agreement: float, new_draws: bo
             "fraction": round(fraction, 4), "passes": fraction >= min_agreement,
             "missing": sum(c.missing is not None for c in cells),
             "rules": {r: sum(c.rule == r for c in cells) for r in ("draws", "interval")},
+            "identical": all(c.diff == 0 and c.missing is None for c in cells),
             "worst": [record(c) for c in worst],
             "disagreeing": [record(c) for c in sorted(cells, key=lambda c: -c.ratio)
                             if not c.agrees]}
@@ -712,9 +713,14 @@ def verify(reproduction: Side, reference: Side, min_agreement: float = MIN_AGREE
     "reference", "reproduction"}], "reference"/"reproduction": {"source", "commit", "stages":
     {stage: {"machine", "hardware", "git_commit", "finished", "profile"}}}, "same_machine",
     "machine_differences", "machine_unknown", "protocol_differs", "altered", "identical",
-    "itself", "agrees", ...}``. An output of a stage absent on either side is skipped (no cells,
-    it does not fail); ``agrees`` is False when an output's agreed share is below
-    ``min_agreement``, a verdict changed (or a claim is on one side only) or a file is altered.
+    "same_bytes", "itself", "agrees", "outcome", "compute_classes", "draw_rule", ...}``.
+    ``identical``: every compared cell equals the reference's exactly and no verdict changed
+    (the settings and timings columns, :data:`NOT_COMPARED`, are never compared);
+    ``same_bytes``: every compared file is byte for byte the reference's; ``outcome``:
+    :data:`IDENTICAL`, :data:`WITHIN` or :data:`DISAGREES`. An output of a stage absent on
+    either side is skipped (no cells, it does not fail); ``agrees`` is False when an output's
+    agreed share is below ``min_agreement``, a verdict changed (or a claim is on one side only)
+    or a file is altered.
     """
     if not 0 <= min_agreement <= 1:
         raise ValueError(f"min_agreement must be in [0, 1], got {min_agreement!r}")
@@ -753,7 +759,8 @@ def verify(reproduction: Side, reference: Side, min_agreement: float = MIN_AGREE
     differ, unknown = _machines(reference, reproduction)
     seen = {k for side in (reference, reproduction) for k, v in side._bytes.items()
             if v is not None and k[1] != "provenance.json"}
-    identical = all(reference.read(*k) == reproduction.read(*k) for k in seen)
+    same_bytes = all(reference.read(*k) == reproduction.read(*k) for k in seen)
+    identical = not changed and all(o.get("identical", True) for o in outputs.values())
     itself = (reference.rev is None and reproduction.rev is None
               and reference.results == reproduction.results
               and {k: Path(v).resolve() for k, v in reference.stage_dirs.items()}
@@ -771,6 +778,7 @@ def verify(reproduction: Side, reference: Side, min_agreement: float = MIN_AGREE
             "same_machine": not differ, "machine_differences": differ,
             "machine_unknown": unknown, "protocol_differs": protocols,
             "replication": not protocols, "altered": altered, "identical": identical,
+            "same_bytes": same_bytes,
             "itself": itself,
             "min_agreement": min_agreement, "agrees": agree,
             "rule": "|reproduction - reference| <= sqrt(h_ref^2 + h_rep^2), h = (ci_high - "
@@ -859,7 +867,7 @@ def format_report(record: Mapping[str, Any]) -> str:
              f"{record['reference']['source']}"]
     if record["itself"]:
         lines.append("The reproduction is the reference itself: it agrees trivially.")
-    elif record["identical"]:
+    elif record.get("same_bytes", record["identical"]):
         lines.append("The reproduction's tables are byte-identical to the reference's "
                      "(nothing was regenerated, or it was regenerated exactly).")
     rows = [("output", "agreed", "total", "share", "worst cell (|diff| / allowed)")]
@@ -903,8 +911,8 @@ def format_report(record: Mapping[str, Any]) -> str:
         lines.append("NOT A REPLICATION: the reproduction ran another protocol than the "
                      "reference, so its cells were compared for information only (exit 0).")
     outcome = record.get("outcome", WITHIN if record["agrees"] else DISAGREES)
-    lines.append("IDENTICAL: every compared table equals the reference's byte for byte, and no "
-                 "verdict changed." if outcome == IDENTICAL and not record["itself"] else
+    lines.append("IDENTICAL: every compared cell equals the reference's exactly (settings and "
+                 "timings are not compared), and no verdict changed." if outcome == IDENTICAL else
                  "AGREES within intervals: every output has at least "
                  f"{100 * record['min_agreement']:.0f} % of its cells within the allowed "
                  "difference and no verdict changed." if record["agrees"] else
