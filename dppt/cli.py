@@ -206,6 +206,17 @@ def _verify(args: argparse.Namespace) -> int:
     from dppt.analysis.verify import exit_status, format_report
     from dppt.reproduce.report import verify_reproduction
 
+    if args.reference == "paper":  # a finding, never a failure: exit 0
+        from dppt.analysis.agreement import format_agreement, verify_paper
+
+        try:
+            cells, written = verify_paper(args.dir, args.out)
+        except ValueError as err:
+            print(f"dppt verify: error: {err}", file=sys.stderr)
+            return 2
+        print(format_agreement(cells))
+        print(f"wrote {written}")
+        return 0
     try:
         record, written = verify_reproduction(args.dir, args.reference, args.out,
                                               args.min_agreement)
@@ -304,9 +315,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="the reproduction: a results folder, a clone or --out folder, a "
                           "reproduction's reports folder or a stage folder (default: this "
                           "checkout's results/, the working tree)")
-    ver.add_argument("--reference", default=None, metavar="DIR|git:REV",
+    ver.add_argument("--reference", default=None, metavar="DIR|git:REV|paper",
                      help="the reference (default git:HEAD: results/ as committed at HEAD; "
-                          "outside a checkout, ./results)")
+                          "outside a checkout, ./results); paper: every number of the "
+                          "paper's Tables I and II beside ours, tested by the paper's own "
+                          "protocol (writes paper_agreement.csv; exit 0)")
     ver.add_argument("--out", default=None, metavar="FILE",
                      help="where to write the record (default: DIR's verification.json)")
     ver.add_argument("--min-agreement", type=float, default=None, metavar="X",

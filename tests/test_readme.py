@@ -16,7 +16,7 @@ FORBIDDEN = re.compile(r"\.\./shared|\bSPEC\b|\b[Ii]ssues? #?\d+|\bissue item\b"
 
 
 #: the generated tables the README shows; the docs pages show every table
-README_BLOCKS = ("claims", "draws", "table1", "table2")
+README_BLOCKS = ("agreement", "claims", "draws", "table1", "table2")
 
 
 def test_readme_tables_are_the_committed_results():

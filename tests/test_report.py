@@ -11,7 +11,8 @@ from dppt.io import REPO_ROOT
 from dppt.reproduce.report import markdown_html, write_index
 
 #: the index's sections, in order
-SECTIONS = ("The paper's claims, reproduced?", "Verification against the reference",
+SECTIONS = ("The paper's claims, reproduced?", "Agreement with the paper, cell by cell",
+            "Verification against the reference",
             "In which regime does the paper's claim hold?",
             "Table I: simulated reaching, deterministic policies",
             "Behind Table I's gap: what makes the behaviour layer good for policy search?",
@@ -31,9 +32,10 @@ def test_the_committed_index_shows_every_section_table_and_figure(tmp_path):
     headings = re.findall(r"<h[23]>([^<]*)</h[23]>", page)
     assert [h for h in headings if h in SECTIONS] == list(SECTIONS)
     assert "not available" not in page and "<table" in page
-    # claims, verification, Table I, the behaviour study, Table II, diagnosis, efficiency,
-    # perception, behaviour, stages
-    assert page.count("<table") == 10
+    # claims, paper agreement, verification, Table I, the behaviour study, Table II, diagnosis,
+    # efficiency, perception, behaviour, stages
+    assert page.count("<table") == 11
+    assert "<td>Table I</td>" in page and "agrees with the paper" in page
     shown = {(reports / src).resolve() for src in re.findall(r'<img src="([^"]+)"', page)}
     assert shown == {p.resolve() for p in results.glob("*/*.png")}
     assert f"<code>{run['git_commit']}</code>" in page

@@ -397,6 +397,9 @@ def test_robot_tasks_assembly_and_table2_beside_the_paper(tmp_path):
     assert "ball throwing" in index and "1.58" in index and "0.61" in index
     assert "1.00 [1.00, 1.00]" in index  # ours, with the interval over 2 seeds
     assert '<img src="../results/robot_tasks/fig7_robot_curves.png"' in index
+    # the paper agreement from the seeds of this one draw: reward 1.0 on every seed, so an
+    # interval of width 0 that none of the paper's six values lies in
+    assert "Table II, whole region" in index and "0 of 6" in index
 
 
 # ------------------------------------------------------------------- notebooks and reports

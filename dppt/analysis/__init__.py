@@ -7,6 +7,8 @@ compared with the reference (docs/design.md §8, *Claims table*; §11, *Verifica
   docs and the index show them).
 * :mod:`dppt.analysis.verify` — ``dppt verify``: a reproduction against the committed
   reference, cell by cell.
+* :mod:`dppt.analysis.agreement` — the results against the paper's printed numbers, cell by
+  cell (``results/paper_agreement.csv``, ``dppt verify --reference paper``).
 * :mod:`dppt.analysis.records` — the JSON records and paths the outputs carry.
 
 It reads the files the stages wrote and imports nothing of :mod:`dppt.reproduce`, which runs

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from dppt.analysis.agreement import folder_side, paper_agreement, summary_table
 from dppt.analysis.claims import read_claims, results_root
 from dppt.analysis.records import read_json
 from dppt.analysis.tables import (
@@ -88,9 +89,11 @@ def draws_summary(spread: pd.DataFrame) -> pd.DataFrame:
 
 
 #: block name -> (stage, CSV files read, view of those frames); the claims table is
-#: ``<results>/claims.csv``, beside the stage folders (computed from them if not written yet)
+#: ``<results>/claims.csv``, beside the stage folders (computed from them if not written yet), and
+#: the paper agreement is computed from them (``dppt.analysis.agreement``)
 BLOCKS: dict[str, tuple[str, tuple[str, ...], Callable[..., pd.DataFrame]]] = {
     "claims": ("reaching", ("../claims.csv",), claims_summary),
+    "agreement": ("reaching", ("../paper_agreement.csv",), summary_table),
     "table1": ("reaching", ("table1.csv", "references.csv"), table1_beside_paper),
     "table2": ("robot_tasks", ("table2.csv",), table2_beside_paper),
     "diagnosis": ("robot_tasks", ("diagnosis.csv",), diagnosis_summary),
@@ -113,6 +116,9 @@ def block(name: str, stage_dirs: Mapping[str, Path], base: str = "") -> str:
     if name == "claims":
         results = results_root(stage_dirs) or Path(stage_dirs[stage]).parent
         frame = view(read_claims(results, stage_dirs), base)
+    elif name == "agreement":
+        results = results_root(stage_dirs) or Path(stage_dirs[stage]).parent
+        frame = view(paper_agreement(folder_side(results, stage_dirs)))
     else:
         folder = Path(stage_dirs[stage])
         check_outputs(folder, read_json(folder / "provenance.json") or {})  # as read_stage

@@ -30,6 +30,8 @@ from jinja2 import Environment, PackageLoader, StrictUndefined
 from markupsafe import Markup, escape
 
 import dppt.analysis.tables as tables
+from dppt.analysis.agreement import FILE as AGREEMENT_FILE
+from dppt.analysis.agreement import folder_side, paper_agreement, summary_table
 from dppt.analysis.claims import results_root
 from dppt.analysis.records import read_json, relative
 from dppt.analysis.spread import compute_class_of
@@ -282,6 +284,17 @@ def _claims(results: Path | None, page_dir: Path) -> dict[str, Any] | None:
     return {"rows": rows, "path": relative(path)}
 
 
+def _agreement(results: Path | None, dirs: Mapping[str, Path]) -> dict[str, Any] | None:
+    """The paper agreement's counts (:func:`dppt.analysis.agreement.summary_table`) of the stage
+    outputs, and where its cells are; None without the reaching or robot-task outputs."""
+    if not any((Path(dirs[s]) / "evaluation.csv").exists() for s in ("reaching", "robot_tasks")):
+        return None
+    home = results if results is not None else Path(dirs["reaching"]).parent
+    cells = paper_agreement(folder_side(home, dirs))
+    return {"table": Markup(summary_table(cells).reset_index().to_html(index=False, border=0)),
+            "path": relative(home / AGREEMENT_FILE)}
+
+
 def _verification(path: Path, dirs: Mapping[str, Path]) -> dict[str, Any] | None:
     """``verification.json`` (``dppt verify``) as agreed / total per output, its outcome
     (identical, agrees within intervals, disagrees), the compute classes of both sides, and the
@@ -372,8 +385,9 @@ def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
     folder holding the stage folders when they share one; none for ablations under ``runs/``).
 
     The page opens with the claims table (verdicts colour-coded, evidence linked relative to
-    the page), ``dppt verify``'s agreed / total per output when ``<results>/verification.json``
-    (else ``reports_dir/verification.json``) exists, the regime map (heatmaps, ``reading.md``, a
+    the page), the agreement with the paper per table (:mod:`dppt.analysis.agreement`), ``dppt
+    verify``'s agreed / total per output when ``<results>/verification.json`` (else
+    ``reports_dir/verification.json``) exists, the regime map (heatmaps, ``reading.md``, a
     link to ``regimes.html``); then both tables beside the paper's values, every figure, links to
     the stage reports and provenance. Figures are linked relative to the page (``../results/...``:
     they display when the page is opened from disk in a checkout and keep the page small in git),
@@ -408,7 +422,8 @@ def write_index(stage_dirs: Mapping[str, Path] | Path, reports_dir: Path,
         reports=[(f"{s.notebook}.html", s.title) for s in STAGES.values()
                  if (reports_dir / f"{s.notebook}.html").exists()],
         regimes_report=(reports_dir / "regimes.html").exists(),
-        claims=_claims(results, reports_dir), tables=_tables(dirs),
+        claims=_claims(results, reports_dir), agreement=_agreement(results, dirs),
+        tables=_tables(dirs),
         verification=_verification((results or reports_dir) / "verification.json", dirs),
         stages=_stages(dirs, reports_dir, skipped),
         runs=None if frame.empty else Markup(frame.to_html(index=False, border=0)))

@@ -407,11 +407,13 @@ def reproduce(profile: str = "paper", only: Sequence[str] | None = None, jobs: i
                                   "cached": output.sweep.cached,
                                   "out": relative(request.outs[name])}
         bar.update()
+    from dppt.analysis.agreement import write_paper_agreement
     from dppt.analysis.claims import results_root, write_claims
 
     results = results_root(request.outs)
-    if results is not None:  # the claims table (dppt.analysis.claims) from these results
+    if results is not None:  # the claims and the paper agreement (dppt.analysis) of these results
         record["claims"] = relative(write_claims(results, request.outs))
+        record["paper_agreement"] = relative(write_paper_agreement(results, request.outs))
     if reports:
         from dppt.reproduce.report import execute_notebook, export_html, write_index
 
