@@ -62,6 +62,7 @@ nav:
       - Model draws: draws.md
       - Behaviour-model study: behavior-study.md
   - Replication and verify: replication.md
+  - The setup the paper leaves unstated: unstated.md
   - Benchmarks: benchmarks.md
   - Reference:
       - Glossary: glossary.md

@@ -9,6 +9,8 @@ compared with the reference (docs/design.md §8, *Claims table*; §11, *Verifica
   reference, cell by cell.
 * :mod:`dppt.analysis.agreement` — the results against the paper's printed numbers, cell by
   cell (``results/paper_agreement.csv``, ``dppt verify --reference paper``).
+* :mod:`dppt.analysis.unstated` — the setup choices the paper leaves unstated, each with the
+  paper's sentence, today's value read from its knob, and its plausible range.
 * :mod:`dppt.analysis.records` — the JSON records and paths the outputs carry.
 
 It reads the files the stages wrote and imports nothing of :mod:`dppt.reproduce`, which runs

@@ -42,6 +42,7 @@ from dppt.analysis.tables import (
     table1_beside_paper,
     table2_beside_paper,
 )
+from dppt.analysis.unstated import unstated_table
 from dppt.io import REPO_ROOT, atomic_write, in_checkout, workspace_root
 from dppt.reproduce.runs import check_outputs
 
@@ -89,8 +90,9 @@ def draws_summary(spread: pd.DataFrame) -> pd.DataFrame:
 
 
 #: block name -> (stage, CSV files read, view of those frames); the claims table is
-#: ``<results>/claims.csv``, beside the stage folders (computed from them if not written yet), and
-#: the paper agreement is computed from them (``dppt.analysis.agreement``)
+#: ``<results>/claims.csv``, beside the stage folders (computed from them if not written yet),
+#: the paper agreement is computed from them (``dppt.analysis.agreement``), and the unstated
+#: choices read no results (``dppt.analysis.unstated``: the registry, with today's knobs)
 BLOCKS: dict[str, tuple[str, tuple[str, ...], Callable[..., pd.DataFrame]]] = {
     "claims": ("reaching", ("../claims.csv",), claims_summary),
     "agreement": ("reaching", ("../paper_agreement.csv",), summary_table),
@@ -103,6 +105,7 @@ BLOCKS: dict[str, tuple[str, tuple[str, ...], Callable[..., pd.DataFrame]]] = {
     "regimes_robot": ("regimes", ("robot.csv",), regimes_robot_summary),
     "regimes_reaching": ("regimes", ("reaching.csv",), regimes_reaching_summary),
     "draws": ("draws", ("spread.csv",), draws_summary),
+    "unstated": ("reaching", (), unstated_table),
 }
 #: rows left out of the README (they vary from run to run; the index and reports show them)
 TIMING_ROWS = ("training seconds",)
@@ -119,6 +122,8 @@ def block(name: str, stage_dirs: Mapping[str, Path], base: str = "") -> str:
     elif name == "agreement":
         results = results_root(stage_dirs) or Path(stage_dirs[stage]).parent
         frame = view(paper_agreement(folder_side(results, stage_dirs)))
+    elif name == "unstated":
+        frame = view()
     else:
         folder = Path(stage_dirs[stage])
         check_outputs(folder, read_json(folder / "provenance.json") or {})  # as read_stage
