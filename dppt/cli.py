@@ -37,7 +37,7 @@ from dppt.hardware import (
     set_requested,
 )
 from dppt.io import StorageError
-from dppt.protocols import PROFILE_NAMES, knob_types, protocol_class
+from dppt.protocols import PROFILE_NAMES, PROTOCOLS, knob_types, protocol_class
 
 #: experiment commands: (stage, help, fixed knobs)
 STAGE_COMMANDS: dict[str, tuple[str, str, dict[str, Any]]] = {
@@ -57,8 +57,7 @@ STAGE_COMMANDS: dict[str, tuple[str, str, dict[str, Any]]] = {
                                          "behaviour models against Table I's reaching in their "
                                          "latent spaces, and the reaching factors", {}),
 }
-STAGE_NAMES = ("behavior", "perception", "reaching", "robot_tasks", "regimes", "draws",
-               "behavior_study")
+STAGE_NAMES = tuple(PROTOCOLS)
 BACKENDS = ("loky", "ray")
 REUSE_HELP = ("read a stage's outputs when its output folder holds them for this protocol, "
               "whatever commit or hardware made them (the committed results included), "

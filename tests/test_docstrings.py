@@ -138,7 +138,7 @@ def test_pending_lists_existing_modules():
 
 def test_modules_are_found():
     names = {_name(p) for p in _modules()}
-    assert {"dppt/__init__.py", "dppt/fingerprint.py", "dppt/reproduce/stages.py"} <= names
+    assert {"dppt/__init__.py", "dppt/fingerprint.py", "dppt/reproduce/stages/base.py"} <= names
 
 
 @pytest.mark.parametrize("path", _modules(), ids=_name)

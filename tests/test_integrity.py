@@ -415,7 +415,7 @@ def test_a_notebook_on_a_cut_table_fails_naming_it(clean, copy, tmp_path):
     """The reaching notebook run by hand with papermill on results whose Table I was cut at a
     row boundary stops with the file's name; it draws no partial table."""
     papermill = pytest.importorskip("papermill")
-    from dppt.reproduce.report import kernel_name
+    from dppt.reproduce.notebooks import kernel_name
 
     _, out = copy
     csv = out / "table1.csv"

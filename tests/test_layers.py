@@ -68,3 +68,15 @@ def test_cli_holds_no_library_code():
               and not n.name.startswith("_")]
     assert set(public) <= {"add_knobs", "build_parser", "main"}, public
     assert not [m for m in modules() if m.endswith(".cli") and m != "dppt.cli"]
+
+
+#: the machinery's rooms stay small enough to enter (lines per module)
+MAX_LINES = 400
+SMALL_ROOMS = ("dppt/reproduce", "dppt/analysis")
+
+
+def test_the_machinery_rooms_are_small():
+    big = [f"{path.relative_to(REPO_ROOT)}: {n} lines" for room in SMALL_ROOMS
+           for path in sorted((REPO_ROOT / room).rglob("*.py"))
+           if (n := len(path.read_text().splitlines())) > MAX_LINES]
+    assert not big, f"over {MAX_LINES} lines: {big}"

@@ -21,7 +21,7 @@ import pytest
 
 from dppt.io import REPO_ROOT
 from dppt.protocols import PROTOCOLS, knob_types
-from dppt.reproduce.report import COMMON_PARAMETERS, allowed_parameters, stage_of
+from dppt.reproduce.notebooks import COMMON_PARAMETERS, allowed_parameters, stage_of
 from dppt.reproduce.runner import READING_PARAMETERS
 from dppt.reproduce.stages import STAGES
 
@@ -129,7 +129,7 @@ def test_notebook_body_reads_the_stage_through_notebook_stage(name):
     setup = next(c for c in nb.cells[2:] if c.cell_type == "code")
     assert 'os.environ.setdefault("MUJOCO_GL", "egl")' in setup.source
     assert (f'stage = notebook_stage("{name}", globals())\n'
-            "display(Markdown(stage.banner))") in setup.source  # the banner comes first
+            "display(Markdown(stage.header))") in setup.source  # the banner comes first
     assert "out = stage.out" in setup.source
     tags = [t for c in nb.cells for t in c.metadata.get("tags", [])]
     assert tags == TAGS[name]
@@ -263,7 +263,7 @@ BAD = [({"max_klx": 0.05}, r"unknown parameter\(s\) \['max_klx'\].*allowed \[.*'
 @pytest.mark.parametrize(("name", "knob"), [("reaching", "init_std"),
                                             ("regimes", "max_kls")])
 def test_non_finite_parameters_are_one_line_errors_before_a_kernel(name, knob, value):
-    from dppt.reproduce.report import check_parameters
+    from dppt.reproduce.notebooks import check_parameters
 
     with pytest.raises(ValueError) as err:
         check_parameters(name, {"profile": "tiny", knob: [value] if knob == "max_kls"
@@ -274,7 +274,7 @@ def test_non_finite_parameters_are_one_line_errors_before_a_kernel(name, knob, v
 
 @pytest.mark.parametrize("values, message", BAD)
 def test_check_parameters_rejects_before_a_kernel(values, message):
-    from dppt.reproduce.report import check_parameters
+    from dppt.reproduce.notebooks import check_parameters
 
     with pytest.raises(ValueError, match=message):
         check_parameters("reaching", {"profile": "tiny", **values})
@@ -283,7 +283,7 @@ def test_check_parameters_rejects_before_a_kernel(values, message):
 def execute(name: str, output: Path, parameters: dict, cwd: Path):
     import papermill
 
-    from dppt.reproduce.report import kernel_name
+    from dppt.reproduce.notebooks import kernel_name
 
     papermill.execute_notebook(NOTEBOOKS / f"{name}.ipynb", output, parameters=parameters,
                                kernel_name=kernel_name(), cwd=str(cwd), progress_bar=False)
@@ -329,8 +329,9 @@ def test_readme_ablation_changes_table1(tmp_path, monkeypatch, model_cache):
         assert table1 and "<table" in table1[0]["data"]["text/html"]
         shown_md = [o["data"]["text/markdown"] for c in nb.cells for o in
                     c.get("outputs", []) if "text/markdown" in o.get("data", {})]
-        banner, shown[label] = shown_md[0], shown_md[1]
+        banner, shown[label] = shown_md[0].rsplit("\n\n", 1)  # one display: the header
         assert banner.startswith("**Run now**") and str(results) in banner  # missing: run
+        assert shown[label].startswith("Profile **tiny**")
         assert str(results) in shown[label]  # read back from where it was written
         tables[label] = pd.read_csv(results / "table1.csv")
         assert set(tables[label].algorithm) == {"trpo"}

@@ -116,6 +116,24 @@ def test_outputs_made_elsewhere_are_read_not_run(elsewhere, monkeypatch):
     assert results.provenance["hardware"]["precision"] == "bf16"
 
 
+def test_the_header_is_the_banner_then_the_profile_and_the_changed_knobs(elsewhere,
+                                                                           monkeypatch):
+    """What a notebook shows first, in one display: who made the outputs, then what they are."""
+    from dppt.reproduce.outputs import StageResults
+
+    monkeypatch.setattr(runner, "run_stage", no_run)
+    results = runner.stage_results("behavior", "paper", elsewhere)
+    banner, summary = results.header.rsplit("\n\n", 1)
+    assert banner == results.banner
+    trials = results.provenance["sweep"]["trials"]
+    assert summary.startswith(f"Profile **paper**: {trials} trial(s) (")
+    assert f"`{elsewhere.resolve()}`" in summary
+    assert summary.endswith("Knobs changed from the profile's values: none.")
+    changed = {**results.provenance, "protocol": {**results.protocol, "epochs": 3}}
+    assert StageResults("behavior", elsewhere, changed).summary.endswith(
+        "Knobs changed from the profile's values: `epochs = 3`.")
+
+
 def test_missing_outputs_another_protocol_or_rerun_run(elsewhere, tmp_path, monkeypatch):
     monkeypatch.setattr(runner, "run_stage", no_run)
     with pytest.raises(Ran):  # missing
@@ -150,7 +168,7 @@ def test_matching_is_by_stage_and_protocol_only(elsewhere):
 
 
 def test_notebook_reading_parameter_is_checked_in_the_kernel_namespace():
-    from dppt.reproduce.report import declared_parameters
+    from dppt.reproduce.notebooks import declared_parameters
 
     namespace = {k: v for k, (_, v) in declared_parameters("reaching").items()}
     with pytest.raises(ValueError, match=r"'rerun' of reaching\.ipynb must be True or False"):
@@ -208,11 +226,11 @@ def test_banner_of_outputs_made_here_with_the_same_keys(tmp_path, monkeypatch):
         provenance["git_commit"] = OLD_COMMIT
         (out / "provenance.json").write_text(json.dumps(provenance))
         comparison = compare_outputs(out, here=here)
-        assert "dppt/reproduce/stages.py" in comparison.code_differs
+        assert "dppt/reproduce/stages/reaching.py" in comparison.code_differs
         assert not comparison.current
         banner = describe_outputs(out, comparison=comparison)
         assert ("- **Code:** the same trial keys, but the tables' assembly differs from "
-                "`5c5f824dee14` (") in banner and "`dppt/reproduce/stages.py`" in banner
+                "`5c5f824dee14` (") in banner and "`dppt/reproduce/stages/" in banner
 
 
 def test_hardware_differences_name_device_precision_and_isa_level():
@@ -249,7 +267,7 @@ def test_code_changes_name_the_stage_files_changed_since_the_commit():
     assert code_changes("dppt==0.1.0", ["dppt.stats"]) is None  # an installed dppt's record
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True,
                           text=True, check=True).stdout.strip()
-    files = ["dppt/__init__.py", "dppt/fingerprint.py", "dppt/reproduce/stages.py",
+    files = ["dppt/__init__.py", "dppt/fingerprint.py", "dppt/reproduce/stages",
              "dppt/reproduce/sweep.py"]
     if subprocess.run(["git", "diff", "--quiet", "HEAD", "--", *files], cwd=REPO_ROOT).returncode:
         pytest.skip("those files have uncommitted changes")
@@ -280,7 +298,7 @@ def test_a_prose_edit_is_no_code_change(tmp_path):
 def execute(name: str, output: Path, parameters: dict):
     papermill = pytest.importorskip("papermill")
     nbformat = pytest.importorskip("nbformat")
-    from dppt.reproduce.report import kernel_name
+    from dppt.reproduce.notebooks import kernel_name
 
     papermill.execute_notebook(REPO_ROOT / "notebooks" / f"{name}.ipynb", output,
                                parameters=parameters, kernel_name=kernel_name(),

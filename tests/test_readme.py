@@ -36,6 +36,15 @@ def test_docs_tables_are_the_committed_results(page):
         f"docs/{page}: its tables differ from results/: run dppt reproduce"
 
 
+#: the README is the front page, not the manual: the docs hold the rest
+README_MAX_LINES = 250
+
+
+def test_readme_is_short():
+    lines = len((REPO_ROOT / "README.md").read_text().splitlines())
+    assert lines <= README_MAX_LINES, f"README.md has {lines} lines (at most {README_MAX_LINES})"
+
+
 def test_every_table_is_on_a_docs_page():
     shown = {m.group(2) for page in pages()[1:] for m in MARKER.finditer(page.read_text())}
     assert shown == set(BLOCKS), f"not on any docs page: {sorted(set(BLOCKS) - shown)}"

@@ -341,7 +341,7 @@ def test_bad_stage_options_fail_before_any_work(options, message, tmp_path, monk
 
 
 def test_bad_notebook_parameters_fail_before_the_kernel_starts(tmp_path):
-    from dppt.reproduce.report import execute_notebook
+    from dppt.reproduce.notebooks import execute_notebook
 
     reports = tmp_path / "reports"
     with pytest.raises(ValueError, match=r"reaching.ipynb: trials must be an int, got 'three'"):

@@ -43,7 +43,7 @@ def test_the_committed_draws_give_a_spread_per_layer_metric_and_table2_cell():
     assert len(spreads["table2"]) == per_draw.groupby(
         ["task", "regime", "policy_search", "distractors"]).ngroups
     table2 = pd.read_csv(REPO_ROOT / "results/robot_tasks/table2.csv")
-    from dppt.analysis.verify import table2 as table2_cells
+    from dppt.analysis.cells import table2 as table2_cells
 
     cells = table2_cells(locate(REPO_ROOT / "results"))
     assert set(spreads["table2"]) <= set(cells)  # every draw cell is a Table II cell

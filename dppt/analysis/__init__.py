@@ -6,7 +6,9 @@ compared with the reference (docs/design.md §8, *Claims table*; §11, *Verifica
 * :mod:`dppt.analysis.tables` — the result tables beside the paper's values (the README, the
   docs and the index show them).
 * :mod:`dppt.analysis.verify` — ``dppt verify``: a reproduction against the committed
-  reference, cell by cell.
+  reference, cell by cell, and its report; it reads the two sides
+  (:mod:`~dppt.analysis.sides`) and their cells (:mod:`~dppt.analysis.cells`) and compares
+  them (:mod:`~dppt.analysis.compare`).
 * :mod:`dppt.analysis.agreement` — the results against the paper's printed numbers, cell by
   cell (``results/paper_agreement.csv``, ``dppt verify --reference paper``).
 * :mod:`dppt.analysis.unstated` — the setup choices the paper leaves unstated, each with the

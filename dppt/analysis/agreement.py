@@ -29,8 +29,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats as _stats
 
-from dppt.analysis import verify
-from dppt.analysis.claims import PLACEMENT_NAMES, TASK_LABELS, UNKNOWN_MIN_NONE
+from dppt.analysis import sides
+from dppt.analysis.evidence import PLACEMENT_NAMES, TASK_LABELS, UNKNOWN_MIN_NONE
 from dppt.analysis.spread import Side
 from dppt.experiments.behavior_study import REFERENCE as STUDY_REFERENCE
 from dppt.experiments.reaching import TARGET_SETS, paper_value
@@ -321,9 +321,9 @@ def summary_table(cells: pd.DataFrame) -> pd.DataFrame:
 def folder_side(results: Path, stage_dirs: Mapping[str, Path] | None = None) -> Side:
     """The stage folders of ``results`` (``<results>/<stage>``), ``stage_dirs`` overriding some
     (``dppt reproduce --only`` writes some stages elsewhere), as a side to read."""
-    dirs = {s: results / s for s in verify.STAGE_NAMES if (results / s).is_dir()}
+    dirs = {s: results / s for s in sides.STAGE_NAMES if (results / s).is_dir()}
     dirs |= {stage: Path(folder) for stage, folder in (stage_dirs or {}).items()}
-    return verify.Side(str(results), dirs, results)
+    return sides.Side(str(results), dirs, results)
 
 
 def write_paper_agreement(results: Path, stage_dirs: Mapping[str, Path] | None = None
@@ -337,9 +337,9 @@ def write_paper_agreement(results: Path, stage_dirs: Mapping[str, Path] | None =
 def verify_paper(path: str | Path | None = None, out: str | Path | None = None
                  ) -> tuple[pd.DataFrame, Path]:
     """``dppt verify DIR --reference paper``: the cells of the reproduction in ``path``
-    (:func:`dppt.analysis.verify.locate`), written to ``out`` (default: the reproduction's
+    (:func:`dppt.analysis.sides.locate`), written to ``out`` (default: the reproduction's
     ``paper_agreement.csv``)."""
-    side = verify.locate(path)
+    side = sides.locate(path)
     cells = paper_agreement(side)
     home = side.results or side.home or Path(".")
     return cells, write_csv(Path(out) if out is not None else Path(home) / FILE, cells)

@@ -33,9 +33,12 @@ from dppt.protocols import changed_knobs, make_protocol, protocol_hash
 from dppt.reproduce.runs import default_out
 from dppt.reproduce.stages import get_stage, sweep_key
 
-#: code that assembles every stage's tables from its trials (not part of any trial key)
-ASSEMBLY_MODULES = ("dppt.reproduce.stages", "dppt.reproduce.sweep", "dppt.analysis.tables",
-                    "dppt.experiments.figures")
+#: code that assembles every stage's tables from its trials (not part of any trial key): every
+#: module of the stages package, the sweep, the tables and the figures
+ASSEMBLY_MODULES = ("dppt.reproduce.stages",
+                    *(f"dppt.reproduce.stages.{p.stem}" for p in sorted(
+                        Path(__file__).with_name("stages").glob("[!_]*.py"))),
+                    "dppt.reproduce.sweep", "dppt.analysis.tables", "dppt.experiments.figures")
 #: the command-line command of each stage (``dppt <command>``)
 COMMANDS = {"behavior": "train-behavior", "perception": "train-perception",
             "reaching": "reaching", "robot_tasks": "robot-tasks", "regimes": "regimes",

@@ -14,7 +14,7 @@ that the committed pages equal what the committed results give, so the README, t
 (:func:`link_base`). The tables are the same views as the notebooks' and the index's
 (``dppt.analysis.tables``; the model-draw study's is :func:`draws_summary`). The
 CSVs are checked against the digests and shapes their stage's provenance lists, as
-:func:`dppt.reproduce.runner.read_stage` does: an altered or cut table is an error naming it.
+:func:`dppt.reproduce.outputs.read_stage` does: an altered or cut table is an error naming it.
 """
 
 from __future__ import annotations

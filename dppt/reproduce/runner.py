@@ -7,7 +7,7 @@
   assemble and write the tables to ``out`` (default :func:`dppt.reproduce.runs.default_out`).
 - :func:`stage_results` (the notebooks'): read the outputs of the protocol asked wherever they
   were made (:mod:`dppt.reproduce.reading`), run the stage only if they are missing or on
-  ``rerun``; :func:`read_stage` checks them against their provenance (:class:`OutputError`).
+  ``rerun``; :func:`dppt.reproduce.outputs.read_stage` checks them against their provenance.
 - :func:`reproduce`: validate the whole request (:func:`validate`), run the stages in
   dependency order, execute each stage's notebook with papermill, export the HTML reports,
   write the index and the run record; ``reports=True`` needs a checkout.
@@ -23,12 +23,10 @@ import sys
 import time
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from functools import cached_property
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import pandas as pd
 from tqdm.auto import tqdm
 
 from dppt.analysis.records import read_json, relative
@@ -46,7 +44,8 @@ from dppt.io import (
     write_json,
 )
 from dppt.protocols import PROFILES, is_reference, make_protocol, protocol_dict
-from dppt.reproduce.reading import describe_outputs, matching_provenance
+from dppt.reproduce.outputs import StageResults, existing_results, read_stage
+from dppt.reproduce.reading import matching_provenance
 from dppt.reproduce.runs import OutputError, check_outputs, default_out, runs_dir
 from dppt.reproduce.stages import STAGES, Stage, StageOutput, get_stage
 from dppt.reproduce.sweep import run_trials, validate_execution
@@ -154,71 +153,6 @@ def run_stage(name: str, profile: str = "paper", out: str | Path | None = None, 
     return output
 
 
-# -------------------------------------------------------------------------- reading outputs
-@dataclass
-class StageResults:
-    """A stage's written outputs, read back: its tables (CSV), provenance and figures' folder."""
-
-    stage: str
-    out: Path
-    provenance: dict[str, Any] = field(default_factory=dict)
-    ran: bool = False  #: whether :func:`stage_results` ran the stage (else it read the outputs)
-
-    @cached_property
-    def tables(self) -> dict[str, pd.DataFrame]:
-        """The CSV tables by name: those the provenance lists (checked by :func:`read_stage`),
-        or every CSV of outputs written before digests were recorded."""
-        listed = self.provenance.get("outputs")
-        paths = ([self.out / n for n in listed if n.endswith(".csv")] if listed is not None
-                 else self.out.glob("*.csv"))
-        return {p.stem: pd.read_csv(p) for p in sorted(paths)}
-
-    @property
-    def protocol(self) -> dict[str, Any]:
-        return self.provenance.get("protocol", {})
-
-    @cached_property
-    def banner(self) -> str:
-        """Who made these outputs and whether this checkout or machine would compute them
-        differently, with the commands that regenerate them
-        (:func:`dppt.reproduce.reading.describe_outputs`; Markdown)."""
-        return describe_outputs(self.out, self.ran)
-
-
-def read_stage(name: str, out: str | Path) -> StageResults:
-    """The outputs a stage wrote under ``out``, checked (:func:`check_outputs`).
-
-    Raises ValueError if there are none, :class:`OutputError` naming a file that is missing,
-    incomplete or altered. Outputs written before digests were recorded (no ``outputs`` in
-    their provenance) are read with a RuntimeWarning that they cannot be checked.
-    """
-    out = Path(out)
-    provenance = read_json(out / "provenance.json")
-    if provenance is None or provenance.get("stage", name) != name:
-        raise ValueError(f"no {name} outputs in {out} (no provenance.json of that stage)")
-    if "outputs" in provenance:
-        check_outputs(out, provenance)
-    else:
-        warnings.warn(f"{out / 'provenance.json'} lists no output digests (written before "
-                      "they were recorded): its tables are read unchecked", RuntimeWarning,
-                      stacklevel=2)
-    return StageResults(name, out, provenance)
-
-
-def existing_results(name: str, protocol: Any, out: str | Path) -> StageResults | None:
-    """The outputs in ``out`` of stage ``name`` for ``protocol``, read and checked, whatever
-    made them (:func:`dppt.reproduce.reading.matching_provenance`); None when there are none,
-    or (with a RuntimeWarning naming the file) when they are cut or altered: then the caller
-    runs the stage, which writes them again. ``--reuse-outputs`` reads through this."""
-    if matching_provenance(name, protocol, out) is None:
-        return None
-    try:
-        return read_stage(name, out)
-    except OutputError as err:
-        warnings.warn(f"running {name} again: {err}", RuntimeWarning, stacklevel=2)
-        return None
-
-
 def stage_results(name: str, profile: str = "paper", results_dir: str | Path | None = None,
                   jobs: int = 1, backend: str = "loky", progress: bool = False,
                   rerun: bool = False, **knobs: Any) -> StageResults:
@@ -256,12 +190,12 @@ def notebook_stage(name: str, namespace: Mapping[str, Any]) -> Any:
     """Inside a notebook: validate its parameters, then read (or run) its stage's outputs.
 
     Returns :class:`StageResults`: ``tables``, ``provenance``, ``out``, ``banner``. Besides
-    the declared parameters (:func:`dppt.reproduce.report.notebook_parameters`) the notebook
+    the declared parameters (:func:`dppt.reproduce.notebooks.notebook_parameters`) the notebook
     has ``rerun`` (default False: read the outputs when they exist, :func:`stage_results`),
     a plain assignment in its ``parameters`` cell, so the protocol's checks never see it.
     """
     from dppt.hardware import set_requested
-    from dppt.reproduce.report import (
+    from dppt.reproduce.notebooks import (
         COMMON_PARAMETERS,
         allowed_parameters,
         injected_names,
@@ -312,7 +246,7 @@ def validate(profile: str = "paper", only: Sequence[str] | None = None, jobs: in
         raise ValueError(f"profile must be one of {tuple(PROFILES)}, got {profile!r}")
     validate_execution(jobs, backend)
     if reports:
-        from dppt.reproduce.report import require_notebooks
+        from dppt.reproduce.notebooks import require_notebooks
 
         require_notebooks()  # an installed dppt has no notebooks: say so before any work
     if only is not None and (isinstance(only, str) or not only):
@@ -334,7 +268,7 @@ def validate(profile: str = "paper", only: Sequence[str] | None = None, jobs: in
         outs[name] = (Path(out) / "results" / name if out is not None
                       else default_out(name, protocols[name]))
         if reports:
-            from dppt.reproduce.report import check_parameters
+            from dppt.reproduce.notebooks import check_parameters
 
             check_parameters(STAGES[name].notebook, notebook_parameters(
                 profile, outs[name], knobs.get(name, {})))
@@ -415,7 +349,8 @@ def reproduce(profile: str = "paper", only: Sequence[str] | None = None, jobs: i
         record["claims"] = relative(write_claims(results, request.outs))
         record["paper_agreement"] = relative(write_paper_agreement(results, request.outs))
     if reports:
-        from dppt.reproduce.report import execute_notebook, export_html, write_index
+        from dppt.reproduce.notebooks import execute_notebook, export_html
+        from dppt.reproduce.report import write_index
 
         bar.set_postfix_str("notebooks")
         t = time.perf_counter()

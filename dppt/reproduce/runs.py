@@ -10,7 +10,7 @@ These folders are relative to the *workspace* (:func:`dppt.io.workspace_root`): 
 in a checkout, the current working directory for an installed ``dppt``.
 
 :func:`check_outputs` checks a stage's outputs against the digests and shapes its provenance
-lists (what :func:`dppt.reproduce.runner.read_stage` and the README writer read).
+lists (what :func:`dppt.reproduce.outputs.read_stage` and the README writer read).
 """
 
 from __future__ import annotations
