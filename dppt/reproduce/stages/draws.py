@@ -109,5 +109,4 @@ class DrawsStage(RobotTasksStage):
 
 def is_run(trial: Trial) -> bool:
     """Whether a trial is a robot run (not a layer trial of the draws stage)."""
-
     return isinstance(trial.config, RunConfig)

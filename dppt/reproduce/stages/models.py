@@ -19,7 +19,6 @@ from dppt.reproduce.sweep import Trial
 
 def vae_key(spec: Any) -> str:
     """The cache key (checkpoint name) of a behaviour model, without training it."""
-
     return checkpoint_stem(spec).name
 
 
@@ -44,14 +43,12 @@ def train_vaes(stage: str, specs: Iterable[Any], jobs: int = 1, backend: str = "
 
 def _train_behavior(spec: Any) -> None:
     """Train (or load) one behaviour model in this process: a job of :func:`train_vaes`."""
-
     load_behavior(spec, progress=False)
 
 
 def perception_dependency(variant: str, protocol: Any) -> dict[str, str]:
     """Cache keys of a perception model (training set, training config and code), computed
     without rendering or training anything."""
-
     return model_key(*perception_model(variant, protocol))
 
 

@@ -121,7 +121,6 @@ class ReachingStage(Stage):
 
 def table1_text(tables: dict[str, pd.DataFrame]) -> str:
     """``table1.md``: Table I beside the paper's values (the README's view), with its caption."""
-
     n = sorted(tables["table1"].n_trials.unique().tolist())
     return ("Table I: the deterministic policy (mean action) after training, mean reward over "
             f"the targets, mean [t 95 % interval] over {n} trials; each policy scored with the "
